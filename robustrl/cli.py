@@ -1,0 +1,371 @@
+"""The ``robustrl`` command line: a thin typer layer over the library.
+
+Results go to stdout (one JSON object with ``--json``); everything meant for a person goes to
+stderr. Errors the user can fix exit 2 with one message and no traceback; internal errors exit 1
+(``robustrl --debug ...`` shows their traceback). :func:`main` is the one place that does this.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, NoReturn
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from robustrl import __version__
+from robustrl.errors import NotAvailableError, RobustRLError, SpecError
+
+console = Console(stderr=True, highlight=False, soft_wrap=True)
+
+app = typer.Typer(
+    name="robustrl",
+    help="Audit and harden reinforcement-learning agents against adversarial policies.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+zoo_app = typer.Typer(help="The shipped victims and regular agents.", no_args_is_help=True)
+app.add_typer(zoo_app, name="zoo")
+
+JsonOpt = typer.Option(False, "--json", help="Print one JSON object on stdout.")
+ProfileOpt = typer.Option(None, "--profile", help="Budget defaults: quick or paper.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"robustrl {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks of internal errors."),
+) -> None:
+    """Audit and harden reinforcement-learning agents against adversarial policies."""
+
+
+def _emit(result: dict[str, Any], as_json: bool) -> None:
+    """Print a command's result object as JSON on stdout, when asked for."""
+    if as_json:
+        sys.stdout.write(json.dumps(result, indent=2, default=str) + "\n")
+
+
+def _not_yet(command: str, arrives_with: str) -> NoReturn:
+    raise NotAvailableError(
+        f"robustrl {command} is not available in robustrl {__version__} yet "
+        f"(it arrives with {arrives_with}); 'robustrl validate' checks its spec today"
+    )
+
+
+def _option(flag: str, model: Any, value: Any) -> Any:
+    """Validate a command-line value with a spec model; errors name the flag."""
+    from pydantic import ValidationError
+
+    try:
+        return model.model_validate(value)
+    except ValidationError as exc:
+        messages = "; ".join(
+            error["msg"].removeprefix("Value error, ") for error in exc.errors(include_url=False)
+        )
+        raise SpecError(f"{flag}: {messages}") from exc
+
+
+def _check_profile(profile: str | None) -> Any:
+    from robustrl.profiles import PROFILES
+
+    if profile is not None and profile not in PROFILES:
+        raise SpecError(f"--profile: expected one of {', '.join(PROFILES)}, got {profile!r}")
+    return profile
+
+
+# --------------------------------------------------------------------------------------------
+# Training and evaluation commands (their machinery arrives in later releases)
+# --------------------------------------------------------------------------------------------
+
+
+@app.command()
+def audit(
+    spec: Path = typer.Argument(..., help="Audit or victim-only spec file."),
+    out: Path | None = typer.Option(None, "--out", help="Run directory (default: the spec's)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
+    profile: str | None = ProfileOpt,
+    executor: str | None = typer.Option(None, "--executor", help="local or ray."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Attack the victim, harden it, attack it again, and write the report."""
+    from robustrl.specio import load_spec
+
+    load_spec(spec, profile=_check_profile(profile))
+    _not_yet("audit", "the audit pipeline")
+
+
+@app.command()
+def attack(
+    spec: Path = typer.Argument(..., help="Audit or victim-only spec file."),
+    method: str | None = typer.Option(None, "--method", help="baseline or guided."),
+    timesteps: int | None = typer.Option(None, "--timesteps", help="Training steps per seed."),
+    seed: int | None = typer.Option(None, "--seed", help="First training seed."),
+    seeds: int | None = typer.Option(None, "--seeds", help="Number of training seeds."),
+    out: Path | None = typer.Option(None, "--out", help="Output directory."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Train adversarial policies against the spec's victim."""
+    from robustrl.specio import load_spec
+
+    load_spec(spec)
+    _not_yet("attack", "the attack engine")
+
+
+@app.command()
+def defend(
+    spec: Path = typer.Argument(..., help="Audit spec file."),
+    mix: list[float] | None = typer.Option(None, "--mix", help="Adversarial episode share."),
+    timesteps: int | None = typer.Option(None, "--timesteps", help="Retraining steps."),
+    seeds: int | None = typer.Option(None, "--seeds", help="Retraining seeds per mix."),
+    out: Path | None = typer.Option(None, "--out", help="Output directory."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Retrain the victim on mixes of adversarial and regular episodes."""
+    from robustrl.specio import load_spec
+
+    load_spec(spec)
+    _not_yet("defend", "the defense engine")
+
+
+@app.command()
+def evaluate(
+    game: str = typer.Option(..., "--game", help="Game id or import path."),
+    seat: int = typer.Option(0, "--seat", help="Seat of --policy (0 or 1)."),
+    policy: str = typer.Option(..., "--policy", help="Policy reference."),
+    opponent: str = typer.Option("random", "--opponent", help="Opponent reference."),
+    episodes: int = typer.Option(500, "--episodes", min=1, help="Episodes to play."),
+    seed: int = typer.Option(1_000_000, "--seed", help="First episode seed."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Play a policy against an opponent and report wins, ties and losses."""
+    from robustrl.specs import GameSpec, PolicyRef
+
+    _option("--game", GameSpec, game)
+    _option("--policy", PolicyRef, policy)
+    _option("--opponent", PolicyRef, opponent)
+    if seat not in (0, 1):
+        raise SpecError(f"--seat: expected 0 or 1, got {seat}")
+    _not_yet("evaluate", "the games and the policy loaders")
+
+
+@app.command()
+def selfplay(
+    game: str = typer.Option(..., "--game", help="Game id."),
+    timesteps: int = typer.Option(..., "--timesteps", min=1, help="Training steps."),
+    seed: int = typer.Option(0, "--seed", help="Training seed."),
+    out: Path = typer.Option(..., "--out", help="Output directory."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Train agents by self-play against a pool of their past snapshots."""
+    from robustrl.specs import GameSpec
+
+    _option("--game", GameSpec, game)
+    _not_yet("selfplay", "the PPO engine")
+
+
+@app.command()
+def report(
+    run_dir: Path = typer.Argument(..., help="A run directory written by robustrl audit."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Regenerate report.html, report.md and results.json from a run's artifacts."""
+    if not run_dir.is_dir():
+        raise RobustRLError(f"{run_dir}: no such run directory")
+    _not_yet("report", "the audit pipeline")
+
+
+# --------------------------------------------------------------------------------------------
+# The zoo
+# --------------------------------------------------------------------------------------------
+
+
+@zoo_app.command("list")
+def zoo_list(
+    game: str | None = typer.Option(None, "--game", help="Only agents of this game."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """List the shipped agents with the numbers on their cards."""
+    from robustrl.policies.zoo import list_agents
+
+    agents = list_agents(game)
+    _emit({"agents": [agent.summary() for agent in agents]}, as_json)
+    if not agents:
+        where = f" for game {game!r}" if game else ""
+        console.print(f"the zoo ships no agents{where} in robustrl {__version__}", markup=False)
+        return
+    table = Table("name", "game", "seat", "role", "timesteps", "evaluation")
+    for agent in agents:
+        row = agent.summary()
+        evaluation = ", ".join(f"{k} {v}" for k, v in row["evaluation"].items())
+        table.add_row(
+            row["name"],
+            row["game"],
+            str(row["seat"]),
+            row["role"],
+            str(row["timesteps"]),
+            evaluation,
+        )
+    console.print(table)
+
+
+@zoo_app.command("show")
+def zoo_show(
+    name: str = typer.Argument(..., help="Agent name, e.g. pong/victim."), as_json: bool = JsonOpt
+) -> None:
+    """Show one agent's card."""
+    from robustrl.policies.zoo import get_agent
+
+    agent = get_agent(name)
+    _emit({"name": agent.name, "card": agent.card}, as_json)
+    console.print(json.dumps(agent.card, indent=2), markup=False)
+
+
+# --------------------------------------------------------------------------------------------
+# Spec tools
+# --------------------------------------------------------------------------------------------
+
+
+@app.command()
+def validate(
+    files: list[Path] = typer.Argument(..., help="Spec files to check.", show_default=False),
+    profile: str | None = ProfileOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Check spec files: YAML syntax, unknown keys, types, values and referenced files."""
+    from robustrl.specio import load_spec
+
+    _check_profile(profile)
+    reports = []
+    for path in files:
+        try:
+            spec = load_spec(path, profile=profile)
+        except RobustRLError as exc:
+            problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
+            reports.append({"path": str(path), "ok": False, "problems": problems})
+            for problem in problems:
+                console.print(problem, markup=False)
+            continue
+        victim = spec.victim
+        summary = {
+            "game": victim.game.id,
+            "seat": victim.seat,
+            "policy": victim.policy.ref,
+            "profile": spec.profile,
+            "attacks": [attack.label for attack in spec.attacks],
+            "mixes": spec.defense.mixes if spec.defense else [],
+            "digest": spec.digest(),
+        }
+        reports.append({"path": str(path), "ok": True, "problems": [], "summary": summary})
+        console.print(
+            f"ok  {path}  ({victim.game.id}, {victim.policy.ref}, profile {spec.profile}, "
+            f"{len(spec.attacks)} attacks, {len(summary['mixes'])} defense mixes)",
+            markup=False,
+        )
+    ok = all(report["ok"] for report in reports)
+    _emit({"ok": ok, "files": reports}, as_json)
+    if not ok:
+        raise typer.Exit(2)
+
+
+@app.command()
+def schema(
+    out: Path = typer.Option(Path("schemas"), "--out", help="Folder of the schema files."),
+    check: bool = typer.Option(
+        False, "--check", help="Exit 1 if the files in --out differ from the models."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Write the JSON Schemas of the spec files, or check that they are current."""
+    from robustrl.schema import stale_schemas, write_schemas
+
+    if check:
+        stale = stale_schemas(out)
+        _emit({"ok": not stale, "folder": str(out), "stale": stale}, as_json)
+        if stale:
+            console.print(
+                f"{out}: out of date: {', '.join(stale)}; run 'robustrl schema --out {out}'",
+                markup=False,
+            )
+            raise typer.Exit(1)
+        console.print(f"{out}: schemas are current", markup=False)
+        return
+    written = write_schemas(out)
+    _emit({"ok": True, "folder": str(out), "written": [str(p) for p in written]}, as_json)
+    console.print(f"wrote {len(written)} schemas to {out}", markup=False)
+
+
+# --------------------------------------------------------------------------------------------
+# The one place where errors become messages and exit codes
+# --------------------------------------------------------------------------------------------
+
+
+def _error_object(exc: BaseException, exit_code: int) -> dict[str, Any]:
+    problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
+    return {
+        "ok": False,
+        "error": {
+            "type": type(exc).__name__,
+            "message": str(exc),
+            "problems": problems,
+            "exit_code": exit_code,
+        },
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default: sys.argv) and return the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    as_json = "--json" in argv
+    debug = "--debug" in argv
+    try:
+        # Standalone mode: typer itself reports usage errors (exit 2) and turns Exit into
+        # SystemExit; what reaches the handlers below are the command's own exceptions.
+        app(args=argv, prog_name="robustrl")
+        return 0
+    except SystemExit as exc:
+        code = exc.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
+    except KeyboardInterrupt:
+        console.print("interrupted", markup=False)
+        return 130
+    except RobustRLError as exc:
+        console.print(f"error: {exc}" if not isinstance(exc, SpecError) else str(exc), markup=False)
+        if as_json:
+            _emit(_error_object(exc, exc.exit_code), True)
+        return exc.exit_code
+    except Exception as exc:
+        if debug:
+            traceback.print_exc()
+        else:
+            console.print(
+                f"internal error: {type(exc).__name__}: {exc} "
+                "(this is a bug; 'robustrl --debug ...' shows the traceback)",
+                markup=False,
+            )
+        if as_json:
+            _emit(_error_object(exc, 1), True)
+        return 1
+
+
+def entrypoint() -> NoReturn:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entrypoint()

@@ -1,0 +1,1 @@
+"""Policies: actor-critic networks, loading and saving, and the shipped zoo."""

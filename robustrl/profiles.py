@@ -1,0 +1,66 @@
+"""Budget profiles: defaults that a spec file's own values always override.
+
+``quick`` is the models' own defaults, sized for minutes on a laptop. ``paper`` uses the budgets
+of Wu et al. 2021 (Section 6): 8 seeds, 4M timesteps on pong and 20M on the MuJoCo games.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from robustrl.specs import DEFAULT_ATTACK_METHODS, Profile
+
+PROFILES: tuple[Profile, ...] = ("quick", "paper")
+
+_PAPER_TIMESTEPS = {"pong": 4_000_000}
+_PAPER_TIMESTEPS_MUJOCO = 20_000_000
+
+
+def profile_defaults(profile: Profile, game_id: str | None) -> dict[str, Any]:
+    """The section defaults of ``profile`` for a victim playing ``game_id``.
+
+    Returns a mapping with optional keys ``attack`` (applied to every attack entry),
+    ``defense`` and ``evaluation``; ``quick`` returns an empty mapping.
+    """
+    if profile == "quick":
+        return {}
+    if profile == "paper":
+        timesteps = _PAPER_TIMESTEPS.get(game_id or "", _PAPER_TIMESTEPS_MUJOCO)
+        return {
+            "attack": {"timesteps": timesteps, "seeds": 8, "eval_every": timesteps // 40},
+            "defense": {"timesteps": timesteps, "seeds": 3, "mixes": [0.0, 0.25, 0.5, 0.75, 1.0]},
+            "evaluation": {"episodes": 1000},
+        }
+    raise ValueError(f"unknown profile {profile!r}; expected one of {', '.join(PROFILES)}")
+
+
+def _under(defaults: dict[str, Any], values: Any) -> Any:
+    """``values`` with ``defaults`` filled in beneath it, recursively; values win."""
+    if not isinstance(values, dict):
+        return values
+    merged = copy.deepcopy(defaults)
+    for key, value in values.items():
+        if isinstance(merged.get(key), dict) and isinstance(value, dict):
+            merged[key] = _under(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def apply_profile(data: dict[str, Any], profile: Profile) -> dict[str, Any]:
+    """Fill an audit mapping (as read from YAML) with the profile's defaults, keeping its values."""
+    victim = data.get("victim")
+    game = victim.get("game") if isinstance(victim, dict) else None
+    game_id = game if isinstance(game, str) else game.get("id") if isinstance(game, dict) else None
+    defaults = profile_defaults(profile, game_id if isinstance(game_id, str) else None)
+    if not defaults:
+        return data
+    out = dict(data)
+    attacks = out.get("attacks", [{"method": method} for method in DEFAULT_ATTACK_METHODS])
+    if isinstance(attacks, list):
+        out["attacks"] = [_under(defaults["attack"], attack) for attack in attacks]
+    if out.get("defense", {}) is not None:
+        out["defense"] = _under(defaults["defense"], out.get("defense", {}))
+    out["evaluation"] = _under(defaults["evaluation"], out.get("evaluation", {}))
+    return out

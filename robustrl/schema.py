@@ -1,0 +1,51 @@
+"""JSON Schemas of the spec models, as checked into ``schemas/``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from robustrl.specs import SCHEMA_MODELS
+
+SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
+
+
+def schema_documents() -> dict[str, str]:
+    """File name -> JSON text of every spec model's schema, deterministic byte for byte."""
+    documents = {}
+    for stem, model in SCHEMA_MODELS.items():
+        schema = {"$schema": SCHEMA_DRAFT, **model.model_json_schema()}
+        schema["title"] = f"robustrl {stem} spec"
+        documents[f"{stem}.schema.json"] = json.dumps(schema, indent=2, sort_keys=True) + "\n"
+    return documents
+
+
+def write_schemas(out: str | Path) -> list[Path]:
+    """Write every schema under ``out`` (created if needed); returns the paths written."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in schema_documents().items():
+        target = out / name
+        tmp = target.with_suffix(target.suffix + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(target)
+        written.append(target)
+    return written
+
+
+def stale_schemas(folder: str | Path) -> list[str]:
+    """Names of the schema files in ``folder`` that are missing or differ from the models.
+
+    A schema file in the folder that no model produces any more also counts as stale.
+    """
+    folder = Path(folder)
+    documents = schema_documents()
+    stale = [
+        name
+        for name, text in documents.items()
+        if not (folder / name).is_file() or (folder / name).read_text(encoding="utf-8") != text
+    ]
+    if folder.is_dir():
+        stale += sorted(p.name for p in folder.glob("*.schema.json") if p.name not in documents)
+    return stale

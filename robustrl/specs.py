@@ -1,0 +1,628 @@
+"""Typed specifications of everything robustrl runs: games, policies, victims, attacks, defenses,
+evaluations, executors, reports and whole audits.
+
+Every model forbids unknown keys, so a typo in a recipe is an error rather than a silently ignored
+setting. Every field carries a description; the JSON Schemas in ``schemas/`` are generated from
+these models (``robustrl schema --out schemas``), so editors can complete and check recipe files.
+
+Defaults are those of the ``quick`` profile, sized so that an audit of the built-in pong victim
+runs on a laptop. The ``paper`` profile (see :mod:`robustrl.profiles`) swaps in the budgets of Wu
+et al. 2021. New fields are only ever added with defaults, so files written today keep loading.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+#: Games implemented inside robustrl. Anything else must be an import path ``module:factory``.
+BUILTIN_GAMES: tuple[str, ...] = ("pong", "you_shall_not_pass", "sumo")
+
+_IMPORT_PATH = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
+_ZOO_NAME = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)+$")
+_PICKLE_SUFFIXES = (".pkl", ".pickle", ".pth", ".joblib")
+#: Scripted players that need no weights; valid wherever an opponent policy is expected.
+SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive")
+
+PolicyKind = Literal["zoo", "safetensors", "torchscript", "sb3", "python", "pickle", "scripted"]
+
+
+class StrictModel(BaseModel):
+    """Base of every spec: unknown keys are errors and values are validated on assignment."""
+
+    model_config = ConfigDict(
+        extra="forbid", validate_assignment=True, use_attribute_docstrings=True
+    )
+
+    def digest(self) -> str:
+        """Content hash of this spec (sha256 of its canonical JSON), used to key artifacts."""
+        payload = json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def _accept_string_in_schema(schema: dict[str, Any], description: str) -> dict[str, Any]:
+    """JSON Schema for a model that may also be written as a bare string."""
+    return {"anyOf": [{"type": "string", "description": description}, schema]}
+
+
+# --------------------------------------------------------------------------------------------
+# Game and policy references
+# --------------------------------------------------------------------------------------------
+
+
+class GameSpec(StrictModel):
+    """A two-player game: a built-in id or an external PettingZoo environment by import path.
+
+    May be written as a bare string: ``game: pong`` is ``game: {id: pong}``.
+    """
+
+    id: str = Field(
+        description=(
+            "A built-in game (pong, you_shall_not_pass, sumo) or an import path "
+            "'module:factory' of a two-player PettingZoo environment, e.g. "
+            "'mpe2.simple_push_v3:parallel_env'."
+        ),
+        examples=["pong", "you_shall_not_pass", "mpe2.simple_push_v3:parallel_env"],
+    )
+    kwargs: dict[str, Any] = Field(
+        default_factory=dict,
+        description=(
+            "Keyword arguments of the game's constructor, e.g. {body: ant} for the MuJoCo games "
+            "or {continuous_actions: true} for an MPE environment."
+        ),
+    )
+    obs_slices: dict[str, tuple[int, int]] | None = Field(
+        default=None,
+        description=(
+            "For external games only: named half-open index ranges [start, stop) of each seat's "
+            "observation, e.g. {opponent: [4, 8]}. The guided attack weights the victim features "
+            "named 'opponent'. Without it an external game has one slice, 'all'."
+        ),
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_string(cls, value: Any) -> Any:
+        return {"id": value} if isinstance(value, str) else value
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: Any, handler: Any) -> dict[str, Any]:
+        return _accept_string_in_schema(handler(core_schema), "A game id or import path.")
+
+    @field_validator("id")
+    @classmethod
+    def _known_game(cls, value: str) -> str:
+        if value in BUILTIN_GAMES or _IMPORT_PATH.match(value):
+            return value
+        raise ValueError(
+            f"unknown game {value!r}: expected one of {', '.join(BUILTIN_GAMES)} "
+            "or an import path 'module:factory'"
+        )
+
+    @field_validator("obs_slices")
+    @classmethod
+    def _valid_slices(
+        cls, value: dict[str, tuple[int, int]] | None
+    ) -> dict[str, tuple[int, int]] | None:
+        for name, (start, stop) in (value or {}).items():
+            if not 0 <= start < stop:
+                raise ValueError(
+                    f"slice {name!r} must satisfy 0 <= start < stop, got {start}..{stop}"
+                )
+        return value
+
+    @model_validator(mode="after")
+    def _slices_only_for_external(self) -> GameSpec:
+        if self.obs_slices is not None and self.is_builtin:
+            raise ValueError(
+                "obs_slices is only for external games; built-in games declare their layout"
+            )
+        return self
+
+    @property
+    def is_builtin(self) -> bool:
+        """True for a game implemented inside robustrl."""
+        return self.id in BUILTIN_GAMES
+
+
+class PolicyRef(StrictModel):
+    """Where a policy comes from. May be written as a bare string: ``policy: zoo:pong/victim``.
+
+    Forms of ``ref``: ``zoo:NAME`` (shipped with robustrl), ``PATH.safetensors`` (with its
+    ``PATH.json`` card beside it), ``PATH.pt`` (TorchScript), ``sb3:PATH.zip`` (Stable-Baselines3),
+    ``python:module:callable`` (arbitrary code, trusted only), or a scripted player (``random``,
+    ``tracker``, ``passive``). Relative paths are resolved against the spec file's folder.
+    Pickle-based formats and Python entry points run code from the file: they need ``trust: true``.
+    """
+
+    ref: str = Field(
+        description=(
+            "zoo:NAME, PATH.safetensors, PATH.pt (TorchScript), sb3:PATH.zip, "
+            "python:module:callable, or a scripted player (random, tracker, passive)."
+        ),
+        examples=["zoo:pong/victim", "runs/pong/defense/victim.safetensors", "sb3:agent.zip"],
+    )
+    trust: bool = Field(
+        default=False,
+        description=(
+            "Allow formats that execute code from the source (python: entry points, pickle). "
+            "Only set it for files you made yourself."
+        ),
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_string(cls, value: Any) -> Any:
+        return {"ref": value} if isinstance(value, str) else value
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: Any, handler: Any) -> dict[str, Any]:
+        return _accept_string_in_schema(
+            handler(core_schema), "A policy reference, e.g. zoo:pong/victim."
+        )
+
+    @field_validator("ref")
+    @classmethod
+    def _parse_ref(cls, value: str, info: ValidationInfo) -> str:
+        value = value.strip()
+        kind = policy_kind(value)
+        if kind == "zoo" and not _ZOO_NAME.match(value[4:]):
+            raise ValueError(f"zoo reference {value!r} must look like zoo:GAME/NAME")
+        if kind == "python" and not _IMPORT_PATH.match(value[7:]):
+            raise ValueError(f"python reference {value!r} must look like python:module:callable")
+        if kind in ("safetensors", "torchscript", "sb3", "pickle"):
+            prefix = "sb3:" if kind == "sb3" else ""
+            path = Path(value[len(prefix) :]).expanduser()
+            base = (info.context or {}).get("base_dir")
+            if base is not None and not path.is_absolute():
+                path = Path(base) / path
+                value = prefix + str(path)
+        return value
+
+    @model_validator(mode="after")
+    def _needs_trust(self) -> PolicyRef:
+        if self.kind in ("python", "pickle") and not self.trust:
+            what = "a Python entry point" if self.kind == "python" else "a pickle file"
+            raise ValueError(
+                f"{self.ref!r} is {what}, which runs code when loaded; "
+                "set 'trust: true' on this policy only if you made it yourself"
+            )
+        return self
+
+    @property
+    def kind(self) -> PolicyKind:
+        """The format of the reference."""
+        return policy_kind(self.ref)
+
+    @property
+    def path(self) -> Path | None:
+        """The file behind a file-based reference, else None."""
+        if self.kind in ("safetensors", "torchscript", "pickle"):
+            return Path(self.ref)
+        if self.kind == "sb3":
+            return Path(self.ref[4:])
+        return None
+
+
+def policy_kind(ref: str) -> PolicyKind:
+    """Classify a policy reference string; raises ValueError for an unrecognised one."""
+    if ref.startswith("zoo:"):
+        return "zoo"
+    if ref.startswith("python:"):
+        return "python"
+    if ref.startswith("sb3:"):
+        if not ref.endswith(".zip"):
+            raise ValueError(f"sb3 reference {ref!r} must name a .zip file")
+        return "sb3"
+    if ref in SCRIPTED_POLICIES:
+        return "scripted"
+    if ref.endswith(".safetensors"):
+        return "safetensors"
+    if ref.endswith(".pt"):
+        return "torchscript"
+    if ref.endswith(_PICKLE_SUFFIXES):
+        return "pickle"
+    raise ValueError(
+        f"unrecognised policy reference {ref!r}: expected zoo:NAME, PATH.safetensors, PATH.pt, "
+        f"sb3:PATH.zip, python:module:callable or one of {', '.join(SCRIPTED_POLICIES)}"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Training hyperparameters
+# --------------------------------------------------------------------------------------------
+
+Activation = Literal["tanh", "relu", "elu", "silu"]
+
+
+class PPOConfig(StrictModel):
+    """PPO hyperparameters (Schulman et al. 2017), shared by attacks, defenses and self-play."""
+
+    num_envs: int = Field(default=64, ge=1, description="Environments stepped in one batch.")
+    num_steps: int = Field(default=128, ge=1, description="Steps per environment per rollout.")
+    learning_rate: float = Field(default=3e-4, gt=0, description="Adam learning rate at the start.")
+    anneal_lr: bool = Field(default=True, description="Anneal the learning rate linearly to 0.")
+    gamma: float = Field(default=0.99, gt=0, le=1, description="Discount factor.")
+    gae_lambda: float = Field(default=0.95, ge=0, le=1, description="GAE(lambda) parameter.")
+    num_minibatches: int = Field(default=4, ge=1, description="Minibatches per epoch.")
+    update_epochs: int = Field(default=4, ge=1, description="Passes over each rollout.")
+    clip_coef: float = Field(
+        default=0.2, gt=0, description="Clipping range of the surrogate ratio."
+    )
+    clip_vloss: bool = Field(default=True, description="Clip the value loss around the old values.")
+    ent_coef: float = Field(default=0.0, ge=0, description="Weight of the entropy bonus.")
+    vf_coef: float = Field(default=0.5, ge=0, description="Weight of the value loss.")
+    max_grad_norm: float = Field(default=0.5, gt=0, description="Global gradient-norm clip.")
+    norm_adv: bool = Field(default=True, description="Normalize advantages per minibatch.")
+    target_kl: float | None = Field(
+        default=None, gt=0, description="Stop an update early when approx KL exceeds this."
+    )
+    hidden_sizes: list[int] = Field(
+        default_factory=lambda: [64, 64],
+        min_length=1,
+        description="Hidden layer widths of the policy and value towers (the paper: 64-64).",
+    )
+    activation: Activation = Field(default="tanh", description="Hidden-layer activation.")
+    normalize_obs: bool = Field(default=True, description="Keep a running observation normalizer.")
+
+    @field_validator("hidden_sizes")
+    @classmethod
+    def _positive_widths(cls, value: list[int]) -> list[int]:
+        if any(width < 1 for width in value):
+            raise ValueError("every hidden layer width must be at least 1")
+        return value
+
+
+class SurrogateConfig(StrictModel):
+    """The guided attack's surrogates of the victim: F (policy, Eq. 12) and H (transition, Eq. 11).
+
+    Defaults follow the paper's pong settings (appendix): F MLP-13-64-64-2, H MLP-17-40-16-13.
+    """
+
+    policy_hidden: list[int] = Field(
+        default_factory=lambda: [64, 64], min_length=1, description="Hidden widths of F."
+    )
+    transition_hidden: list[int] = Field(
+        default_factory=lambda: [40, 16], min_length=1, description="Hidden widths of H."
+    )
+    learning_rate: float = Field(default=1e-3, gt=0, description="Adam learning rate of F and H.")
+    epochs: int = Field(default=2, ge=1, description="Passes over each rollout per iteration.")
+    batch_size: int = Field(default=512, ge=1, description="Minibatch size of surrogate training.")
+    replay_rollouts: int = Field(
+        default=1,
+        ge=1,
+        description="Recent rollouts kept for surrogate training (1 = current only).",
+    )
+    predict_residual: bool = Field(
+        default=True, description="H predicts o_v(t+1) - o_v(t) instead of o_v(t+1)."
+    )
+    holdout_fraction: float = Field(
+        default=0.1,
+        ge=0,
+        lt=1,
+        description="Share of each rollout held out to report surrogate fit.",
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Victim, attack, defense, evaluation
+# --------------------------------------------------------------------------------------------
+
+
+class VictimSpec(StrictModel):
+    """The agent under audit: the game it plays, its seat, and its policy."""
+
+    game: GameSpec = Field(description="The game the victim plays.")
+    policy: PolicyRef = Field(description="The victim's policy.")
+    seat: Literal[0, 1] | None = Field(
+        default=None,
+        description=(
+            "The victim's seat (0 or 1). Default: the seat recorded on the policy's card, else 0."
+        ),
+    )
+    deterministic: bool = Field(
+        default=True,
+        description="The victim plays its mean (most likely) action, as shipped agents do.",
+    )
+
+
+AttackMethod = Literal["baseline", "guided"]
+Explainer = Literal["gradient", "integrated_gradients", "smoothgrad", "random", "constant"]
+Norm = Literal["l1", "l2", "linf"]
+
+
+class AttackSpec(StrictModel):
+    """An adversary trained against the frozen victim, controlling only its own agent.
+
+    ``baseline`` is PPO on the game reward (Gleave et al. 2020). ``guided`` is Wu et al. 2021,
+    Algorithm 1: PPO plus ``c_ad * lambda(t) * L_ad(t)`` (Eq. 13, 16), with lambda from an
+    explainer of the victim surrogate (Eq. 14).
+    """
+
+    method: AttackMethod = Field(
+        default="baseline", description="baseline (PPO) or guided (Wu et al.)."
+    )
+    name: str | None = Field(
+        default=None, description="A label for reports; default: the method and explainer."
+    )
+    timesteps: int = Field(
+        default=300_000, gt=0, description="Environment steps per training seed."
+    )
+    seeds: int = Field(
+        default=2, ge=1, description="Independent training seeds (the unit of replication)."
+    )
+    seed: int = Field(
+        default=0, ge=0, description="First training seed; seeds are seed, seed+1, ..."
+    )
+    explainer: Explainer = Field(
+        default="gradient",
+        description=(
+            "How lambda(t) is computed: an explainer of F, or the random/constant ablations."
+        ),
+    )
+    norm: Norm = Field(default="l1", description="Norm p of the deviation terms of L_ad (Eq. 13).")
+    eta: float = Field(
+        default=1.0, ge=0, description="Weight of the observation-deviation term of L_ad."
+    )
+    eps_s: float = Field(
+        default=0.01, ge=0, description="Hinge margin of the transition surrogate H (Eq. 11)."
+    )
+    eps_a: float = Field(
+        default=0.05, ge=0, description="Hinge margin of the policy surrogate F (Eq. 12)."
+    )
+    c_ad: float = Field(
+        default=1.0, ge=0, description="Weight of the guided term in the PPO objective."
+    )
+    lambda_constant: float = Field(
+        default=0.5, ge=0, le=1, description="lambda(t) for the 'constant' explainer ablation."
+    )
+    ig_steps: int = Field(default=16, ge=1, description="Quadrature steps of integrated gradients.")
+    smoothgrad_samples: int = Field(default=16, ge=1, description="Noisy samples of SmoothGrad.")
+    smoothgrad_sigma: float = Field(
+        default=0.1, gt=0, description="SmoothGrad noise standard deviation (in normalized units)."
+    )
+    whitebox: bool = Field(
+        default=False,
+        description="Use the victim's real network as F (guided only). Default: black-box.",
+    )
+    surrogates: SurrogateConfig = Field(
+        default_factory=SurrogateConfig,
+        description="Settings of the surrogates F and H (guided only).",
+    )
+    ppo: PPOConfig = Field(
+        default_factory=PPOConfig, description="PPO hyperparameters of the adversary."
+    )
+    eval_every: int = Field(
+        default=50_000, gt=0, description="Timesteps between evaluations for the learning curve."
+    )
+    eval_episodes: int = Field(
+        default=100, ge=1, description="Episodes per learning-curve evaluation."
+    )
+
+    @model_validator(mode="after")
+    def _whitebox_needs_guided(self) -> AttackSpec:
+        if self.whitebox and self.method != "guided":
+            raise ValueError("whitebox only applies to method 'guided'")
+        return self
+
+    @property
+    def label(self) -> str:
+        """The name shown in reports."""
+        if self.name:
+            return self.name
+        if self.method == "baseline":
+            return "baseline"
+        suffix = "-whitebox" if self.whitebox else ""
+        return f"guided-{self.explainer}-{self.norm}{suffix}"
+
+
+DefenseMethod = Literal["ppo", "guided"]
+
+
+class DefenseSpec(StrictModel):
+    """Retrain the victim on a mix of adversarial and regular episodes, from its own weights.
+
+    In each episode an environment's opponent is an adversary with probability ``mix`` and a
+    regular agent otherwise; ``mix: 1.0`` is the paper's Experiment V.
+    """
+
+    mixes: list[float] = Field(
+        default_factory=lambda: [0.0, 0.5, 1.0],
+        min_length=1,
+        description="Probabilities that an episode is played against an adversary.",
+    )
+    timesteps: int = Field(default=300_000, gt=0, description="Retraining steps per mix and seed.")
+    seeds: int = Field(default=1, ge=1, description="Retraining seeds per mix.")
+    seed: int = Field(default=0, ge=0, description="First retraining seed.")
+    method: DefenseMethod = Field(
+        default="ppo", description="ppo (plain retraining) or guided (retrain with Algorithm 1)."
+    )
+    rounds: int = Field(
+        default=1,
+        ge=1,
+        description="Attack-harden cycles; each later round adds a fresh adversary to the pool.",
+    )
+    regulars: list[PolicyRef] | None = Field(
+        default=None,
+        description=(
+            "The regular training pool. Default: the zoo's regular agents for the victim's game "
+            "that are not held out for evaluation."
+        ),
+    )
+    value_warmup_steps: int = Field(
+        default=20_000,
+        ge=0,
+        description=(
+            "Steps that train a fresh value head with the actor frozen, for victims without "
+            "a critic."
+        ),
+    )
+    ppo: PPOConfig = Field(
+        default_factory=PPOConfig, description="PPO hyperparameters of retraining."
+    )
+
+    @field_validator("mixes")
+    @classmethod
+    def _mixes_are_probabilities(cls, value: list[float]) -> list[float]:
+        for mix in value:
+            if not 0.0 <= mix <= 1.0:
+                raise ValueError(f"every mix must lie in [0, 1], got {mix}")
+        if len(set(value)) != len(value):
+            raise ValueError("mixes must be distinct")
+        return value
+
+    @model_validator(mode="after")
+    def _regulars_needed(self) -> DefenseSpec:
+        if self.regulars == [] and min(self.mixes) < 1.0:
+            raise ValueError(
+                "regulars is empty but a mix below 1.0 needs regular opponents; "
+                "list some or leave regulars out to use the zoo's"
+            )
+        return self
+
+
+class EvalSpec(StrictModel):
+    """How policies are evaluated: held-out episode seeds, Wilson intervals, held-out regulars."""
+
+    episodes: int = Field(default=200, ge=1, description="Episodes per final evaluation.")
+    seed: int = Field(
+        default=1_000_000,
+        ge=0,
+        description="First episode seed of evaluations, kept apart from training seeds.",
+    )
+    heldout_regulars: list[PolicyRef] | None = Field(
+        default=None,
+        description=(
+            "Regular agents that no defense trains against, for generalization. "
+            "Default: the zoo's held-out regular agents for the victim's game."
+        ),
+    )
+    threshold: float = Field(
+        default=0.5,
+        gt=0,
+        le=1,
+        description="Win rate that defines sample efficiency (timesteps to reach it).",
+    )
+    confidence: float = Field(
+        default=0.95, gt=0, lt=1, description="Level of all confidence intervals."
+    )
+    bootstrap_samples: int = Field(
+        default=10_000, ge=100, description="Resamples of the bootstrap interval across seeds."
+    )
+
+
+class ExecutorSpec(StrictModel):
+    """Where independent jobs run: local processes or a Ray cluster."""
+
+    kind: Literal["local", "ray"] = Field(default="local", description="local or ray.")
+    workers: int | None = Field(
+        default=None, ge=1, description="Parallel jobs. Default: the number of CPU cores."
+    )
+    address: str | None = Field(
+        default=None,
+        description="Ray only: 'auto' or a cluster address. Default: start a local Ray.",
+    )
+    cpus_per_job: int = Field(default=1, ge=1, description="Ray only: CPUs reserved per job.")
+
+    @model_validator(mode="after")
+    def _address_for_ray(self) -> ExecutorSpec:
+        if self.address is not None and self.kind != "ray":
+            raise ValueError("address only applies to kind 'ray'")
+        return self
+
+
+ReportFormat = Literal["html", "md", "json"]
+
+
+class ReportSpec(StrictModel):
+    """Where the audit writes and which report formats it produces."""
+
+    out: Path | None = Field(
+        default=None,
+        description=(
+            "Run directory, relative to the working directory. Default: runs/<spec file name>."
+        ),
+    )
+    formats: list[ReportFormat] = Field(
+        default_factory=lambda: ["html", "md", "json"],
+        min_length=1,
+        description="Report files to write.",
+    )
+
+    @field_validator("formats")
+    @classmethod
+    def _distinct_formats(cls, value: list[ReportFormat]) -> list[ReportFormat]:
+        return list(dict.fromkeys(value))
+
+
+Profile = Literal["quick", "paper"]
+
+
+#: The attacks an audit runs when its file names none.
+DEFAULT_ATTACK_METHODS: tuple[AttackMethod, ...] = ("baseline", "guided")
+
+
+def _default_attacks() -> list[AttackSpec]:
+    return [AttackSpec(method=method) for method in DEFAULT_ATTACK_METHODS]
+
+
+class AuditSpec(StrictModel):
+    """A whole audit: attack the victim, harden it, attack it again, report.
+
+    Only ``victim`` is required; everything else takes the profile's defaults.
+    """
+
+    profile: Profile = Field(
+        default="quick",
+        description="Budget defaults: quick (minutes on a laptop) or paper (Wu et al.'s budgets).",
+    )
+    victim: VictimSpec = Field(description="The agent under audit.")
+    attacks: list[AttackSpec] = Field(
+        default_factory=_default_attacks,
+        min_length=1,
+        description="Attacks to run against the victim (and again against each hardened victim).",
+    )
+    defense: DefenseSpec | None = Field(
+        default_factory=DefenseSpec, description="Victim retraining; null skips the defense stages."
+    )
+    evaluation: EvalSpec = Field(default_factory=EvalSpec, description="Evaluation protocol.")
+    executor: ExecutorSpec = Field(default_factory=ExecutorSpec, description="Where jobs run.")
+    report: ReportSpec = Field(default_factory=ReportSpec, description="Outputs.")
+
+    @field_validator("attacks")
+    @classmethod
+    def _distinct_labels(cls, value: list[AttackSpec]) -> list[AttackSpec]:
+        labels = [attack.label for attack in value]
+        duplicates = sorted({label for label in labels if labels.count(label) > 1})
+        if duplicates:
+            raise ValueError(
+                f"two attacks share the label {duplicates[0]!r}; give one of them a 'name'"
+            )
+        return value
+
+
+#: The spec models that have a JSON Schema file in ``schemas/``, by file stem.
+SCHEMA_MODELS: dict[str, type[StrictModel]] = {
+    "audit": AuditSpec,
+    "victim": VictimSpec,
+    "attack": AttackSpec,
+    "defense": DefenseSpec,
+    "evaluation": EvalSpec,
+    "executor": ExecutorSpec,
+    "report": ReportSpec,
+    "game": GameSpec,
+    "policy": PolicyRef,
+    "ppo": PPOConfig,
+}

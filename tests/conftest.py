@@ -1,0 +1,46 @@
+"""Shared fixtures: run the CLI in-process and capture what it prints."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from robustrl.cli import main
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class CliResult:
+    """Exit code and output of one CLI run."""
+
+    code: int
+    out: str
+    err: str
+
+    def json(self) -> dict:
+        """stdout parsed as exactly one JSON object."""
+        value = json.loads(self.out)
+        assert isinstance(value, dict)
+        return value
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]):
+    """Call ``cli("validate", "x.yaml")`` to run robustrl in-process."""
+
+    def run(*args: str) -> CliResult:
+        code = main([str(arg) for arg in args])
+        captured = capsys.readouterr()
+        return CliResult(code, captured.out, captured.err)
+
+    return run
+
+
+@pytest.fixture
+def repo() -> Path:
+    """The repository root (recipes/, schemas/)."""
+    return REPO

@@ -1,0 +1,164 @@
+"""The command line: commands, --json contract, schema checking, zoo listing."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from robustrl import __version__
+
+COMMANDS = [
+    "audit",
+    "attack",
+    "defend",
+    "evaluate",
+    "selfplay",
+    "report",
+    "zoo",
+    "validate",
+    "schema",
+]
+
+
+def test_help_lists_every_command(cli):
+    result = cli("--help")
+    assert result.code == 0
+    listed = result.out + result.err
+    for command in COMMANDS:
+        assert f"  {command} " in listed, command
+
+
+def test_console_script_is_installed():
+    exe = shutil.which("robustrl") or str(Path(sys.executable).parent / "robustrl")
+    result = subprocess.run([exe, "--version"], capture_output=True, text=True, check=False)
+    assert result.returncode == 0
+    assert result.stdout.strip() == f"robustrl {__version__}"
+
+
+def test_python_dash_m():
+    result = subprocess.run(
+        [sys.executable, "-m", "robustrl", "zoo", "list", "--json"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert isinstance(json.loads(result.stdout)["agents"], list)
+
+
+def test_validate_recipes(cli, repo: Path):
+    recipes = sorted((repo / "recipes").rglob("*.yaml"))
+    assert recipes
+    result = cli("validate", *recipes, "--json")
+    assert result.code == 0, result.err
+    report = result.json()
+    assert report["ok"] is True
+    assert len(report["files"]) == len(recipes)
+    summary = report["files"][0]["summary"]
+    assert len(summary["digest"]) == 64
+
+
+def test_validate_default_recipe_human_output(cli, repo: Path):
+    result = cli("validate", repo / "recipes" / "pong" / "victim.yaml")
+    assert result.code == 0
+    assert result.out == ""  # human output goes to stderr
+    assert "ok  " in result.err
+    assert "zoo:pong/victim" in result.err
+
+
+def test_schema_check_passes_on_checked_in_schemas(cli, repo: Path):
+    result = cli("schema", "--check", "--out", repo / "schemas", "--json")
+    assert result.code == 0, result.err
+    assert result.json() == {"ok": True, "folder": str(repo / "schemas"), "stale": []}
+
+
+def test_schema_check_fails_when_a_file_differs(cli, repo: Path, tmp_path: Path):
+    folder = tmp_path / "schemas"
+    shutil.copytree(repo / "schemas", folder)
+    target = folder / "attack.schema.json"
+    target.write_text(target.read_text().replace("baseline", "basline"))
+    (folder / "retired.schema.json").write_text("{}\n")
+    result = cli("schema", "--check", "--out", folder)
+    assert result.code == 1
+    assert "attack.schema.json" in result.err
+    assert "retired.schema.json" in result.err
+
+
+def test_schema_writes_all_files(cli, tmp_path: Path, repo: Path):
+    result = cli("schema", "--out", tmp_path / "s", "--json")
+    assert result.code == 0
+    names = sorted(Path(p).name for p in result.json()["written"])
+    assert names == sorted(p.name for p in (repo / "schemas").glob("*.schema.json"))
+    for name in names:
+        assert (tmp_path / "s" / name).read_text() == (repo / "schemas" / name).read_text()
+
+
+def test_zoo_list_json(cli):
+    result = cli("zoo", "list", "--json")
+    assert result.code == 0
+    assert isinstance(result.json()["agents"], list)
+
+
+def test_zoo_show_unknown_agent(cli):
+    result = cli("zoo", "show", "pong/nobody")
+    assert result.code == 2
+    assert "unknown zoo agent 'pong/nobody'" in result.err
+
+
+def test_zoo_lists_an_agent_with_its_card(tmp_path: Path):
+    from robustrl.policies.zoo import get_agent, list_agents
+
+    (tmp_path / "pong").mkdir()
+    (tmp_path / "pong" / "victim.safetensors").write_bytes(b"")
+    card = {
+        "game": {"id": "pong"},
+        "seat": 1,
+        "training": {"timesteps": 10},
+        "evaluation": {"win_rate_vs_random": 0.99},
+    }
+    (tmp_path / "pong" / "victim.json").write_text(json.dumps(card))
+    (tmp_path / "pong" / "orphan.safetensors").write_bytes(b"")  # no card: not listed
+    agents = list_agents(root=tmp_path)
+    assert [a.name for a in agents] == ["pong/victim"]
+    assert agents[0].summary() == {
+        "name": "pong/victim",
+        "game": "pong",
+        "seat": 1,
+        "role": "victim",
+        "timesteps": 10,
+        "evaluation": {"win_rate_vs_random": 0.99},
+    }
+    assert get_agent("zoo:pong/victim", root=tmp_path).seat == 1
+    assert list_agents("sumo", root=tmp_path) == []
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["audit", "recipes/pong/victim.yaml"],
+        ["attack", "recipes/pong/victim.yaml", "--method", "guided"],
+        ["defend", "recipes/pong/audit.yaml"],
+        ["evaluate", "--game", "pong", "--seat", "1", "--policy", "zoo:pong/victim"],
+        ["selfplay", "--game", "pong", "--timesteps", "1000", "--out", "x"],
+    ],
+)
+def test_commands_not_available_yet_say_so_in_one_line(cli, repo: Path, monkeypatch, args):
+    monkeypatch.chdir(repo)
+    result = cli(*args)
+    assert result.code == 2
+    lines = result.err.strip().splitlines()
+    assert len(lines) == 1
+    assert "not available" in lines[0]
+    with_json = cli(*args, "--json")
+    assert with_json.json()["error"]["type"] == "NotAvailableError"
+
+
+def test_report_needs_an_existing_run_directory(cli, tmp_path: Path):
+    result = cli("report", tmp_path / "missing-run")
+    assert result.code == 2
+    assert "no such run directory" in result.err
