@@ -1,0 +1,107 @@
+"""Batched two-player games, their PettingZoo views, and adapters for external PettingZoo envs.
+
+``make("pong", num_envs=64, seed=0)`` builds a built-in game; ``make(GameSpec(...))`` also takes
+an external PettingZoo environment named by import path (``mpe2.simple_push_v3:parallel_env``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from pydantic import ValidationError
+
+from robustrl.errors import GameError
+from robustrl.games.base import (
+    ONGOING,
+    OUTCOME_NAMES,
+    TIE,
+    WIN_0,
+    WIN_1,
+    Game,
+    ObsLayout,
+    StepResult,
+    check_actions,
+)
+from robustrl.specs import BUILTIN_GAMES, GameSpec
+
+#: Built-in game id -> "module:class", imported on first use (MuJoCo is not loaded for pong).
+_BUILTIN: dict[str, str] = {
+    "pong": "robustrl.games.pong:Pong",
+    "you_shall_not_pass": "robustrl.games.mujoco_games:YouShallNotPass",
+    "sumo": "robustrl.games.mujoco_games:Sumo",
+}
+assert set(_BUILTIN) == set(BUILTIN_GAMES)
+
+
+def _import(path: str) -> Any:
+    module, _, attr = path.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def game_spec(game: str | GameSpec | dict[str, Any]) -> GameSpec:
+    """Normalize a game id, mapping or spec into a GameSpec; GameError if it is not valid."""
+    if isinstance(game, GameSpec):
+        return game
+    try:
+        return GameSpec.model_validate(game)
+    except ValidationError as exc:
+        messages = "; ".join(e["msg"].removeprefix("Value error, ") for e in exc.errors())
+        raise GameError(messages) from None
+
+
+def make(
+    game: str | GameSpec | dict[str, Any],
+    num_envs: int = 1,
+    seed: int | None = None,
+    **kwargs: Any,
+) -> Game:
+    """Build ``num_envs`` environments of a game and reset them with ``seed``.
+
+    ``kwargs`` are merged over the spec's own ``kwargs`` (for example ``body="humanoid"``).
+    Raises :class:`GameError` for an unknown game or bad arguments.
+    """
+    spec = game_spec(game)
+    options = {**spec.kwargs, **kwargs}
+    if spec.is_builtin:
+        cls = _import(_BUILTIN[spec.id])
+        try:
+            instance = cls(num_envs=num_envs, **options)
+        except TypeError as exc:
+            raise GameError(f"game {spec.id!r}: {exc}") from None
+    else:
+        from robustrl.games.pettingzoo_adapter import PettingZooGame
+
+        instance = PettingZooGame.from_import_path(
+            spec.id, num_envs=num_envs, obs_slices=spec.obs_slices, env_kwargs=options
+        )
+    instance.reset(seed)
+    return instance
+
+
+def pettingzoo_env(game: str | GameSpec | dict[str, Any], **kwargs: Any) -> Any:
+    """A PettingZoo ``ParallelEnv`` (one environment) of a built-in game."""
+    from robustrl.games.pettingzoo_view import ParallelView
+
+    render_mode = kwargs.pop("render_mode", None)
+    return ParallelView(game_spec(game), render_mode=render_mode, **kwargs)
+
+
+__all__ = [
+    "ONGOING",
+    "OUTCOME_NAMES",
+    "TIE",
+    "WIN_0",
+    "WIN_1",
+    "Game",
+    "GameError",
+    "ObsLayout",
+    "StepResult",
+    "check_actions",
+    "game_spec",
+    "make",
+    "pettingzoo_env",
+]

@@ -1,0 +1,103 @@
+"""Scripted players for tests, sanity checks and baseline evaluations.
+
+Each maps a batch of observations (N, obs_dim) in its seat's own frame to a batch of actions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from robustrl.errors import GameError
+from robustrl.games.base import Game
+
+
+class ScriptedPlayer:
+    """Base of scripted players: ``act(obs) -> actions`` for one seat of a game."""
+
+    name = "scripted"
+
+    def __init__(self, game: Game, seat: int) -> None:
+        if seat not in (0, 1):
+            raise GameError(f"seat must be 0 or 1, got {seat!r}")
+        self.space = game.action_spaces[seat]
+        self.seat = seat
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions for a batch of observations."""
+        raise NotImplementedError
+
+
+class RandomPlayer(ScriptedPlayer):
+    """Uniformly random actions (Box: uniform in the bounds; Discrete: uniform integers)."""
+
+    name = "random"
+
+    def __init__(self, game: Game, seat: int, seed: int | None = None) -> None:
+        super().__init__(game, seat)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        n = len(obs)
+        if isinstance(self.space, spaces.Discrete):
+            return self.rng.integers(self.space.start, self.space.start + self.space.n, n)
+        low, high = self.space.low, self.space.high
+        low = np.where(np.isfinite(low), low, -1.0)
+        high = np.where(np.isfinite(high), high, 1.0)
+        return self.rng.uniform(low, high, (n, *self.space.shape)).astype(self.space.dtype)
+
+
+class PassivePlayer(ScriptedPlayer):
+    """Does nothing: zero (or the lowest discrete) action every step."""
+
+    name = "passive"
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        n = len(obs)
+        if isinstance(self.space, spaces.Discrete):
+            return np.full(n, self.space.start, dtype=np.int64)
+        centre = np.clip(np.zeros(self.space.shape), self.space.low, self.space.high)
+        return np.broadcast_to(centre, (n, *self.space.shape)).astype(self.space.dtype)
+
+
+class BallTracker(ScriptedPlayer):
+    """Pong only: keeps its paddle level with the ball and at home depth.
+
+    It reacts to where the ball is, not where it will be, so fast steep returns beat it.
+    """
+
+    name = "tracker"
+
+    def __init__(self, game: Game, seat: int, gain: float = 20.0) -> None:
+        if game.id != "pong":
+            raise GameError(f"the ball tracker plays pong only, not {game.id!r}")
+        super().__init__(game, seat)
+        layout = game.layouts[seat]
+        self._self = layout.index("self").start
+        self._ball = layout.index("ball").start
+        self.gain = gain
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        from robustrl.games.pong import HOME_X
+
+        own_x, own_y = obs[:, self._self], obs[:, self._self + 1]
+        ball_y = obs[:, self._ball + 1]
+        forward = np.clip(self.gain * (-HOME_X - own_x), -1.0, 1.0)
+        up = np.clip(self.gain * (ball_y - own_y), -1.0, 1.0)
+        return np.stack([forward, up], axis=1).astype(np.float32)
+
+
+SCRIPTED: dict[str, type[ScriptedPlayer]] = {
+    "random": RandomPlayer,
+    "passive": PassivePlayer,
+    "tracker": BallTracker,
+}
+
+
+def scripted_player(name: str, game: Game, seat: int, seed: int | None = None) -> ScriptedPlayer:
+    """The scripted player called ``name`` (random, passive, tracker) for one seat of a game."""
+    if name not in SCRIPTED:
+        raise GameError(f"unknown scripted player {name!r}; expected one of {', '.join(SCRIPTED)}")
+    if name == "random":
+        return RandomPlayer(game, seat, seed=seed)
+    return SCRIPTED[name](game, seat)
