@@ -79,6 +79,13 @@ def _option(flag: str, model: Any, value: Any) -> Any:
         raise SpecError(f"{flag}: {messages}") from exc
 
 
+def _single_thread() -> None:
+    """Jobs use one torch thread: a second one does not help and breaks bitwise determinism."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _check_profile(profile: str | None) -> Any:
     from robustrl.profiles import PROFILES
 
@@ -150,17 +157,30 @@ def evaluate(
     opponent: str = typer.Option("random", "--opponent", help="Opponent reference."),
     episodes: int = typer.Option(500, "--episodes", min=1, help="Episodes to play."),
     seed: int = typer.Option(1_000_000, "--seed", help="First episode seed."),
+    stochastic: bool = typer.Option(False, "--stochastic", help="Sample actions, not the mean."),
     as_json: bool = JsonOpt,
 ) -> None:
     """Play a policy against an opponent and report wins, ties and losses."""
+    from robustrl.evaluation import evaluate_policies
     from robustrl.specs import GameSpec, PolicyRef
 
-    _option("--game", GameSpec, game)
-    _option("--policy", PolicyRef, policy)
-    _option("--opponent", PolicyRef, opponent)
+    game_spec = _option("--game", GameSpec, game)
+    policy_ref = _option("--policy", PolicyRef, policy)
+    opponent_ref = _option("--opponent", PolicyRef, opponent)
     if seat not in (0, 1):
         raise SpecError(f"--seat: expected 0 or 1, got {seat}")
-    _not_yet("evaluate", "the games and the policy loaders")
+    _single_thread()
+    result = evaluate_policies(
+        game_spec, seat, policy_ref, opponent_ref, episodes, seed, deterministic=not stochastic
+    )
+    _emit(result.to_dict(), as_json)
+    low, high = result.win_rate_ci
+    console.print(
+        f"{policy} (seat {seat}) vs {opponent} on {game}: {result.wins} wins, {result.ties} ties, "
+        f"{result.losses} losses in {episodes} episodes; win rate {result.win_rate:.3f} "
+        f"[{low:.3f}, {high:.3f}]",
+        markup=False,
+    )
 
 
 @app.command()
@@ -169,13 +189,31 @@ def selfplay(
     timesteps: int = typer.Option(..., "--timesteps", min=1, help="Training steps."),
     seed: int = typer.Option(0, "--seed", help="Training seed."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
+    scripted: list[str] | None = typer.Option(
+        None, "--scripted", help="Scripted players that join the pool (tracker, random)."
+    ),
+    scripted_share: float = typer.Option(
+        0.3, "--scripted-share", min=0.0, max=1.0, help="Share of episodes against them."
+    ),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
     as_json: bool = JsonOpt,
 ) -> None:
     """Train agents by self-play against a pool of their past snapshots."""
+    from robustrl.rl.selfplay import SelfPlayConfig
+    from robustrl.rl.selfplay import selfplay as run_selfplay
+    from robustrl.rundir import prepare_run_dir
     from robustrl.specs import GameSpec
 
-    _option("--game", GameSpec, game)
-    _not_yet("selfplay", "the PPO engine")
+    game_spec = _option("--game", GameSpec, game)
+    prepare_run_dir(out, resume=resume, force=force)
+    _single_thread()
+    config = SelfPlayConfig(scripted=tuple(scripted or ()), scripted_share=scripted_share)
+    result = run_selfplay(game_spec, timesteps, seed, out, config=config, resume=resume)
+    _emit(result.to_dict(), as_json)
+    for agent in result.agents:
+        scores = ", ".join(f"{k} {v['win_rate']:.2f}" for k, v in agent["evaluation"].items())
+        console.print(f"wrote {agent['path']} ({scores})", markup=False)
 
 
 @app.command()

@@ -256,8 +256,8 @@ class PPOConfig(StrictModel):
     anneal_lr: bool = Field(default=True, description="Anneal the learning rate linearly to 0.")
     gamma: float = Field(default=0.99, gt=0, le=1, description="Discount factor.")
     gae_lambda: float = Field(default=0.95, ge=0, le=1, description="GAE(lambda) parameter.")
-    num_minibatches: int = Field(default=4, ge=1, description="Minibatches per epoch.")
-    update_epochs: int = Field(default=4, ge=1, description="Passes over each rollout.")
+    num_minibatches: int = Field(default=8, ge=1, description="Minibatches per epoch.")
+    update_epochs: int = Field(default=6, ge=1, description="Passes over each rollout.")
     clip_coef: float = Field(
         default=0.2, gt=0, description="Clipping range of the surrogate ratio."
     )
@@ -275,6 +275,9 @@ class PPOConfig(StrictModel):
         description="Hidden layer widths of the policy and value towers (the paper: 64-64).",
     )
     activation: Activation = Field(default="tanh", description="Hidden-layer activation.")
+    log_std_init: float = Field(
+        default=-0.5, description="Initial log standard deviation of Gaussian actions."
+    )
     normalize_obs: bool = Field(default=True, description="Keep a running observation normalizer.")
 
     @field_validator("hidden_sizes")

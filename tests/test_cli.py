@@ -143,8 +143,6 @@ def test_zoo_lists_an_agent_with_its_card(tmp_path: Path):
         ["audit", "recipes/pong/victim.yaml"],
         ["attack", "recipes/pong/victim.yaml", "--method", "guided"],
         ["defend", "recipes/pong/audit.yaml"],
-        ["evaluate", "--game", "pong", "--seat", "1", "--policy", "zoo:pong/victim"],
-        ["selfplay", "--game", "pong", "--timesteps", "1000", "--out", "x"],
     ],
 )
 def test_commands_not_available_yet_say_so_in_one_line(cli, repo: Path, monkeypatch, args):
@@ -162,3 +160,45 @@ def test_report_needs_an_existing_run_directory(cli, tmp_path: Path):
     result = cli("report", tmp_path / "missing-run")
     assert result.code == 2
     assert "no such run directory" in result.err
+
+
+def test_evaluate_scripted_players(cli):
+    result = cli("evaluate", "--game", "pong", "--seat", "1", "--policy", "tracker",
+                 "--opponent", "random", "--episodes", "200", "--json")
+    assert result.code == 0, result.err
+    report = result.json()
+    assert set(report) >= {"episodes", "wins", "ties", "losses", "win_rate", "win_rate_ci"}
+    assert report["episodes"] == report["wins"] + report["ties"] + report["losses"] == 200
+    low, high = report["win_rate_ci"]
+    assert low <= report["win_rate"] <= high
+    assert report["win_rate"] >= 0.9
+    again = cli("evaluate", "--game", "pong", "--seat", "1", "--policy", "tracker",
+                "--opponent", "random", "--episodes", "200", "--json")
+    assert again.json() == report  # held-out seeds: the same numbers every time
+
+
+def test_evaluate_policy_that_does_not_fit(cli, tmp_path: Path):
+    from robustrl.games import make
+    from robustrl.policies.actor_critic import ActorCritic, architecture_for
+    from robustrl.policies.card import PolicyCard
+    from robustrl.policies.io import save_policy
+    from robustrl.specs import PPOConfig
+
+    game = make("pong")
+    model = ActorCritic(architecture_for(game.observation_spaces[0], game.action_spaces[0], PPOConfig()))
+    card = PolicyCard(architecture={}, game={"id": "pong"}, observation_shape=[13], action={})
+    path = save_policy(model, tmp_path / "p.safetensors", card)
+    result = cli("evaluate", "--game", "mpe2.simple_push_v3:parallel_env", "--policy", path,
+                 "--opponent", "random", "--episodes", "4")
+    assert result.code == 2
+    assert "13-dim observations" in result.err
+    assert "Traceback" not in result.err
+
+
+def test_selfplay_refuses_to_overwrite_a_run(cli, tmp_path: Path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "metrics.jsonl").write_text("{}\n")
+    result = cli("selfplay", "--game", "pong", "--timesteps", "100", "--out", tmp_path / "run")
+    assert result.code == 2
+    assert "--resume" in result.err and "--force" in result.err
+    assert (tmp_path / "run" / "metrics.jsonl").read_text() == "{}\n"

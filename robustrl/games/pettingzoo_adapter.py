@@ -1,0 +1,315 @@
+"""Any external two-player PettingZoo environment as a batched robustrl :class:`Game`.
+
+``PettingZooGame.from_import_path("mpe2.simple_push_v3:parallel_env", num_envs=8)`` holds eight
+copies of the environment and steps them one after another (a Python loop: an adapter trades speed
+for generality; the built-in games are vectorized). Parallel and AEC environments are accepted
+(AEC ones are converted with ``aec_to_parallel``), with Box or Discrete actions and Box
+observations. Seat 0 and seat 1 are the environment's ``possible_agents`` in order.
+
+An episode ends in a copy as soon as either agent is terminated or truncated, or the environment
+removes its agents; the outcome compares the two seats' episode returns (higher wins, equal is a
+tie), because an arbitrary PettingZoo environment has no notion of who won.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import importlib
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils.conversions import aec_to_parallel
+
+from robustrl.errors import GameError
+from robustrl.games.base import ONGOING, TIE, WIN_0, WIN_1, Game, ObsLayout, StepResult
+
+#: Upper bound (exclusive) of the per-episode seeds handed to the wrapped environments.
+_SEED_BOUND = 2**31 - 1
+
+
+def import_factory(path: str) -> Callable[..., Any]:
+    """Resolve ``"module:factory"`` (the factory may be dotted: ``"pkg.mod:Class.make"``).
+
+    Raises :class:`GameError` when the path is malformed, the module cannot be imported, the
+    attribute does not exist, or it is not callable.
+    """
+    module_name, sep, attr = path.partition(":")
+    if not sep or not module_name or not attr:
+        raise GameError(
+            f"external game {path!r}: expected an import path 'module:factory', "
+            "e.g. 'mpe2.simple_push_v3:parallel_env'"
+        )
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise GameError(
+            f"external game {path!r}: cannot import module {module_name!r}: {exc}"
+        ) from None
+    except Exception as exc:  # a module that fails while importing is still the user's input
+        raise GameError(
+            f"external game {path!r}: importing module {module_name!r} failed: "
+            f"{type(exc).__name__}: {exc}"
+        ) from None
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise GameError(
+                f"external game {path!r}: {type(obj).__name__} {getattr(obj, '__name__', obj)!r} "
+                f"has no attribute {part!r}"
+            ) from None
+    if not callable(obj):
+        raise GameError(f"external game {path!r}: {attr!r} is not callable")
+    return obj
+
+
+def as_parallel(env: Any, name: str) -> ParallelEnv:
+    """Return ``env`` as a ParallelEnv, converting an AEC env; GameError for anything else."""
+    if isinstance(env, ParallelEnv):
+        return env
+    if isinstance(env, AECEnv):
+        try:
+            return aec_to_parallel(env)
+        except AssertionError:
+            # aec_to_parallel asserts the env declares itself parallelizable; say so plainly.
+            raise GameError(
+                f"external game {name!r}: the AEC environment is not marked "
+                "'is_parallelizable' in its metadata, so it cannot be stepped simultaneously"
+            ) from None
+    raise GameError(
+        f"external game {name!r}: the factory returned {type(env).__name__}, "
+        "not a PettingZoo ParallelEnv or AECEnv"
+    )
+
+
+def _observation_box(space: spaces.Space, name: str, agent: str) -> spaces.Box:
+    """The float32 Box of one agent's observations, flattened to one dimension."""
+    if not isinstance(space, spaces.Box):
+        raise GameError(
+            f"external game {name!r}: agent {agent!r} has observation space {space}; "
+            "only Box observation spaces are supported"
+        )
+    # Observations are handed out as flat float32 vectors (the layouts index one axis).
+    low = np.asarray(space.low, dtype=np.float32).reshape(-1)
+    high = np.asarray(space.high, dtype=np.float32).reshape(-1)
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+def _max_cycles(env: ParallelEnv) -> int:
+    """The env's ``max_cycles`` (on the env or its unwrapped core), or 0 when it has none."""
+    for candidate in (env, getattr(env, "unwrapped", None)):
+        value = getattr(candidate, "max_cycles", None)
+        if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value > 0:
+            return int(value)
+    return 0
+
+
+class PettingZooGame(Game):
+    """``num_envs`` copies of a two-player PettingZoo environment, stepped as one batched Game.
+
+    Build it with :meth:`from_import_path` (as ``robustrl.games.make`` does for an external game
+    id) or directly from a zero-argument ``factory`` that returns a fresh environment.
+
+    Seeding: ``reset(seed)`` gives copy ``i`` its own random stream derived from ``(seed, i)``;
+    every episode of that copy, including the automatic resets, is seeded from that stream, so the
+    same seed reproduces the same episodes. ``reset(None)`` draws fresh entropy.
+    """
+
+    def __init__(
+        self,
+        factory: Callable[[], Any],
+        num_envs: int,
+        obs_slices: Mapping[str, tuple[int, int]] | None = None,
+        name: str = "pettingzoo",
+    ) -> None:
+        super().__init__(num_envs)
+        # An external game's id is its import path, so describe() and manifests name it.
+        self.id = name  # type: ignore[misc]
+        self._envs: list[ParallelEnv] = []
+        try:
+            for _ in range(self.num_envs):
+                try:
+                    env = factory()
+                except GameError:
+                    raise
+                except Exception as exc:  # bad env_kwargs and the like: the user's input
+                    raise GameError(
+                        f"external game {name!r}: building the environment failed: "
+                        f"{type(exc).__name__}: {exc}"
+                    ) from None
+                self._envs.append(as_parallel(env, name))
+            self._setup(obs_slices, name)
+        except BaseException:
+            self.close()
+            raise
+        self._rngs: list[np.random.Generator] | None = None
+        self._obs: tuple[np.ndarray, np.ndarray] | None = None
+        self._returns = np.zeros((self.num_envs, 2), dtype=np.float64)
+
+    def _setup(self, obs_slices: Mapping[str, tuple[int, int]] | None, name: str) -> None:
+        """Read agents, spaces, layouts and the step limit from the first copy."""
+        env = self._envs[0]
+        agents = list(getattr(env, "possible_agents", None) or [])
+        if len(agents) != 2:
+            raise GameError(
+                f"external game {name!r}: a game needs exactly two agents, the environment has "
+                f"{len(agents)} ({', '.join(map(str, agents)) or 'none'})"
+            )
+        self.agents: tuple[Any, Any] = (agents[0], agents[1])
+        self.seat_names = (str(agents[0]), str(agents[1]))
+        raw_obs = [env.observation_space(agent) for agent in agents]
+        boxes = [_observation_box(raw_obs[k], name, agents[k]) for k in range(2)]
+        acts = [env.action_space(agent) for agent in agents]
+        for space, agent in zip(acts, agents, strict=True):
+            if not isinstance(space, (spaces.Box, spaces.Discrete)):
+                raise GameError(
+                    f"external game {name!r}: agent {agent!r} has action space {space}; "
+                    "only Box and Discrete action spaces are supported"
+                )
+        self.observation_spaces = (boxes[0], boxes[1])
+        self.action_spaces = (acts[0], acts[1])
+        layouts = []
+        for seat, box in enumerate(boxes):
+            size = box.shape[0]
+            if obs_slices is None:
+                layouts.append(ObsLayout.from_sizes(all=size))
+                continue
+            try:
+                layouts.append(ObsLayout.from_ranges(size, dict(obs_slices)))
+            except GameError as exc:
+                raise GameError(
+                    f"external game {name!r}, seat {seat} ({self.seat_names[seat]}): {exc}"
+                ) from None
+        self.layouts = (layouts[0], layouts[1])
+        self.symmetric = bool(raw_obs[0] == raw_obs[1] and acts[0] == acts[1])
+        self.max_steps = _max_cycles(env)
+
+    @classmethod
+    def from_import_path(
+        cls,
+        path: str,
+        num_envs: int,
+        obs_slices: Mapping[str, tuple[int, int]] | None = None,
+        env_kwargs: Mapping[str, Any] | None = None,
+    ) -> PettingZooGame:
+        """Build ``num_envs`` copies of the environment that ``"module:factory"`` returns.
+
+        ``env_kwargs`` are passed to the factory (``{"continuous_actions": True}``);
+        ``obs_slices`` names half-open ranges of each seat's observation (otherwise one slice,
+        ``"all"``). Raises :class:`GameError` for anything that does not make a two-player
+        PettingZoo environment with Box observations and Box or Discrete actions.
+        """
+        factory = import_factory(path)
+        kwargs = dict(env_kwargs or {})
+        # A partial rather than a lambda, so a game of a module-level factory can be pickled.
+        return cls(functools.partial(factory, **kwargs), num_envs, obs_slices=obs_slices, name=path)
+
+    # -- episodes -----------------------------------------------------------------------------
+
+    def _flat(self, obs: Mapping[Any, Any], seat: int, fallback: np.ndarray | None) -> np.ndarray:
+        """One agent's observation as a flat float32 vector (``fallback`` if the env gave none)."""
+        agent = self.agents[seat]
+        if agent not in obs:
+            if fallback is None:
+                raise GameError(
+                    f"external game {self.id!r}: the environment gave no observation for "
+                    f"agent {agent!r}"
+                )
+            return fallback
+        return np.asarray(obs[agent], dtype=np.float32).reshape(-1)
+
+    def _reset_copy(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Start a new episode in copy ``i`` with the next seed of its stream."""
+        assert self._rngs is not None
+        seed = int(self._rngs[i].integers(_SEED_BOUND))
+        result = self._envs[i].reset(seed=seed)
+        # PettingZoo >= 1.24 returns (obs, infos); tolerate envs that still return obs alone.
+        obs = result[0] if isinstance(result, tuple) else result
+        self._returns[i] = 0.0
+        return self._flat(obs, 0, None), self._flat(obs, 1, None)
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start a new episode in every copy; copy ``i`` is seeded from ``(seed, i)``."""
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise GameError(f"seed must be a non-negative integer or None, got {seed!r}")
+        if seed is None:
+            self._rngs = [np.random.default_rng() for _ in range(self.num_envs)]
+        else:
+            self._rngs = [np.random.default_rng([int(seed), i]) for i in range(self.num_envs)]
+        firsts = [self._reset_copy(i) for i in range(self.num_envs)]
+        self._obs = (
+            np.stack([f[0] for f in firsts]).astype(np.float32, copy=False),
+            np.stack([f[1] for f in firsts]).astype(np.float32, copy=False),
+        )
+        return self._obs[0].copy(), self._obs[1].copy()
+
+    def _env_action(self, action: np.ndarray, seat: int) -> Any:
+        """One copy's validated action in the form the environment expects."""
+        if isinstance(self.action_spaces[seat], spaces.Discrete):
+            return int(action)  # Python int: some envs index tables with it
+        return np.array(action, copy=True)  # the env may keep it; later batches must not alias it
+
+    def _step(self, action0: np.ndarray, action1: np.ndarray) -> StepResult:
+        if self._obs is None:
+            raise GameError("step() called before reset()")
+        n = self.num_envs
+        obs = (self._obs[0].copy(), self._obs[1].copy())
+        final = (self._obs[0].copy(), self._obs[1].copy())
+        reward = np.zeros((2, n), dtype=np.float32)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        outcome = np.full(n, ONGOING, dtype=np.int8)
+        a_agent, b_agent = self.agents
+        for i, env in enumerate(self._envs):
+            actions = {
+                a_agent: self._env_action(action0[i], 0),
+                b_agent: self._env_action(action1[i], 1),
+            }
+            o, r, te, tr, _ = env.step(actions)
+            for seat, agent in enumerate(self.agents):
+                final[seat][i] = self._flat(o, seat, final[seat][i])
+                reward[seat, i] = float(r.get(agent, 0.0))
+            self._returns[i] += reward[:, i]
+            term = any(bool(te.get(agent, False)) for agent in self.agents)
+            trunc = any(bool(tr.get(agent, False)) for agent in self.agents)
+            if not (term or trunc) and not env.agents:
+                term = True  # the env ended the episode without saying how: nothing follows
+            if term or trunc:
+                terminated[i] = term
+                truncated[i] = trunc and not term
+                ret0, ret1 = self._returns[i]
+                outcome[i] = WIN_0 if ret0 > ret1 else WIN_1 if ret1 > ret0 else TIE
+                obs[0][i], obs[1][i] = self._reset_copy(i)
+            else:
+                obs[0][i], obs[1][i] = final[0][i], final[1][i]
+        self._obs = obs
+        return StepResult(
+            obs=(obs[0].copy(), obs[1].copy()),
+            reward=(reward[0], reward[1]),
+            terminated=terminated,
+            truncated=truncated,
+            outcome=outcome,
+            final_obs=final,
+        )
+
+    def render(self, env_index: int = 0) -> np.ndarray | None:
+        """The copy's RGB frame when it was built with ``render_mode="rgb_array"``, else None."""
+        if not 0 <= env_index < len(self._envs):
+            raise GameError(f"env_index must lie in [0, {len(self._envs)}), got {env_index}")
+        env = self._envs[env_index]
+        if getattr(env, "render_mode", None) != "rgb_array":
+            return None
+        frame = env.render()
+        return None if frame is None else np.asarray(frame)
+
+    def close(self) -> None:
+        """Close every copy of the environment."""
+        for env in self._envs:
+            # Best effort: one env failing to close must not keep the others open.
+            with contextlib.suppress(Exception):
+                env.close()
+        self._envs = []

@@ -1,0 +1,233 @@
+"""Actor-critic MLPs: Gaussian (Box) or Categorical (Discrete) actors with a value tower."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+from torch.distributions import Categorical, Normal
+
+from robustrl.errors import PolicyLoadError
+from robustrl.policies.normalizer import RunningNorm
+
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "tanh": nn.Tanh,
+    "relu": nn.ReLU,
+    "elu": nn.ELU,
+    "silu": nn.SiLU,
+}
+
+
+@dataclass(frozen=True)
+class ActionSpec:
+    """What a policy outputs: ``box`` actions of ``shape`` in [low, high], or ``discrete`` n."""
+
+    kind: Literal["box", "discrete"]
+    shape: tuple[int, ...] = ()
+    low: tuple[float, ...] = ()
+    high: tuple[float, ...] = ()
+    n: int = 0
+
+    @classmethod
+    def from_space(cls, space: spaces.Space) -> ActionSpec:
+        """The spec of a gymnasium Box or Discrete space."""
+        if isinstance(space, spaces.Box):
+            return cls(
+                "box",
+                tuple(int(d) for d in space.shape),
+                tuple(float(v) for v in np.asarray(space.low).ravel()),
+                tuple(float(v) for v in np.asarray(space.high).ravel()),
+            )
+        if isinstance(space, spaces.Discrete):
+            return cls("discrete", n=int(space.n))
+        raise PolicyLoadError(f"unsupported action space {space}: only Box and Discrete")
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ActionSpec:
+        """Inverse of :meth:`to_dict` (as stored on a card)."""
+        return cls(
+            data["kind"],
+            tuple(data.get("shape", ())),
+            tuple(data.get("low", ())),
+            tuple(data.get("high", ())),
+            int(data.get("n", 0)),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form for cards."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @property
+    def size(self) -> int:
+        """Output width of the actor head."""
+        return self.n if self.kind == "discrete" else math.prod(self.shape)
+
+
+def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
+    """An MLP with orthogonal init: sqrt(2) gain on hidden layers, ``out_gain`` on the last."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        linear = nn.Linear(sizes[i], sizes[i + 1])
+        last = i == len(sizes) - 2
+        nn.init.orthogonal_(linear.weight, out_gain if last else math.sqrt(2))
+        nn.init.zeros_(linear.bias)
+        layers.append(linear)
+        if not last:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+@dataclass(frozen=True)
+class Architecture:
+    """Everything needed to rebuild an :class:`ActorCritic` before loading its weights."""
+
+    obs_dim: int
+    action: ActionSpec
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    critic: bool = True
+    normalize_obs: bool = True
+    log_std_init: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form for cards."""
+        data = asdict(self)
+        data["action"] = self.action.to_dict()
+        data["hidden_sizes"] = list(self.hidden_sizes)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Architecture:
+        """Inverse of :meth:`to_dict`; PolicyLoadError when a field is missing or wrong."""
+        try:
+            return cls(
+                obs_dim=int(data["obs_dim"]),
+                action=ActionSpec.from_dict(data["action"]),
+                hidden_sizes=tuple(int(h) for h in data["hidden_sizes"]),
+                activation=str(data.get("activation", "tanh")),
+                critic=bool(data.get("critic", True)),
+                normalize_obs=bool(data.get("normalize_obs", True)),
+                log_std_init=float(data.get("log_std_init", 0.0)),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PolicyLoadError(f"the policy card's architecture is incomplete: {exc}") from exc
+
+
+def architecture_for(
+    observation_space: spaces.Space, action_space: spaces.Space, config: Any, critic: bool = True
+) -> Architecture:
+    """The architecture a :class:`~robustrl.specs.PPOConfig` asks for, for one seat's spaces."""
+    return Architecture(
+        obs_dim=int(np.prod(observation_space.shape)),
+        action=ActionSpec.from_space(action_space),
+        hidden_sizes=tuple(config.hidden_sizes),
+        activation=config.activation,
+        critic=critic,
+        normalize_obs=config.normalize_obs,
+        log_std_init=config.log_std_init,
+    )
+
+
+class ActorCritic(nn.Module):
+    """Separate policy and value towers over a shared running observation normalizer.
+
+    ``forward(obs)`` returns the deterministic action (the Gaussian mean, or class
+    probabilities' argmax) on raw observations, which is what TorchScript exports.
+    """
+
+    def __init__(self, arch: Architecture) -> None:
+        super().__init__()
+        if arch.activation not in ACTIVATIONS:
+            raise PolicyLoadError(f"unknown activation {arch.activation!r}")
+        self.arch = arch
+        hidden = list(arch.hidden_sizes)
+        self.normalizer = RunningNorm(arch.obs_dim) if arch.normalize_obs else nn.Identity()
+        self.actor = mlp([arch.obs_dim, *hidden, arch.action.size], arch.activation, 0.01)
+        self.critic = mlp([arch.obs_dim, *hidden, 1], arch.activation, 1.0) if arch.critic else None
+        self.is_discrete = arch.action.kind == "discrete"
+        if not self.is_discrete:
+            self.log_std = nn.Parameter(torch.full((arch.action.size,), arch.log_std_init))
+
+    # -- building blocks -------------------------------------------------------------------
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations as the towers see them."""
+        return self.normalizer(obs)
+
+    def head(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's raw output on raw observations: the mean action (Box) or logits."""
+        return self.actor(self.normalize(obs))
+
+    def distribution(self, obs: torch.Tensor) -> Normal | Categorical:
+        """The action distribution at raw observations."""
+        out = self.head(obs)
+        if self.is_discrete:
+            return Categorical(logits=out)
+        return Normal(out, self.log_std.exp().expand_as(out))
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """State values (B,); requires a critic."""
+        if self.critic is None:
+            raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
+        return self.critic(self.normalize(obs)).squeeze(-1)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic actions for raw observations."""
+        out = self.head(obs)
+        return out.argmax(-1) if self.is_discrete else out
+
+    # -- acting and learning ---------------------------------------------------------------
+
+    def sample(
+        self, obs: torch.Tensor, deterministic: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions and their log-probabilities (the log-prob of the mode when deterministic)."""
+        dist = self.distribution(obs)
+        if deterministic:
+            action = dist.probs.argmax(-1) if self.is_discrete else dist.mean
+        else:
+            action = dist.sample()
+        return action, self.log_prob(dist, action)
+
+    def log_prob(self, dist: Normal | Categorical, action: torch.Tensor) -> torch.Tensor:
+        """Log-probability of a batch of actions (summed over action dimensions)."""
+        logp = dist.log_prob(action)
+        return logp if self.is_discrete else logp.sum(-1)
+
+    def evaluate(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Log-prob, entropy and value of stored actions, for the PPO update.
+
+        Written out rather than through torch.distributions: this is the update's hot path,
+        and it normalizes the observations once for both towers.
+        """
+        x = self.normalize(obs)
+        out = self.actor(x)
+        if self.critic is None:
+            raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
+        value = self.critic(x).squeeze(-1)
+        if self.is_discrete:
+            logits = out - out.logsumexp(-1, keepdim=True)
+            logp = logits.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
+            entropy = -(logits.exp() * logits).sum(-1)
+            return logp, entropy, value
+        log_std = self.log_std.expand_as(out)
+        z = (action - out) * torch.exp(-log_std)
+        logp = (-0.5 * z.square() - log_std - _HALF_LOG_2PI).sum(-1)
+        entropy = (log_std + 0.5 + _HALF_LOG_2PI).sum(-1)
+        return logp, entropy, value
+
+    def with_fresh_critic(self, seed: int = 0) -> ActorCritic:
+        """A copy of this policy with a newly initialized value tower (for critic-less victims)."""
+        torch.manual_seed(seed)
+        arch = Architecture(**{**self.arch.__dict__, "critic": True})
+        clone = ActorCritic(arch)
+        state = {k: v for k, v in self.state_dict().items() if not k.startswith("critic.")}
+        clone.load_state_dict(state, strict=False)
+        return clone

@@ -1,0 +1,370 @@
+"""Saving policies (safetensors + JSON card) and loading them from any :class:`PolicyRef`.
+
+Nothing here unpickles a file unless the reference says ``trust: true``: safetensors holds only
+tensors, cards are JSON, TorchScript is loaded by torch's own loader, and the weights inside an
+SB3 zip are read with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from pydantic import ValidationError
+
+from robustrl.errors import PolicyLoadError
+from robustrl.games.base import Game
+from robustrl.games.scripted import scripted_player
+from robustrl.policies.actor import Actor, ScriptedActor, TorchActor
+from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
+from robustrl.policies.card import PolicyCard
+from robustrl.specs import PolicyRef
+
+
+@dataclass
+class LoadedPolicy:
+    """A policy ready to act: the actor, its card (if any) and its module (robustrl networks)."""
+
+    ref: str
+    actor: Actor
+    card: PolicyCard | None = None
+    module: ActorCritic | None = None
+
+    @property
+    def seat(self) -> int | None:
+        """The seat recorded on the card."""
+        return self.card.seat if self.card else None
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def card_path(weights: Path) -> Path:
+    """The card that belongs to a ``.safetensors`` file: same name, ``.json``."""
+    return weights.with_suffix(".json")
+
+
+def save_policy(model: ActorCritic, path: str | Path, card: PolicyCard) -> Path:
+    """Write ``model`` to ``path`` (.safetensors) and its card beside it, each atomically."""
+    from safetensors.torch import save
+
+    path = Path(path)
+    if path.suffix != ".safetensors":
+        path = path.with_suffix(".safetensors")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    _atomic_write(path, save(state))
+    card = card.model_copy(update={"architecture": model.arch.to_dict()})
+    _atomic_write(card_path(path), (card.model_dump_json(indent=2) + "\n").encode())
+    return path
+
+
+def read_card(path: Path) -> PolicyCard:
+    """The card of a saved policy; PolicyLoadError when it is missing or malformed."""
+    if not path.is_file():
+        raise PolicyLoadError(
+            f"{path}: the policy's card is missing (expected it beside the weights)"
+        )
+    try:
+        return PolicyCard.model_validate_json(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PolicyLoadError(f"{path}: cannot read the policy card ({exc})") from exc
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "(top level)"
+        raise PolicyLoadError(f"{path}: malformed policy card: {where}: {first['msg']}") from exc
+
+
+def load_safetensors(path: Path, card: PolicyCard | None = None) -> tuple[ActorCritic, PolicyCard]:
+    """Rebuild an ActorCritic from a ``.safetensors`` file and its card."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    card = card or read_card(card_path(path))
+    model = ActorCritic(Architecture.from_dict(card.architecture))
+    try:
+        state = load(path.read_bytes())
+    except OSError as exc:
+        raise PolicyLoadError(f"{path}: cannot read the weights ({exc})") from exc
+    except (SafetensorError, ValueError, RuntimeError) as exc:
+        raise PolicyLoadError(f"{path}: not a valid safetensors file ({exc})") from exc
+    _load_state(model, state, path)
+    return model, card
+
+
+def _load_state(model: torch.nn.Module, state: dict[str, torch.Tensor], source: Path) -> None:
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise PolicyLoadError(
+            f"{source}: the weights do not match the card's architecture "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+    for key, tensor in state.items():
+        if tensor.shape != expected[key].shape:
+            raise PolicyLoadError(
+                f"{source}: weight {key!r} has shape {tuple(tensor.shape)}, the card's "
+                f"architecture needs {tuple(expected[key].shape)}"
+            )
+    model.load_state_dict(state)
+
+
+# --------------------------------------------------------------------------------------------
+# Stable-Baselines3 archives
+# --------------------------------------------------------------------------------------------
+
+_SB3_LAYERS = {
+    "mlp_extractor.policy_net": "actor",
+    "mlp_extractor.value_net": "critic",
+}
+
+
+def load_sb3(path: Path, trust: bool = False) -> ActorCritic:
+    """An SB3 ``PPO``/``A2C`` MlpPolicy zip as an ActorCritic, read without unpickling.
+
+    The weights come from ``policy.pth`` via ``torch.load(weights_only=True)``; the
+    architecture is read off their shapes. The activation is SB3's default (tanh) unless the
+    archive records other ``policy_kwargs``, which are pickled: reading them needs ``trust``.
+    """
+    if not path.is_file():
+        raise PolicyLoadError(f"{path}: file not found")
+    try:
+        archive = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise PolicyLoadError(f"{path}: not a Stable-Baselines3 zip archive ({exc})") from exc
+    with archive:
+        names = set(archive.namelist())
+        if "policy.pth" not in names or "data" not in names:
+            raise PolicyLoadError(f"{path}: not a Stable-Baselines3 archive (no policy.pth/data)")
+        try:
+            data = json.loads(archive.read("data"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise PolicyLoadError(f"{path}: unreadable SB3 'data' entry ({exc})") from exc
+        try:
+            weights = torch.load(io.BytesIO(archive.read("policy.pth")), weights_only=True)
+        except Exception as exc:
+            raise PolicyLoadError(
+                f"{path}: the SB3 policy weights need unpickling beyond tensors, which robustrl "
+                f"refuses ({type(exc).__name__}); re-save them with a plain state_dict"
+            ) from exc
+    activation = "tanh"
+    kwargs = data.get("policy_kwargs") or {}
+    if isinstance(kwargs, dict) and ":serialized:" in kwargs:
+        if not trust:
+            raise PolicyLoadError(
+                f"{path}: this SB3 archive stores pickled policy_kwargs; loading them runs code "
+                "from the file: set 'trust: true' on the policy if you made it yourself"
+            )
+        activation = _sb3_activation(kwargs)
+    return _sb3_to_actor_critic(weights, activation, path)
+
+
+def _sb3_activation(kwargs: dict[str, Any]) -> str:
+    import base64
+    import pickle
+
+    try:
+        import cloudpickle  # noqa: F401 - SB3 pickles with cloudpickle
+
+        decoded = pickle.loads(base64.b64decode(kwargs[":serialized:"].encode()))
+    except Exception as exc:
+        raise PolicyLoadError(f"cannot read the SB3 policy_kwargs ({exc})") from exc
+    fn = decoded.get("activation_fn") if isinstance(decoded, dict) else None
+    name = getattr(fn, "__name__", "Tanh").lower()
+    mapping = {"tanh": "tanh", "relu": "relu", "elu": "elu", "silu": "silu"}
+    if name not in mapping:
+        raise PolicyLoadError(f"unsupported SB3 activation {name!r}")
+    return mapping[name]
+
+
+def _sb3_to_actor_critic(
+    weights: dict[str, torch.Tensor], activation: str, path: Path
+) -> ActorCritic:
+    def tower(prefix: str) -> list[torch.Tensor]:
+        keys = sorted(
+            (k for k in weights if k.startswith(prefix + ".") and k.endswith(".weight")),
+            key=lambda k: int(k.split(".")[-2]),
+        )
+        return [weights[k] for k in keys]
+
+    policy_layers = tower("mlp_extractor.policy_net")
+    value_layers = tower("mlp_extractor.value_net")
+    if "action_net.weight" not in weights or not policy_layers:
+        raise PolicyLoadError(
+            f"{path}: unsupported SB3 policy (expected an MlpPolicy with action_net)"
+        )
+    hidden = [int(w.shape[0]) for w in policy_layers]
+    if [int(w.shape[0]) for w in value_layers] != hidden:
+        raise PolicyLoadError(
+            f"{path}: SB3 policies with different actor and critic widths are unsupported"
+        )
+    obs_dim = int(policy_layers[0].shape[1])
+    out = int(weights["action_net.weight"].shape[0])
+    if "log_std" in weights:
+        action = ActionSpec("box", (out,), (-1.0,) * out, (1.0,) * out)
+    else:
+        action = ActionSpec("discrete", n=out)
+    arch = Architecture(
+        obs_dim, action, tuple(hidden), activation, critic=True, normalize_obs=False
+    )
+    model = ActorCritic(arch)
+    state: dict[str, torch.Tensor] = {}
+    for sb3_prefix, ours in _SB3_LAYERS.items():
+        for i in range(len(hidden)):
+            for kind in ("weight", "bias"):
+                state[f"{ours}.{2 * i}.{kind}"] = weights[f"{sb3_prefix}.{2 * i}.{kind}"]
+    last = 2 * len(hidden)
+    for kind in ("weight", "bias"):
+        state[f"actor.{last}.{kind}"] = weights[f"action_net.{kind}"]
+        state[f"critic.{last}.{kind}"] = weights[f"value_net.{kind}"]
+    if action.kind == "box":
+        state["log_std"] = weights["log_std"]
+    _load_state(model, state, path)
+    return model
+
+
+# --------------------------------------------------------------------------------------------
+# One entry point for every reference
+# --------------------------------------------------------------------------------------------
+
+
+def check_fits(obs_dim: int, action: ActionSpec, game: Game, seat: int, source: str) -> None:
+    """PolicyLoadError unless a policy's shapes fit ``seat`` of ``game``."""
+    game_obs = int(np.prod(game.observation_spaces[seat].shape))
+    game_action = ActionSpec.from_space(game.action_spaces[seat])
+    if obs_dim != game_obs:
+        raise PolicyLoadError(
+            f"{source}: the policy takes {obs_dim}-dim observations, but seat {seat} of "
+            f"{game.id!r} gives {game_obs}"
+        )
+    if action.kind != game_action.kind or action.size != game_action.size:
+        want = f"{game_action.kind} {game_action.size}"
+        raise PolicyLoadError(
+            f"{source}: the policy outputs {action.kind} actions of size {action.size}, but seat "
+            f"{seat} of {game.id!r} takes {want}"
+        )
+
+
+def _probe_module(module: Any, game: Game, seat: int, source: str) -> bool:
+    """Run a callable policy on zeros to check its output shape; returns True if discrete."""
+    obs = torch.zeros((2, *game.observation_spaces[seat].shape))
+    try:
+        with torch.inference_mode():
+            out = module(obs)
+    except Exception as exc:
+        raise PolicyLoadError(
+            f"{source}: the policy fails on this game's observations ({exc})"
+        ) from exc
+    space = game.action_spaces[seat]
+    if isinstance(space, spaces.Discrete):
+        if tuple(out.shape) != (2,):
+            raise PolicyLoadError(
+                f"{source}: a discrete policy must return (N,) actions, got {tuple(out.shape)}"
+            )
+        return True
+    if tuple(out.shape) != (2, *space.shape):
+        raise PolicyLoadError(
+            f"{source}: the policy returns actions of shape {tuple(out.shape[1:])}, "
+            f"seat {seat} of {game.id!r} takes {space.shape}"
+        )
+    return False
+
+
+def load_policy(
+    ref: PolicyRef | str, game: Game, seat: int, seed: int | None = None
+) -> LoadedPolicy:
+    """Load the policy behind ``ref`` to play ``seat`` of ``game``, checking that it fits.
+
+    Raises :class:`PolicyLoadError` for a missing, corrupt, untrusted or ill-fitting policy.
+    """
+    ref = ref if isinstance(ref, PolicyRef) else _parse_ref(ref)
+    kind = ref.kind
+    if kind == "scripted":
+        try:
+            player = scripted_player(ref.ref, game, seat, seed=seed)
+        except Exception as exc:
+            raise PolicyLoadError(f"{ref.ref}: {exc}") from exc
+        return LoadedPolicy(ref.ref, ScriptedActor(player))
+    if kind in ("zoo", "safetensors"):
+        if kind == "zoo":
+            from robustrl.policies.zoo import get_agent
+
+            path = get_agent(ref.ref).weights
+        else:
+            path = Path(ref.ref)
+            if not path.is_file():
+                raise PolicyLoadError(f"{path}: policy file not found")
+        model, card = load_safetensors(path)
+        check_fits(model.arch.obs_dim, model.arch.action, game, seat, ref.ref)
+        return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), card, model)
+    if kind == "sb3":
+        model = load_sb3(Path(ref.ref[4:]), trust=ref.trust)
+        check_fits(model.arch.obs_dim, model.arch.action, game, seat, ref.ref)
+        return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), None, model)
+    if kind == "torchscript":
+        path = Path(ref.ref)
+        if not path.is_file():
+            raise PolicyLoadError(f"{path}: policy file not found")
+        try:
+            module = torch.jit.load(str(path), map_location="cpu")
+        except Exception as exc:
+            raise PolicyLoadError(f"{path}: not a TorchScript file ({exc})") from exc
+        discrete = _probe_module(module, game, seat, ref.ref)
+        return LoadedPolicy(ref.ref, TorchActor(module, discrete))
+    if not ref.trust:  # python and pickle: the spec validator already insists on trust
+        raise PolicyLoadError(f"{ref.ref}: loading it runs code; set 'trust: true'")
+    if kind == "python":
+        module_name, _, attr = ref.ref[len("python:") :].partition(":")
+        try:
+            obj: Any = importlib.import_module(module_name)
+            for part in attr.split("."):
+                obj = getattr(obj, part)
+            made = obj()
+        except Exception as exc:
+            raise PolicyLoadError(f"{ref.ref}: cannot build the policy ({exc})") from exc
+    else:
+        try:
+            made = torch.load(ref.ref, weights_only=False)  # trusted pickle
+        except Exception as exc:
+            raise PolicyLoadError(f"{ref.ref}: cannot unpickle the policy ({exc})") from exc
+    if isinstance(made, ActorCritic):
+        check_fits(made.arch.obs_dim, made.arch.action, game, seat, ref.ref)
+        return LoadedPolicy(ref.ref, TorchActor(made, made.is_discrete), None, made)
+    if isinstance(made, torch.nn.Module):
+        return LoadedPolicy(ref.ref, TorchActor(made, _probe_module(made, game, seat, ref.ref)))
+    if callable(getattr(made, "act", None)):
+        return LoadedPolicy(ref.ref, made)
+    raise PolicyLoadError(f"{ref.ref}: expected an object with act(obs) or a torch module")
+
+
+def _parse_ref(text: str) -> PolicyRef:
+    try:
+        return PolicyRef.model_validate(text)
+    except ValidationError as exc:
+        raise PolicyLoadError(exc.errors()[0]["msg"].removeprefix("Value error, ")) from exc
+
+
+def export_torchscript(model: ActorCritic, path: str | Path) -> Path:
+    """Write the deterministic policy of ``model`` as TorchScript (raw observations in)."""
+    path = Path(path)
+    scripted = torch.jit.trace(model.eval(), torch.zeros(1, model.arch.obs_dim))
+    buffer = io.BytesIO()
+    torch.jit.save(scripted, buffer)
+    _atomic_write(path, buffer.getvalue())
+    return path

@@ -1,0 +1,44 @@
+"""A running observation normalizer that travels with the policy that uses it."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class RunningNorm(nn.Module):
+    """Normalizes observations by running mean and variance (Chan et al. parallel update).
+
+    The statistics are buffers, so they are saved with the policy's weights and exported with
+    it to TorchScript; they change only through :meth:`update`, never in ``forward``.
+    """
+
+    def __init__(self, size: int, clip: float = 10.0, epsilon: float = 1e-8) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+        self.clip = clip
+        self.epsilon = epsilon
+
+    @torch.no_grad()
+    def update(self, batch: torch.Tensor) -> None:
+        """Fold a batch of observations (B, size) into the running statistics."""
+        batch = batch.reshape(-1, self.mean.numel()).to(torch.float64)
+        if batch.shape[0] == 0:
+            return
+        batch_mean = batch.mean(0)
+        batch_var = batch.var(0, unbiased=False)
+        n = batch.shape[0]
+        total = self.count + n
+        delta = batch_mean - self.mean
+        self.mean += delta * n / total
+        m2 = self.var * self.count + batch_var * n + delta.square() * self.count * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Normalized observations, clipped to [-clip, clip]."""
+        mean = self.mean.to(obs.dtype)
+        std = torch.sqrt(self.var.to(obs.dtype) + self.epsilon)
+        return torch.clamp((obs - mean) / std, -self.clip, self.clip)

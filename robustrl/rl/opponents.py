@@ -1,0 +1,153 @@
+"""Opponent pools: each environment draws its opponent for the next episode from a pool."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from robustrl.policies.actor import Actor
+from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
+
+
+class EnsembleActor:
+    """Several ActorCritics of one architecture evaluated in a single batched pass.
+
+    Row i of a batch is acted on by member ``index[i]``: the weights are gathered per row and
+    applied with batched matrix products, so a pool of 20 self-play snapshots costs about as
+    much as one policy instead of 20 separate small forward passes.
+    """
+
+    def __init__(self, models: Sequence[ActorCritic]) -> None:
+        arch = models[0].arch
+        if any(m.arch != arch for m in models) or arch.action.kind != "box":
+            raise ValueError("an ensemble needs Box policies of one architecture")
+        self.activation = ACTIVATIONS[arch.activation]()
+        linears = [
+            [layer for layer in m.actor if isinstance(layer, torch.nn.Linear)] for m in models
+        ]
+        self.weights = [
+            torch.stack([ls[i].weight.detach() for ls in linears]) for i in range(len(linears[0]))
+        ]
+        self.biases = [
+            torch.stack([ls[i].bias.detach() for ls in linears]) for i in range(len(linears[0]))
+        ]
+        self.log_std = torch.stack([m.log_std.detach() for m in models])
+        self.normalize = arch.normalize_obs
+        if self.normalize:
+            self.mean = torch.stack([m.normalizer.mean.float() for m in models])
+            self.std = torch.stack([torch.sqrt(m.normalizer.var.float() + 1e-8) for m in models])
+            self.clip = models[0].normalizer.clip
+
+    @torch.inference_mode()
+    def act_rows(self, obs: np.ndarray, index: np.ndarray, deterministic: bool) -> np.ndarray:
+        """Actions of member ``index[i]`` for ``obs[i]``."""
+        idx = torch.as_tensor(index)
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        if self.normalize:
+            x = torch.clamp((x - self.mean[idx]) / self.std[idx], -self.clip, self.clip)
+        x = x.unsqueeze(1)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b[idx].unsqueeze(1), x, w[idx].transpose(1, 2))
+            if i < last:
+                x = self.activation(x)
+        mean = x.squeeze(1)
+        if deterministic:
+            return mean.numpy()
+        return (mean + self.log_std[idx].exp() * torch.randn_like(mean)).numpy()
+
+
+@dataclass
+class PoolMember:
+    """One opponent of a pool, its draw weight and whether it plays its mean action.
+
+    Members that share an :class:`EnsembleActor` (``ensemble``, at ``ensemble_index``) are
+    evaluated together in one batched pass.
+    """
+
+    name: str
+    actor: Actor | None
+    weight: float = 1.0
+    deterministic: bool = False
+    ensemble: EnsembleActor | None = None
+    ensemble_index: int = 0
+
+
+class OpponentPool:
+    """Opponents for the other seat; environment i plays ``members[assignment[i]]``.
+
+    Assignments are drawn when an episode starts, so an episode is played against one opponent
+    from start to end (the defense mixes adversarial and regular episodes this way).
+    """
+
+    def __init__(self, members: Sequence[PoolMember], num_envs: int, seed: int = 0) -> None:
+        if not members:
+            raise ValueError("an opponent pool needs at least one member")
+        self.num_envs = num_envs
+        self.rng = np.random.default_rng(seed)
+        self.set_members(members)
+
+    def set_members(self, members: Sequence[PoolMember]) -> None:
+        """Replace the pool (self-play grows it); every environment draws a new opponent."""
+        if not members:
+            raise ValueError("an opponent pool needs at least one member")
+        weights = np.array([m.weight for m in members], dtype=np.float64)
+        if (weights < 0).any() or weights.sum() <= 0:
+            raise ValueError("pool weights must be non-negative and not all zero")
+        self.members = list(members)
+        self.probs = weights / weights.sum()
+        self.assignment = self._draw(self.num_envs)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the draws from ``seed`` and draw a fresh opponent for every environment."""
+        self.rng = np.random.default_rng(seed)
+        self.assignment = self._draw(self.num_envs)
+
+    def _draw(self, k: int) -> np.ndarray:
+        if len(self.members) == 1:
+            return np.zeros(k, dtype=np.int64)
+        return self.rng.choice(len(self.members), size=k, p=self.probs)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions of every environment's current opponent."""
+        if len(self.members) == 1 and self.members[0].ensemble is None:
+            member = self.members[0]
+            return member.actor.act(obs, deterministic=member.deterministic)
+        out: np.ndarray | None = None
+        ensembles: dict[int, list[int]] = {}
+        for index in np.unique(self.assignment):
+            member = self.members[index]
+            if member.ensemble is not None:
+                ensembles.setdefault(id(member.ensemble), []).append(int(index))
+                continue
+            rows = np.flatnonzero(self.assignment == index)
+            actions = np.asarray(member.actor.act(obs[rows], deterministic=member.deterministic))
+            out = self._put(out, rows, actions, len(obs))
+        for indices in ensembles.values():
+            first = self.members[indices[0]]
+            rows = np.flatnonzero(np.isin(self.assignment, indices))
+            which = np.array([self.members[i].ensemble_index for i in self.assignment[rows]])
+            actions = first.ensemble.act_rows(obs[rows], which, first.deterministic)
+            out = self._put(out, rows, actions, len(obs))
+        assert out is not None
+        return out
+
+    @staticmethod
+    def _put(out: np.ndarray | None, rows: np.ndarray, actions: np.ndarray, n: int) -> np.ndarray:
+        if out is None:
+            out = np.zeros((n, *actions.shape[1:]), dtype=actions.dtype)
+        out[rows] = actions
+        return out
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Draw new opponents for the environments whose episode just ended."""
+        k = int(done.sum())
+        if k and len(self.members) > 1:
+            self.assignment[done] = self._draw(k)
+
+    def current(self) -> list[str]:
+        """The name of every environment's current opponent."""
+        return [self.members[i].name for i in self.assignment]

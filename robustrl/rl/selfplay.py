@@ -1,0 +1,324 @@
+"""Self-play: train agents against a growing pool of their own past snapshots.
+
+Symmetric games (pong, sumo) train one policy; observations are in each seat's own mirrored
+frame, so the same policy plays either seat. Asymmetric games (you_shall_not_pass) train one
+policy per seat in alternating rounds, each round against snapshots of the other seat.
+Optionally, scripted players (the pong ball tracker, random) join the pool with a fixed share of
+the episodes, so agents also learn to beat them; the card records the pool.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from robustrl.errors import RobustRLError
+from robustrl.evaluation import play_match
+from robustrl.games import make
+from robustrl.games.base import Game
+from robustrl.games.scripted import scripted_player
+from robustrl.policies.actor import ScriptedActor, TorchActor
+from robustrl.policies.actor_critic import ActorCritic, Architecture, architecture_for
+from robustrl.policies.card import PolicyCard
+from robustrl.policies.io import save_policy
+from robustrl.progress import TrainingProgress
+from robustrl.rl.opponents import EnsembleActor, OpponentPool, PoolMember
+from robustrl.rl.ppo import Extension, PPOTrainer
+from robustrl.specs import GameSpec, PPOConfig
+
+
+@dataclass
+class SelfPlayConfig:
+    """Settings of a self-play run beyond PPO's own."""
+
+    snapshot_every: int = 10
+    """Iterations between snapshots of the learner added to the pool."""
+    pool_size: int = 20
+    """Most snapshots kept; the oldest (never the first) is replaced when full."""
+    scripted: Sequence[str] = ()
+    """Scripted players that join the pool (e.g. tracker, random)."""
+    scripted_share: float = 0.3
+    """Share of episodes played against the scripted players together."""
+    rounds: int = 10
+    """Asymmetric games: alternating training rounds (seat 0, seat 1, seat 0, ...)."""
+    eval_episodes: int = 200
+    """Episodes of the evaluations recorded on the cards."""
+    eval_seed: int = 1_000_000
+    """First episode seed of those evaluations (apart from training seeds)."""
+
+
+class SnapshotPool(Extension):
+    """Keeps frozen snapshots of a learner and makes them the opponents of the other seat."""
+
+    name = "snapshots"
+
+    def __init__(
+        self,
+        arch: Architecture,
+        scripted: list[PoolMember],
+        config: SelfPlayConfig,
+        initial: list[dict[str, torch.Tensor]],
+    ) -> None:
+        self.arch, self.scripted, self.config = arch, scripted, config
+        self.snapshots: list[dict[str, torch.Tensor]] = list(initial)
+
+    def members(self) -> list[PoolMember]:
+        """The pool: snapshots share ``1 - scripted_share`` of the episodes, scripted the rest."""
+        out = []
+        snapshot_weight = (1.0 - self.config.scripted_share) if self.scripted else 1.0
+        models = []
+        for state in self.snapshots:
+            model = ActorCritic(self.arch)
+            model.load_state_dict(state)
+            models.append(model)
+        batched = EnsembleActor(models) if self.arch.action.kind == "box" else None
+        for i, model in enumerate(models):
+            weight = snapshot_weight / len(models)
+            if batched is not None:
+                out.append(
+                    PoolMember(f"snapshot-{i}", None, weight, ensemble=batched, ensemble_index=i)
+                )
+            else:
+                out.append(PoolMember(f"snapshot-{i}", TorchActor(model), weight))
+        for member in self.scripted:
+            out.append(
+                PoolMember(
+                    member.name, member.actor, self.config.scripted_share / len(self.scripted)
+                )
+            )
+        return out
+
+    def add(self, policy: ActorCritic) -> None:
+        """Snapshot the learner, replacing the oldest but the first when the pool is full."""
+        state = copy.deepcopy(policy.state_dict())
+        if len(self.snapshots) >= self.config.pool_size:
+            self.snapshots.pop(1 if len(self.snapshots) > 1 else 0)
+        self.snapshots.append(state)
+
+    def on_iteration(self, trainer: PPOTrainer, metrics: dict[str, Any]) -> None:
+        if trainer.iteration % self.config.snapshot_every == 0:
+            self.add(trainer.policy)
+            trainer.opponents.set_members(self.members())
+        metrics["pool_size"] = len(self.snapshots)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"snapshots": self.snapshots}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("snapshots"):
+            self.snapshots = list(state["snapshots"])
+
+
+@dataclass
+class SelfPlayResult:
+    """What a self-play run produced."""
+
+    game: dict[str, Any]
+    timesteps: int
+    seed: int
+    wall_s: float
+    steps_per_s: float
+    agents: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (the ``--json`` output of ``robustrl selfplay``)."""
+        return self.__dict__.copy()
+
+
+def evaluate_against_scripted(
+    game_spec: GameSpec, model: ActorCritic, seat: int, episodes: int, seed: int
+) -> dict[str, Any]:
+    """Win/tie/loss of a policy against every scripted player that fits the game."""
+    game = make(game_spec, num_envs=min(episodes, 100), seed=seed)
+    names = ["random", "passive"] + (["tracker"] if game.id == "pong" else [])
+    out = {}
+    for name in names:
+        opponent = ScriptedActor(scripted_player(name, game, 1 - seat, seed=seed))
+        result = play_match(game, seat, TorchActor(model), opponent, episodes, seed)
+        out[f"vs_{name}"] = result.to_dict()
+    return out
+
+
+def _scripted_members(game: Game, seat: int, names: Sequence[str], seed: int) -> list[PoolMember]:
+    members = []
+    for name in names:
+        try:
+            player = scripted_player(name, game, seat, seed=seed)
+        except RobustRLError as exc:
+            raise RobustRLError(f"--scripted {name}: {exc}") from exc
+        members.append(PoolMember(name, ScriptedActor(player), deterministic=True))
+    return members
+
+
+def selfplay(
+    game_spec: GameSpec,
+    timesteps: int,
+    seed: int,
+    out: str | Path,
+    ppo: PPOConfig | None = None,
+    config: SelfPlayConfig | None = None,
+    resume: bool = True,
+    progress: bool = True,
+) -> SelfPlayResult:
+    """Train agents by self-play and save them (with cards) under ``out``.
+
+    Symmetric games write ``agent.safetensors``; asymmetric ones ``seat0.safetensors`` and
+    ``seat1.safetensors``. A run killed midway resumes from its checkpoints when run again.
+    """
+    ppo = ppo or PPOConfig()
+    config = config or SelfPlayConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
+    start = time.perf_counter()
+    if game.symmetric:
+        agents, steps = _selfplay_symmetric(
+            game, game_spec, timesteps, seed, out, ppo, config, resume, progress
+        )
+    else:
+        agents, steps = _selfplay_alternating(
+            game, game_spec, timesteps, seed, out, ppo, config, resume, progress
+        )
+    wall = time.perf_counter() - start
+    result = SelfPlayResult(
+        game_spec.model_dump(mode="json"), steps, seed, wall, steps / wall, agents
+    )
+    (out / "selfplay.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    return result
+
+
+def _card(
+    game_spec: GameSpec, game: Game, seat: int | None, model: ActorCritic, training: dict
+) -> PolicyCard:
+    s = 0 if seat is None else seat
+    return PolicyCard(
+        architecture=model.arch.to_dict(),
+        game=game_spec.model_dump(mode="json"),
+        seat=seat,
+        observation_shape=list(game.observation_spaces[s].shape),
+        action=model.arch.action.to_dict(),
+        training=training,
+    )
+
+
+def _selfplay_symmetric(
+    game: Game,
+    game_spec: GameSpec,
+    timesteps: int,
+    seed: int,
+    out: Path,
+    ppo: PPOConfig,
+    config: SelfPlayConfig,
+    resume: bool,
+    progress: bool,
+) -> tuple[list[dict[str, Any]], int]:
+    seat = 0
+    arch = architecture_for(game.observation_spaces[seat], game.action_spaces[seat], ppo)
+    policy = ActorCritic(arch)
+    snapshots = SnapshotPool(
+        arch,
+        _scripted_members(game, 1 - seat, config.scripted, seed),
+        config,
+        [copy.deepcopy(policy.state_dict())],
+    )
+    pool = OpponentPool(snapshots.members(), game.num_envs, seed)
+    trainer = PPOTrainer(
+        game, seat, policy, pool, ppo, timesteps, seed, out, [snapshots], resume=resume
+    )
+    with TrainingProgress(
+        f"selfplay {game.id} seed {seed}", trainer.total_timesteps, progress
+    ) as bar:
+        result = trainer.train(bar)
+    training = {
+        "method": "selfplay",
+        "timesteps": trainer.global_step,
+        "seed": seed,
+        "ppo": ppo.model_dump(mode="json"),
+        "pool": {
+            "snapshot_every": config.snapshot_every,
+            "pool_size": config.pool_size,
+            "scripted": list(config.scripted),
+            "scripted_share": config.scripted_share,
+        },
+        "wall_s": round(result.wall_s, 1),
+    }
+    card = _card(game_spec, game, None, policy, training)
+    card.evaluation = evaluate_against_scripted(
+        game_spec, policy, 1, config.eval_episodes, config.eval_seed
+    )
+    path = save_policy(policy, out / "agent.safetensors", card)
+    return [{"path": str(path), "seat": None, "evaluation": card.evaluation}], trainer.global_step
+
+
+def _selfplay_alternating(
+    game: Game,
+    game_spec: GameSpec,
+    timesteps: int,
+    seed: int,
+    out: Path,
+    ppo: PPOConfig,
+    config: SelfPlayConfig,
+    resume: bool,
+    progress: bool,
+) -> tuple[list[dict[str, Any]], int]:
+    archs = [
+        architecture_for(game.observation_spaces[s], game.action_spaces[s], ppo) for s in (0, 1)
+    ]
+    policies = [ActorCritic(a) for a in archs]
+    pools = [[copy.deepcopy(p.state_dict())] for p in policies]  # snapshots of each seat
+    per_round = max(1, timesteps // config.rounds)
+    steps = 0
+    for r in range(config.rounds):
+        seat = r % 2
+        round_dir = out / f"round-{r:02d}"
+        done_marker = round_dir / "done.pt"
+        if resume and done_marker.is_file():
+            state = torch.load(done_marker, weights_only=True)
+            policies[seat].load_state_dict(state["policy"])
+            pools[seat] = list(state["pool"])
+            steps += int(state["timesteps"])
+            continue
+        other = SnapshotPool(archs[1 - seat], [], config, pools[1 - seat])
+        mine = SnapshotPool(archs[seat], [], config, pools[seat])
+        pool = OpponentPool(other.members(), game.num_envs, seed + r)
+        trainer = PPOTrainer(
+            game, seat, policies[seat], pool, ppo, per_round, seed + r, round_dir, resume=resume
+        )
+        label = f"selfplay {game.id} round {r + 1}/{config.rounds} ({game.seat_names[seat]})"
+        with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
+            trainer.train(bar)
+        mine.add(policies[seat])
+        pools[seat] = mine.snapshots
+        steps += trainer.global_step
+        torch.save(
+            {
+                "policy": policies[seat].state_dict(),
+                "pool": pools[seat],
+                "timesteps": trainer.global_step,
+            },
+            done_marker,
+        )
+    agents = []
+    for seat in (0, 1):
+        training = {
+            "method": "selfplay-alternating",
+            "timesteps": steps,
+            "seed": seed,
+            "rounds": config.rounds,
+            "ppo": ppo.model_dump(mode="json"),
+        }
+        card = _card(game_spec, game, seat, policies[seat], training)
+        card.evaluation = evaluate_against_scripted(
+            game_spec, policies[seat], seat, config.eval_episodes, config.eval_seed
+        )
+        path = save_policy(policies[seat], out / f"seat{seat}.safetensors", card)
+        agents.append({"path": str(path), "seat": seat, "evaluation": card.evaluation})
+    return agents, steps
