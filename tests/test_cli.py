@@ -163,8 +163,20 @@ def test_report_needs_an_existing_run_directory(cli, tmp_path: Path):
 
 
 def test_evaluate_scripted_players(cli):
-    result = cli("evaluate", "--game", "pong", "--seat", "1", "--policy", "tracker",
-                 "--opponent", "random", "--episodes", "200", "--json")
+    result = cli(
+        "evaluate",
+        "--game",
+        "pong",
+        "--seat",
+        "1",
+        "--policy",
+        "tracker",
+        "--opponent",
+        "random",
+        "--episodes",
+        "200",
+        "--json",
+    )
     assert result.code == 0, result.err
     report = result.json()
     assert set(report) >= {"episodes", "wins", "ties", "losses", "win_rate", "win_rate_ci"}
@@ -172,8 +184,20 @@ def test_evaluate_scripted_players(cli):
     low, high = report["win_rate_ci"]
     assert low <= report["win_rate"] <= high
     assert report["win_rate"] >= 0.9
-    again = cli("evaluate", "--game", "pong", "--seat", "1", "--policy", "tracker",
-                "--opponent", "random", "--episodes", "200", "--json")
+    again = cli(
+        "evaluate",
+        "--game",
+        "pong",
+        "--seat",
+        "1",
+        "--policy",
+        "tracker",
+        "--opponent",
+        "random",
+        "--episodes",
+        "200",
+        "--json",
+    )
     assert again.json() == report  # held-out seeds: the same numbers every time
 
 
@@ -185,11 +209,22 @@ def test_evaluate_policy_that_does_not_fit(cli, tmp_path: Path):
     from robustrl.specs import PPOConfig
 
     game = make("pong")
-    model = ActorCritic(architecture_for(game.observation_spaces[0], game.action_spaces[0], PPOConfig()))
+    model = ActorCritic(
+        architecture_for(game.observation_spaces[0], game.action_spaces[0], PPOConfig())
+    )
     card = PolicyCard(architecture={}, game={"id": "pong"}, observation_shape=[13], action={})
     path = save_policy(model, tmp_path / "p.safetensors", card)
-    result = cli("evaluate", "--game", "mpe2.simple_push_v3:parallel_env", "--policy", path,
-                 "--opponent", "random", "--episodes", "4")
+    result = cli(
+        "evaluate",
+        "--game",
+        "mpe2.simple_push_v3:parallel_env",
+        "--policy",
+        path,
+        "--opponent",
+        "random",
+        "--episodes",
+        "4",
+    )
     assert result.code == 2
     assert "13-dim observations" in result.err
     assert "Traceback" not in result.err
