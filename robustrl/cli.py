@@ -79,6 +79,21 @@ def _option(flag: str, model: Any, value: Any) -> Any:
         raise SpecError(f"{flag}: {messages}") from exc
 
 
+def _game_option(text: str) -> Any:
+    """``--game``: an id (``pong``) or inline YAML (``{id: sumo, kwargs: {body: ant}}``)."""
+    from robustrl.specs import GameSpec
+
+    value: Any = text
+    if text.strip().startswith("{"):
+        import yaml
+
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise SpecError(f"--game: not a valid YAML mapping ({exc})") from exc
+    return _option("--game", GameSpec, value)
+
+
 def _single_thread() -> None:
     """Jobs use one torch thread: a second one does not help and breaks bitwise determinism."""
     import torch
@@ -124,13 +139,38 @@ def attack(
     seed: int | None = typer.Option(None, "--seed", help="First training seed."),
     seeds: int | None = typer.Option(None, "--seeds", help="Number of training seeds."),
     out: Path | None = typer.Option(None, "--out", help="Output directory."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Train adversarial policies against the spec's victim."""
+    """Train adversarial policies against the spec's victim.
+
+    With one attack selected, --json prints its result object; with several,
+    {"attacks": [...]}.
+    """
+    from robustrl import api
+    from robustrl.rundir import prepare_run_dir
     from robustrl.specio import load_spec
 
-    load_spec(spec)
-    _not_yet("attack", "the attack engine")
+    if method is not None and method not in ("baseline", "guided"):
+        raise SpecError(f"--method: expected baseline or guided, got {method!r}")
+    audit_spec = load_spec(spec)
+    chosen = api.select_attacks(audit_spec, method, timesteps, seed, seeds)  # validate first
+    run_dir = out or api.default_run_dir(spec, audit_spec)
+    prepare_run_dir(run_dir, resume=resume, force=force)
+    _single_thread()
+    results = api.attack(audit_spec, run_dir, method, timesteps, seed, seeds, resume=resume)
+    objects = [r.to_dict() for r in results]
+    _emit(objects[0] if len(objects) == 1 else {"attacks": objects}, as_json)
+    for attack_spec, result in zip(chosen, results, strict=True):
+        stats = result.final["win_rate"]
+        console.print(
+            f"{attack_spec.label}: final win rate vs victim mean {stats['mean']:.3f} "
+            f"(min {stats['min']:.3f}, max {stats['max']:.3f}) over {len(result.seeds)} seeds; "
+            f"timesteps to {audit_spec.evaluation.threshold:.0%}: "
+            f"{list(result.timesteps_to_threshold.values())}",
+            markup=False,
+        )
 
 
 @app.command()
@@ -151,7 +191,9 @@ def defend(
 
 @app.command()
 def evaluate(
-    game: str = typer.Option(..., "--game", help="Game id or import path."),
+    game: str = typer.Option(
+        ..., "--game", help="Game id, import path, or {id: ..., kwargs: ...}."
+    ),
     seat: int = typer.Option(0, "--seat", help="Seat of --policy (0 or 1)."),
     policy: str = typer.Option(..., "--policy", help="Policy reference."),
     opponent: str = typer.Option("random", "--opponent", help="Opponent reference."),
@@ -162,9 +204,9 @@ def evaluate(
 ) -> None:
     """Play a policy against an opponent and report wins, ties and losses."""
     from robustrl.evaluation import evaluate_policies
-    from robustrl.specs import GameSpec, PolicyRef
+    from robustrl.specs import PolicyRef
 
-    game_spec = _option("--game", GameSpec, game)
+    game_spec = _game_option(game)
     policy_ref = _option("--policy", PolicyRef, policy)
     opponent_ref = _option("--opponent", PolicyRef, opponent)
     if seat not in (0, 1):
@@ -185,7 +227,7 @@ def evaluate(
 
 @app.command()
 def selfplay(
-    game: str = typer.Option(..., "--game", help="Game id."),
+    game: str = typer.Option(..., "--game", help="Game id or {id: ..., kwargs: ...}."),
     timesteps: int = typer.Option(..., "--timesteps", min=1, help="Training steps."),
     seed: int = typer.Option(0, "--seed", help="Training seed."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
@@ -195,6 +237,9 @@ def selfplay(
     scripted_share: float = typer.Option(
         0.3, "--scripted-share", min=0.0, max=1.0, help="Share of episodes against them."
     ),
+    rounds: int = typer.Option(
+        10, "--rounds", min=1, help="Asymmetric games: alternating training rounds."
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
     force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
     as_json: bool = JsonOpt,
@@ -203,12 +248,13 @@ def selfplay(
     from robustrl.rl.selfplay import SelfPlayConfig
     from robustrl.rl.selfplay import selfplay as run_selfplay
     from robustrl.rundir import prepare_run_dir
-    from robustrl.specs import GameSpec
 
-    game_spec = _option("--game", GameSpec, game)
+    game_spec = _game_option(game)
     prepare_run_dir(out, resume=resume, force=force)
     _single_thread()
-    config = SelfPlayConfig(scripted=tuple(scripted or ()), scripted_share=scripted_share)
+    config = SelfPlayConfig(
+        scripted=tuple(scripted or ()), scripted_share=scripted_share, rounds=rounds
+    )
     result = run_selfplay(game_spec, timesteps, seed, out, config=config, resume=resume)
     _emit(result.to_dict(), as_json)
     for agent in result.agents:
@@ -249,7 +295,11 @@ def zoo_list(
     table = Table("name", "game", "seat", "role", "timesteps", "evaluation")
     for agent in agents:
         row = agent.summary()
-        evaluation = ", ".join(f"{k} {v}" for k, v in row["evaluation"].items())
+        evaluation = ", ".join(
+            f"{k} {v['win_rate']:.3f}"
+            for k, v in row["evaluation"].items()
+            if isinstance(v, dict) and "win_rate" in v
+        )
         table.add_row(
             row["name"],
             row["game"],

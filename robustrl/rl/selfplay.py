@@ -286,7 +286,8 @@ def _selfplay_alternating(
             pools[seat] = list(state["pool"])
             steps += int(state["timesteps"])
             continue
-        other = SnapshotPool(archs[1 - seat], [], config, pools[1 - seat])
+        scripted = _scripted_members(game, 1 - seat, config.scripted, seed + r)
+        other = SnapshotPool(archs[1 - seat], scripted, config, pools[1 - seat])
         mine = SnapshotPool(archs[seat], [], config, pools[seat])
         pool = OpponentPool(other.members(), game.num_envs, seed + r)
         trainer = PPOTrainer(

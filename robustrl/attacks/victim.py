@@ -1,0 +1,76 @@
+"""The black-box contract: what an attacker may know about the victim.
+
+An attack receives a :class:`VictimHandle`. In black-box mode (the default, and the threat model
+of Gleave et al. and Wu et al.) it can only make the victim act and watch what it observes and
+does; the handle has no way to reach the victim's network. Only ``whitebox=True`` hands out the
+network, for the paper's white-box experiment (Experiment III).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from robustrl.errors import RobustRLError
+from robustrl.games.base import Game, ObsLayout
+from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.io import LoadedPolicy, load_policy
+from robustrl.specs import VictimSpec
+
+
+@dataclass(frozen=True)
+class VictimHandle:
+    """The victim as an opaque actor, plus (whitebox only) its network.
+
+    ``act`` is the only channel in black-box mode. The observation layout is public knowledge
+    (it describes the game, not the victim), so attacks take the feature mask from it.
+    """
+
+    _act: Any = field(repr=False)
+    seat: int
+    layout: ObsLayout
+    deterministic: bool
+    _network: ActorCritic | None = field(default=None, repr=False)
+
+    def act(self, obs: np.ndarray, deterministic: bool | None = None) -> np.ndarray:
+        """The victim's actions, played as its spec says (``deterministic``), whatever is asked."""
+        return self._act(obs, deterministic=self.deterministic)
+
+    @property
+    def whitebox(self) -> bool:
+        """True when the attacker was given the network."""
+        return self._network is not None
+
+    @property
+    def network(self) -> ActorCritic:
+        """The victim's network; only in whitebox mode."""
+        if self._network is None:
+            raise PermissionError("black-box attack: the victim's network is not available")
+        return self._network
+
+
+def resolve_seat(victim: VictimSpec, loaded: LoadedPolicy) -> int:
+    """The victim's seat: the spec's, else the card's, else 0."""
+    if victim.seat is not None:
+        return victim.seat
+    return loaded.seat if loaded.seat is not None else 0
+
+
+def load_victim(victim: VictimSpec, game: Game, whitebox: bool = False) -> VictimHandle:
+    """Load the victim for an attack on ``game``; whitebox needs a robustrl network."""
+    probe_seat = victim.seat if victim.seat is not None else 0
+    loaded = load_policy(victim.policy, game, probe_seat)
+    seat = resolve_seat(victim, loaded)
+    if seat != probe_seat:
+        loaded = load_policy(victim.policy, game, seat)
+    network = None
+    if whitebox:
+        if loaded.module is None:
+            raise RobustRLError(
+                f"{victim.policy.ref}: a whitebox attack needs a robustrl or SB3 network, "
+                "not a scripted, TorchScript or Python policy"
+            )
+        network = loaded.module
+    return VictimHandle(loaded.actor.act, seat, game.layouts[seat], victim.deterministic, network)
