@@ -88,6 +88,14 @@ def format_loc(loc: Loc) -> str:
     return out or "(top level)"
 
 
+_NAMED_FIELD = re.compile(r"^([A-Za-z_]\w*(?:\[\d+\]|\.[A-Za-z_]\w*)+): (.*)$", re.S)
+
+
+def parse_loc(path: str) -> Loc:
+    """``attacks[1].norm`` -> ``('attacks', 1, 'norm')``; the inverse of :func:`format_loc`."""
+    return tuple(int(p) if p.isdigit() else p for p in re.findall(r"[A-Za-z_]\w*|\d+", path))
+
+
 def locate(node: yaml.Node | None, loc: Loc, *, key: bool = False) -> yaml.Mark | None:
     """The position of the deepest YAML node along ``loc`` (the parent where a key is missing).
 
@@ -160,6 +168,10 @@ def _describe(error: dict[str, Any], root: type[BaseModel]) -> tuple[Loc, str]:
     if kind == "missing":
         return loc, "required field is missing"
     message = error["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
+    # A model-level check may name the field it is about: "attacks[0].explainer: ...".
+    named = _NAMED_FIELD.match(message) if kind == "value_error" else None
+    if named:
+        return loc + parse_loc(named.group(1)), named.group(2)
     value = error.get("input")
     if kind != "value_error" and not isinstance(value, (dict, list)) and value is not None:
         message += f" (got {value!r})"

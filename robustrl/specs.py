@@ -344,6 +344,8 @@ class VictimSpec(StrictModel):
 AttackMethod = Literal["baseline", "guided"]
 Explainer = Literal["gradient", "integrated_gradients", "smoothgrad", "random", "constant"]
 Norm = Literal["l1", "l2", "linf"]
+#: Explainers whose lambda(t) depends on the victim-feature mask M from the game's layout.
+EXPLAINERS_NEEDING_MASK: tuple[Explainer, ...] = ("gradient", "integrated_gradients", "smoothgrad")
 
 
 class AttackSpec(StrictModel):
@@ -603,6 +605,21 @@ class AuditSpec(StrictModel):
     evaluation: EvalSpec = Field(default_factory=EvalSpec, description="Evaluation protocol.")
     executor: ExecutorSpec = Field(default_factory=ExecutorSpec, description="Where jobs run.")
     report: ReportSpec = Field(default_factory=ReportSpec, description="Outputs.")
+
+    @model_validator(mode="after")
+    def _explainers_need_an_opponent_slice(self) -> AuditSpec:
+        game = self.victim.game
+        if game.is_builtin or "opponent" in (game.obs_slices or {}):
+            return self
+        for i, attack in enumerate(self.attacks):
+            if attack.method == "guided" and attack.explainer in EXPLAINERS_NEEDING_MASK:
+                raise ValueError(
+                    f"attacks[{i}].explainer: {attack.explainer!r} weighs the victim features that "
+                    f"the adversary controls, but game {game.id!r} names no 'opponent' slice; add "
+                    "victim.game.obs_slices: {opponent: [start, stop]} or use explainer random or "
+                    "constant"
+                )
+        return self
 
     @field_validator("attacks")
     @classmethod

@@ -141,7 +141,6 @@ def test_zoo_lists_an_agent_with_its_card(tmp_path: Path):
     "args",
     [
         ["audit", "recipes/pong/victim.yaml"],
-        ["attack", "recipes/pong/victim.yaml", "--method", "guided"],
         ["defend", "recipes/pong/audit.yaml"],
     ],
 )

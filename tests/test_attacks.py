@@ -1,0 +1,110 @@
+"""Attacks: the black-box contract, the runner's artifacts and results, attack selection."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robustrl.api import select_attacks
+from robustrl.attacks.runner import first_reaching, run_attack
+from robustrl.attacks.victim import load_victim
+from robustrl.errors import SpecError
+from robustrl.games import make
+from robustrl.policies.actor_critic import ActorCritic, architecture_for
+from robustrl.policies.card import PolicyCard
+from robustrl.policies.io import save_policy
+from robustrl.specio import parse_spec
+from robustrl.specs import AttackSpec, EvalSpec, PPOConfig, VictimSpec
+
+SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
+
+
+@pytest.fixture
+def victim_file(tmp_path: Path) -> Path:
+    """A small trained-from-nothing pong victim saved as a normal policy."""
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    game = make("pong")
+    model = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], PPOConfig()))
+    card = PolicyCard(architecture={}, game={"id": "pong"}, seat=1, observation_shape=[13], action={})
+    return save_policy(model, tmp_path / "victim.safetensors", card)
+
+
+def test_black_box_handle_hides_the_network(victim_file: Path):
+    game = make("pong", num_envs=4, seed=0)
+    spec = VictimSpec(game="pong", policy=str(victim_file))
+    handle = load_victim(spec, game)
+    assert handle.seat == 1  # from the card
+    assert handle.act(game.reset(0)[1]).shape == (4, 2)
+    assert not handle.whitebox
+    with pytest.raises(PermissionError):
+        _ = handle.network
+    white = load_victim(spec, game, whitebox=True)
+    assert isinstance(white.network, ActorCritic)
+
+
+def test_whitebox_needs_a_network():
+    game = make("pong", num_envs=2, seed=0)
+    with pytest.raises(Exception, match="whitebox attack needs"):
+        load_victim(VictimSpec(game="pong", policy="tracker", seat=1), game, whitebox=True)
+
+
+def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_path: Path):
+    attack = AttackSpec(method="baseline", timesteps=16 * 32 * 4, seeds=2, ppo=SMALL,
+                        eval_every=16 * 32 * 2, eval_episodes=10)
+    evaluation = EvalSpec(episodes=20, bootstrap_samples=200)
+    victim = VictimSpec(game="pong", policy=str(victim_file))
+    result = run_attack(victim, attack, evaluation, tmp_path / "run", progress=False)
+    assert result.method == "baseline" and result.seeds == [0, 1]
+    assert set(result.curve) == {"0", "1"}
+    assert [p["timesteps"] for p in result.curve["0"]] == [1024, 2048]
+    stats = result.final["win_rate"]
+    assert stats["n"] == 2 and stats["min"] <= stats["mean"] <= stats["max"]
+    for seed in (0, 1):
+        folder = tmp_path / "run" / f"seed-{seed}"
+        card = json.loads((folder / "adversary.json").read_text())
+        assert card["seat"] == 0 and card["training"]["method"] == "attack/baseline"
+        assert card["evaluation"]["vs_victim"]["episodes"] == 20
+        assert (folder / "metrics.jsonl").is_file()
+    summary = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert summary["final"]["win_rate"]["mean"] == stats["mean"]
+    again = run_attack(victim, attack, evaluation, tmp_path / "run", progress=False)
+    assert again.to_dict() == result.to_dict()  # finished seeds are reused
+
+
+def test_first_reaching():
+    curve = [{"timesteps": 10, "win_rate": 0.2}, {"timesteps": 20, "win_rate": 0.6},
+             {"timesteps": 30, "win_rate": 0.4}]
+    assert first_reaching(curve, 0.5) == 20
+    assert first_reaching(curve, 0.9) is None
+
+
+def test_select_attacks_with_overrides():
+    spec = parse_spec({"victim": {"game": "pong", "policy": "zoo:pong/victim"}})
+    chosen = select_attacks(spec, method="guided", timesteps=1000, seeds=1)
+    assert [(a.method, a.timesteps, a.seeds) for a in chosen] == [("guided", 1000, 1)]
+    assert [a.method for a in select_attacks(spec)] == ["baseline", "guided"]
+    with pytest.raises(SpecError, match="timesteps"):
+        select_attacks(spec, timesteps=-5)
+
+
+def test_attack_cli_rejects_a_bad_method(cli, repo: Path):
+    result = cli("attack", repo / "recipes" / "pong" / "victim.yaml", "--method", "genetic")
+    assert result.code == 2 and "--method" in result.err
+
+
+def test_attack_cli_rejects_negative_timesteps(cli, repo: Path):
+    result = cli("attack", repo / "recipes" / "pong" / "victim.yaml", "--timesteps", "-3")
+    assert result.code == 2 and "timesteps" in result.err and "Traceback" not in result.err
+
+
+def test_victim_plays_as_its_spec_says(victim_file: Path):
+    game = make("pong", num_envs=3, seed=0)
+    handle = load_victim(VictimSpec(game="pong", policy=str(victim_file)), game)
+    obs = game.reset(0)[1]
+    first = handle.act(obs, deterministic=False)
+    np.testing.assert_array_equal(first, handle.act(obs, deterministic=False))  # deterministic spec
