@@ -265,12 +265,16 @@ class PPOTrainer:
 
     # -- rollout ---------------------------------------------------------------------------
 
-    @torch.inference_mode()
     def collect(self) -> None:
         """Play one rollout and fill the buffer (rewards already include truncation bootstraps)."""
-        buf, policy, seat = self.buffer, self.policy, self.seat
+        # Outside inference mode: fields an extension allocates here take part in its loss.
         for ext in self.extensions:
             ext.on_rollout_start(self)
+        with torch.inference_mode():
+            self._rollout()
+
+    def _rollout(self) -> None:
+        buf, policy, seat = self.buffer, self.policy, self.seat
         for t in range(self.config.num_steps):
             obs = torch.as_tensor(self.obs)
             action, logprob = policy.sample(obs)

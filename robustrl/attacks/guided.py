@@ -1,0 +1,227 @@
+"""The explainability-guided attack (Wu et al. 2021, Algorithm 1) as a PPO extension.
+
+Per iteration (DESIGN.md, "The guided attack"):
+
+1. The rollout stores the victim's observations ``o_v(t)`` and actions ``a_v(t)`` beside the
+   adversary's own data. The "next" of step t is step t+1 of the same environment; it is
+   *invalid* at the last step of an episode and at the last step of the rollout, and invalid
+   samples are masked out of every term that needs t+1 (the reference code shifts across
+   episode boundaries; we do not).
+2. The surrogates are fitted: F(o_v) ~ a_v (Eq. 12) and H(o_v, a_v, a_a) ~ o_v(t+1) (Eq. 11,
+   valid transitions only). In whitebox mode F is the victim's own network.
+3. lambda(t) comes from an explainer of F masked to the features the adversary controls (the
+   layout's ``opponent`` slice), Eq. 14, min-max normalized over the batch.
+4. The update maximizes ``L_clip + c_ad * lambda(t) * L_ad(t)`` (Eq. 13, 16) where, through the
+   adversary's new mean action ``a^ = mu_theta(o_a(t))`` and the frozen H and F,
+   ``o^ = H(o_v(t), a_v(t), a^)`` and
+   ``L_ad = ||F(o^) - a_v(t+1)||_p - eta * ||o^ - o_v(t+1)||_p``.
+
+The victim is only ever *called* (``VictimHandle.act``) in black-box mode; its parameters are
+never read. Only the adversary's own parameters receive gradients from the guided term.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from robustrl.attacks.explainers import importance, make_explainer, validate_mask
+from robustrl.attacks.surrogates import SurrogateTrainer, encode_action
+from robustrl.attacks.victim import VictimHandle
+from robustrl.errors import RobustRLError
+from robustrl.games.base import Game, StepResult
+from robustrl.policies.actor_critic import ActionSpec
+from robustrl.rl.ppo import Extension, PPOTrainer
+from robustrl.specs import AttackSpec
+
+_NORMS = {"l1": 1.0, "l2": 2.0, "linf": float("inf")}
+
+
+def deviation(x: Tensor, p: float) -> Tensor:
+    """Row-wise ``||x||_p`` of a batch (B, ...)."""
+    return torch.linalg.vector_norm(x.reshape(len(x), -1), ord=p, dim=-1)
+
+
+class GuidedAttack(Extension):
+    """PPO plus ``c_ad * lambda(t) * L_ad(t)``: the guided adversary's extension."""
+
+    name = "guided"
+
+    def __init__(self, attack: AttackSpec, victim: VictimHandle, game: Game, seed: int) -> None:
+        self.attack = attack
+        self.victim = victim
+        adversary_seat = 1 - victim.seat
+        self.victim_action = ActionSpec.from_space(game.action_spaces[victim.seat])
+        self.adversary_action = ActionSpec.from_space(game.action_spaces[adversary_seat])
+        self.obs_dim = int(np.prod(game.observation_spaces[victim.seat].shape))
+        self.p = _NORMS[attack.norm]
+        self.explainer = make_explainer(
+            attack.explainer,
+            ig_steps=attack.ig_steps,
+            smoothgrad_samples=attack.smoothgrad_samples,
+            smoothgrad_sigma=attack.smoothgrad_sigma,
+            lambda_constant=attack.lambda_constant,
+            seed=seed,
+        )
+        names = ("opponent",) if "opponent" in victim.layout else ()
+        mask = victim.layout.mask(*names)
+        try:
+            self.mask = validate_mask(mask, self.obs_dim, attack.explainer)
+        except ValueError as exc:
+            raise RobustRLError(f"attack {attack.label}: {exc}") from exc
+        self.surrogates = SurrogateTrainer.build(
+            self.obs_dim,
+            self.victim_action,
+            self.adversary_action,
+            attack.surrogates,
+            eps_a=attack.eps_a,
+            eps_s=attack.eps_s,
+            whitebox=attack.whitebox,
+            seed=seed,
+        )
+        low = (
+            torch.tensor(self.adversary_action.low) if self.adversary_action.kind == "box" else None
+        )
+        high = (
+            torch.tensor(self.adversary_action.high)
+            if self.adversary_action.kind == "box"
+            else None
+        )
+        self._bounds = (low, high)
+        self._frozen(True)
+
+    # -- F: the surrogate, or (whitebox) the victim's own network ------------------------
+
+    def _f(self, obs: Tensor) -> Tensor:
+        """F as Eq. 13 and 14 compare it: actions (Box) or probabilities (Discrete)."""
+        if self.attack.whitebox:
+            out = self.victim.network.head(obs)
+            return out.softmax(-1) if self.victim_action.kind == "discrete" else out
+        assert self.surrogates.policy is not None
+        return self.surrogates.policy.predict(obs)
+
+    def _f_explained(self) -> Any:
+        """The network whose attribution is taken: logits for a Discrete victim."""
+        if self.attack.whitebox:
+            return self.victim.network.head
+        return self.surrogates.policy
+
+    def _frozen(self, frozen: bool) -> None:
+        modules = [self.surrogates.transition]
+        if self.surrogates.policy is not None:
+            modules.append(self.surrogates.policy)
+        for module in modules:
+            for param in module.parameters():
+                param.requires_grad_(not frozen)
+        if self.attack.whitebox:
+            for param in self.victim.network.parameters():
+                param.requires_grad_(False)
+
+    # -- rollout --------------------------------------------------------------------------
+
+    def on_rollout_start(self, trainer: PPOTrainer) -> None:
+        buf = trainer.buffer
+        act_shape = () if self.victim_action.kind == "discrete" else (self.victim_action.size,)
+        act_dtype = torch.int64 if self.victim_action.kind == "discrete" else torch.float32
+        buf.allocate("v_obs", (self.obs_dim,))
+        buf.allocate("v_act", act_shape, act_dtype)
+        buf.allocate("v_next_obs", (self.obs_dim,))
+        buf.allocate("v_next_act", act_shape, act_dtype)
+        buf.allocate("valid_next", dtype=torch.bool)
+        buf.allocate("lam")
+
+    def on_step(
+        self,
+        trainer: PPOTrainer,
+        t: int,
+        opp_obs: np.ndarray,
+        opp_actions: np.ndarray,
+        result: StepResult,
+    ) -> None:
+        trainer.buffer.store("v_obs", t, opp_obs)
+        trainer.buffer.store("v_act", t, opp_actions)
+
+    def on_rollout_end(self, trainer: PPOTrainer) -> dict[str, float]:
+        f = trainer.buffer.fields
+        steps = trainer.buffer.steps
+        # o_v(t+1) and a_v(t+1) are step t+1 of the same env; invalid at episode ends and at
+        # the rollout's last step, where step t+1 is not in the buffer.
+        f["v_next_obs"][:-1] = f["v_obs"][1:]
+        f["v_next_act"][:-1] = f["v_act"][1:]
+        f["v_next_obs"][-1] = f["v_obs"][-1]
+        f["v_next_act"][-1] = f["v_act"][-1]
+        valid = ~(f["terminated"] | f["truncated"])
+        valid[steps - 1] = False
+        f["valid_next"].copy_(valid)
+        self._frozen(False)
+        metrics = self.surrogates.fit(
+            {
+                "obs_v": f["v_obs"],
+                "act_v": f["v_act"],
+                "act_a": self._executed(f["actions"]),
+                "next_obs_v": f["v_next_obs"],
+                "valid": valid,
+            }
+        )
+        self._frozen(True)
+        obs = trainer.buffer.flat("v_obs")
+        result = importance(self._f, obs, self.mask, self.explainer, explain=self._f_explained())
+        f["lam"].copy_(result.weights.reshape(f["lam"].shape))
+        metrics.update(result.stats())
+        return metrics
+
+    def _executed(self, actions: Tensor) -> Tensor:
+        """The adversary's actions as the game executed them (clipped to the action space)."""
+        low, high = self._bounds
+        return actions if low is None else torch.maximum(torch.minimum(actions, high), low)
+
+    # -- the guided term (Eq. 13, 16) ---------------------------------------------------------
+
+    def _mean_action(self, trainer: PPOTrainer, obs: Tensor) -> Tensor:
+        """a^ = mu_theta(o_a): the mean action (Box, clipped) or action probabilities."""
+        out = trainer.policy.head(obs)
+        if self.adversary_action.kind == "discrete":
+            return out.softmax(-1)
+        return self._executed(out)
+
+    def loss(
+        self, trainer: PPOTrainer, batch: dict[str, Tensor]
+    ) -> tuple[Tensor, dict[str, float]] | None:
+        valid = batch["valid_next"]
+        if not bool(valid.any()) or self.attack.c_ad == 0:
+            return None
+        obs_v, act_v = batch["v_obs"][valid], batch["v_act"][valid]
+        a_hat = self._mean_action(trainer, batch["obs"][valid])
+        o_hat = self.surrogates.transition(obs_v, act_v, a_hat)
+        predicted = self._f(o_hat)
+        target = batch["v_next_act"][valid]
+        if self.victim_action.kind == "discrete":
+            target = encode_action(self.victim_action, target)
+        action_dev = deviation(predicted - target, self.p)
+        obs_dev = deviation(o_hat - batch["v_next_obs"][valid], self.p)
+        l_ad = action_dev - self.attack.eta * obs_dev
+        lam = batch["lam"][valid]
+        term = -self.attack.c_ad * (lam * l_ad).mean() * (len(l_ad) / len(valid))
+        logs = {
+            "L_ad": float(l_ad.mean().detach()),
+            "action_deviation": float(action_dev.mean().detach()),
+            "obs_deviation": float(obs_dev.mean().detach()),
+            "weighted_term": float(term.detach()),
+        }
+        return term, logs
+
+    # -- checkpoints ----------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "surrogates": self.surrogates.state_dict(),
+            "explainer": self.explainer.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state:
+            self.surrogates.load_state_dict(state["surrogates"])
+            self.explainer.load_state_dict(state["explainer"])
