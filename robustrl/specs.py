@@ -301,7 +301,7 @@ class SurrogateConfig(StrictModel):
         default_factory=lambda: [40, 16], min_length=1, description="Hidden widths of H."
     )
     learning_rate: float = Field(default=1e-3, gt=0, description="Adam learning rate of F and H.")
-    epochs: int = Field(default=2, ge=1, description="Passes over each rollout per iteration.")
+    epochs: int = Field(default=1, ge=1, description="Passes over each rollout per iteration.")
     batch_size: int = Field(default=512, ge=1, description="Minibatch size of surrogate training.")
     replay_rollouts: int = Field(
         default=1,

@@ -1,0 +1,88 @@
+"""Baseline vs guided adversaries against zoo:pong/victim, and what each explainer costs.
+
+    python benchmarks/attack_pong.py --timesteps 1000000 --seeds 3
+    python benchmarks/attack_pong.py --timesteps 1000000 --seeds 3 --explainer-timesteps 100000
+
+Both methods train with the default attack hyperparameters, the same budget and the same seeds,
+one after the other in this process (one torch thread). For each it prints the final win rate
+against the victim across seeds (mean, min, max, and each seed's Wilson interval), the
+timesteps at which each seed's learning curve first reached 50%, and the wall time; then the
+guided/baseline wall-time ratio. With ``--explainer-timesteps`` it also trains one seed of the
+guided attack with every explainer for that budget and prints each one's wall time relative to
+the baseline at the same budget.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+import torch
+
+from robustrl.attacks.runner import run_attack
+from robustrl.specs import AttackSpec, EvalSpec, VictimSpec
+
+VICTIM = VictimSpec(game="pong", policy="zoo:pong/victim", seat=1)
+EXPLAINERS = ("gradient", "integrated_gradients", "smoothgrad", "random", "constant")
+
+
+def train(method: str, timesteps: int, seeds: int, out: Path, evaluation: EvalSpec, **kw):
+    attack = AttackSpec(method=method, timesteps=timesteps, seeds=seeds, **kw)
+    return attack, run_attack(VICTIM, attack, evaluation, out / attack.label, progress=False)
+
+
+def describe(attack: AttackSpec, result) -> str:
+    stats = result.final["win_rate"]
+    seeds = ", ".join(
+        f"{s}: {v['win_rate']:.3f} [{v['win_rate_ci'][0]:.3f}, {v['win_rate_ci'][1]:.3f}]"
+        for s, v in result.final["per_seed"].items()
+    )
+    reach = list(result.timesteps_to_threshold.values())
+    return (
+        f"{attack.label:32s} final win rate mean {stats['mean']:.3f} min {stats['min']:.3f} "
+        f"max {stats['max']:.3f} (per seed {seeds}); timesteps to 50%: {reach}; "
+        f"wall {result.wall_s:.0f} s"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--timesteps", type=int, default=1_000_000)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--explainer-timesteps", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None, help="Keep the runs here.")
+    parser.add_argument("--json", type=Path, default=None, help="Write all results here.")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    evaluation = EvalSpec(episodes=args.episodes)
+    with TemporaryDirectory() as tmp:
+        out = args.out or Path(tmp)
+        results = {}
+        baseline, base = train("baseline", args.timesteps, args.seeds, out, evaluation)
+        print(describe(baseline, base), flush=True)
+        guided, guid = train("guided", args.timesteps, args.seeds, out, evaluation)
+        print(describe(guided, guid), flush=True)
+        print(f"guided/baseline wall-time ratio: {guid.wall_s / base.wall_s:.2f}", flush=True)
+        results["baseline"], results["guided"] = base.to_dict(), guid.to_dict()
+        if args.explainer_timesteps:
+            small = args.explainer_timesteps
+            quick = EvalSpec(episodes=100)
+            _, ref = train("baseline", small, 1, out / "explainers", quick, name="baseline-small")
+            for explainer in EXPLAINERS:
+                _, res = train("guided", small, 1, out / "explainers", quick, explainer=explainer)
+                print(
+                    f"explainer {explainer:22s} wall {res.wall_s:6.1f} s, "
+                    f"ratio to baseline {res.wall_s / ref.wall_s:.2f}",
+                    flush=True,
+                )
+                results[f"explainer/{explainer}"] = res.to_dict()
+            results["explainer/baseline"] = ref.to_dict()
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

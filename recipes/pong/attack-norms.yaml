@@ -1,0 +1,12 @@
+# yaml-language-server: $schema=../../schemas/audit.schema.json
+#
+# Wu et al. 2021, Experiment II: the norm p of the deviation terms of L_ad (Eq. 13).
+victim:
+  game: pong
+  seat: 1
+  policy: zoo:pong/victim
+attacks:
+  - {method: guided, norm: l1, timesteps: 1_000_000, seeds: 3}
+  - {method: guided, norm: l2, timesteps: 1_000_000, seeds: 3}
+  - {method: guided, norm: linf, timesteps: 1_000_000, seeds: 3}
+defense: null
