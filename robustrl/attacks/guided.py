@@ -180,9 +180,13 @@ class GuidedAttack(Extension):
 
     # -- the guided term (Eq. 13, 16) ---------------------------------------------------------
 
-    def _mean_action(self, trainer: PPOTrainer, obs: Tensor) -> Tensor:
-        """a^ = mu_theta(o_a): the mean action (Box, clipped) or action probabilities."""
-        out = trainer.policy.head(obs)
+    def _mean_action(self, trainer: PPOTrainer, batch: dict[str, Tensor], rows: Tensor) -> Tensor:
+        """a^ = mu_theta(o_a): the mean action (Box, clipped) or action probabilities.
+
+        The PPO update already ran the actor on this minibatch (``batch["head"]``); reusing
+        that output keeps one graph through the actor instead of two.
+        """
+        out = batch["head"][rows] if "head" in batch else trainer.policy.head(batch["obs"][rows])
         if self.adversary_action.kind == "discrete":
             return out.softmax(-1)
         return self._executed(out)
@@ -194,7 +198,7 @@ class GuidedAttack(Extension):
         if not bool(valid.any()) or self.attack.c_ad == 0:
             return None
         obs_v, act_v = batch["v_obs"][valid], batch["v_act"][valid]
-        a_hat = self._mean_action(trainer, batch["obs"][valid])
+        a_hat = self._mean_action(trainer, batch, valid)
         o_hat = self.surrogates.transition(obs_v, act_v, a_hat)
         predicted = self._f(o_hat)
         target = batch["v_next_act"][valid]

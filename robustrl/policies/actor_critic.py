@@ -207,6 +207,13 @@ class ActorCritic(nn.Module):
         Written out rather than through torch.distributions: this is the update's hot path,
         and it normalizes the observations once for both towers.
         """
+        logp, entropy, value, _ = self.evaluate_with_head(obs, action)
+        return logp, entropy, value
+
+    def evaluate_with_head(
+        self, obs: torch.Tensor, action: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
+        """:meth:`evaluate` plus the actor's raw output (mean action or logits), in one pass."""
         x = self.normalize(obs)
         out = self.actor(x)
         if self.critic is None:
@@ -216,12 +223,12 @@ class ActorCritic(nn.Module):
             logits = out - out.logsumexp(-1, keepdim=True)
             logp = logits.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)
             entropy = -(logits.exp() * logits).sum(-1)
-            return logp, entropy, value
+            return logp, entropy, value, out
         log_std = self.log_std.expand_as(out)
         z = (action - out) * torch.exp(-log_std)
         logp = (-0.5 * z.square() - log_std - _HALF_LOG_2PI).sum(-1)
         entropy = (log_std + 0.5 + _HALF_LOG_2PI).sum(-1)
-        return logp, entropy, value
+        return logp, entropy, value, out
 
     def with_fresh_critic(self, seed: int = 0) -> ActorCritic:
         """A copy of this policy with a newly initialized value tower (for critic-less victims)."""

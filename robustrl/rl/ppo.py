@@ -353,7 +353,10 @@ class PPOTrainer:
             for start in range(0, self.batch_size, minibatch):
                 idx = order[start : start + minibatch]
                 batch = {name: tensor[idx] for name, tensor in flat.items()}
-                newlogp, entropy, newvalue = policy.evaluate(batch["obs"], batch["actions"])
+                newlogp, entropy, newvalue, head = policy.evaluate_with_head(
+                    batch["obs"], batch["actions"]
+                )
+                batch["head"] = head  # the actor's output, for extensions' loss terms
                 logratio = newlogp - batch["logprobs"]
                 ratio = logratio.exp()
                 with torch.no_grad():
