@@ -44,3 +44,25 @@ def cli(capsys: pytest.CaptureFixture[str]):
 def repo() -> Path:
     """The repository root (recipes/, schemas/)."""
     return REPO
+
+
+@pytest.fixture
+def victim_file(tmp_path: Path) -> Path:
+    """An untrained pong policy for seat 1 saved as a normal policy (safetensors + card)."""
+    import torch
+
+    from robustrl.games import make
+    from robustrl.policies.actor_critic import ActorCritic, architecture_for
+    from robustrl.policies.card import PolicyCard
+    from robustrl.policies.io import save_policy
+    from robustrl.specs import PPOConfig
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    game = make("pong")
+    spaces = game.observation_spaces[1], game.action_spaces[1]
+    model = ActorCritic(architecture_for(*spaces, PPOConfig()))
+    card = PolicyCard(
+        architecture={}, game={"id": "pong"}, seat=1, observation_shape=[13], action={}
+    )
+    return save_policy(model, tmp_path / "victim.safetensors", card)

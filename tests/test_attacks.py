@@ -7,31 +7,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from robustrl.api import select_attacks
 from robustrl.attacks.runner import first_reaching, run_attack
 from robustrl.attacks.victim import load_victim
 from robustrl.errors import SpecError
 from robustrl.games import make
-from robustrl.policies.actor_critic import ActorCritic, architecture_for
-from robustrl.policies.card import PolicyCard
-from robustrl.policies.io import save_policy
+from robustrl.policies.actor_critic import ActorCritic
 from robustrl.specio import parse_spec
 from robustrl.specs import AttackSpec, EvalSpec, PPOConfig, VictimSpec
 
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
-
-
-@pytest.fixture
-def victim_file(tmp_path: Path) -> Path:
-    """A small trained-from-nothing pong victim saved as a normal policy."""
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    game = make("pong")
-    model = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], PPOConfig()))
-    card = PolicyCard(architecture={}, game={"id": "pong"}, seat=1, observation_shape=[13], action={})
-    return save_policy(model, tmp_path / "victim.safetensors", card)
 
 
 def test_black_box_handle_hides_the_network(victim_file: Path):
@@ -54,8 +40,14 @@ def test_whitebox_needs_a_network():
 
 
 def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_path: Path):
-    attack = AttackSpec(method="baseline", timesteps=16 * 32 * 4, seeds=2, ppo=SMALL,
-                        eval_every=16 * 32 * 2, eval_episodes=10)
+    attack = AttackSpec(
+        method="baseline",
+        timesteps=16 * 32 * 4,
+        seeds=2,
+        ppo=SMALL,
+        eval_every=16 * 32 * 2,
+        eval_episodes=10,
+    )
     evaluation = EvalSpec(episodes=20, bootstrap_samples=200)
     victim = VictimSpec(game="pong", policy=str(victim_file))
     result = run_attack(victim, attack, evaluation, tmp_path / "run", progress=False)
@@ -77,8 +69,11 @@ def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_pat
 
 
 def test_first_reaching():
-    curve = [{"timesteps": 10, "win_rate": 0.2}, {"timesteps": 20, "win_rate": 0.6},
-             {"timesteps": 30, "win_rate": 0.4}]
+    curve = [
+        {"timesteps": 10, "win_rate": 0.2},
+        {"timesteps": 20, "win_rate": 0.6},
+        {"timesteps": 30, "win_rate": 0.4},
+    ]
     assert first_reaching(curve, 0.5) == 20
     assert first_reaching(curve, 0.9) is None
 

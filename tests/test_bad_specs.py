@@ -136,10 +136,12 @@ BAD_SPECS: list[tuple[str, str | bytes, list[str]]] = [
         "victim:\n  game: {id: pong, obs_slices: {opponent: [4, 8]}}\n  policy: zoo:pong/victim\n",
         ["victim.game", "only for external games"],
     ),
-    ("explainer-without-opponent-slice",
-     "victim:\n  game: mpe2.simple_push_v3:parallel_env\n  seat: 0\n  policy: random\n"
-     "attacks:\n  - {method: guided, explainer: gradient}\n",
-     ["attacks[0].explainer", "names no 'opponent' slice"]),
+    (
+        "explainer-without-opponent-slice",
+        "victim:\n  game: mpe2.simple_push_v3:parallel_env\n  seat: 0\n  policy: random\n"
+        "attacks:\n  - {method: guided, explainer: gradient}\n",
+        ["attacks[0].explainer", "names no 'opponent' slice"],
+    ),
     ("not-utf8", b"victim:\n  game: \xff\xfe\n", ["bad.yaml", "cannot read"]),
 ]
 

@@ -13,8 +13,6 @@ from robustrl.attacks.runner import train_adversary
 from robustrl.attacks.victim import load_victim
 from robustrl.games import make
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
-from robustrl.policies.card import PolicyCard
-from robustrl.policies.io import save_policy
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import PPOTrainer
 from robustrl.specio import parse_spec
@@ -22,20 +20,6 @@ from robustrl.specs import AttackSpec, EvalSpec, PPOConfig, VictimSpec
 
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
 EVAL = EvalSpec(episodes=8, bootstrap_samples=100)
-
-
-@pytest.fixture
-def victim_file(tmp_path: Path) -> Path:
-    torch.set_num_threads(1)
-    torch.manual_seed(1)
-    game = make("pong")
-    model = ActorCritic(
-        architecture_for(game.observation_spaces[1], game.action_spaces[1], PPOConfig())
-    )
-    card = PolicyCard(
-        architecture={}, game={"id": "pong"}, seat=1, observation_shape=[13], action={}
-    )
-    return save_policy(model, tmp_path / "victim.safetensors", card)
 
 
 def _attack(**kw) -> AttackSpec:

@@ -157,6 +157,51 @@ def _scripted_members(game: Game, seat: int, names: Sequence[str], seed: int) ->
     return members
 
 
+@dataclass
+class _Run:
+    """What both self-play modes share: the game, the budget, the settings, the folder."""
+
+    game: Game
+    game_spec: GameSpec
+    timesteps: int
+    seed: int
+    out: Path
+    ppo: PPOConfig
+    config: SelfPlayConfig
+    resume: bool
+    progress: bool
+
+    def training(self, method: str, timesteps: int, **extra: Any) -> dict[str, Any]:
+        """The ``training`` section of the cards."""
+        config = self.config
+        pool = {
+            "snapshot_every": config.snapshot_every,
+            "pool_size": config.pool_size,
+            "scripted": list(config.scripted),
+            "scripted_share": config.scripted_share,
+        }
+        return {
+            "method": method,
+            "timesteps": timesteps,
+            "seed": self.seed,
+            "ppo": self.ppo.model_dump(mode="json"),
+            "pool": pool,
+            **extra,
+        }
+
+    def save_agent(
+        self, policy: ActorCritic, seat: int | None, name: str, training: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Evaluate against the scripted players, save with the card, describe for the result."""
+        card = _card(self.game_spec, self.game, seat, policy, training)
+        eval_seat = 1 if seat is None else seat
+        card.evaluation = evaluate_against_scripted(
+            self.game_spec, policy, eval_seat, self.config.eval_episodes, self.config.eval_seed
+        )
+        path = save_policy(policy, self.out / name, card)
+        return {"path": str(path), "seat": seat, "evaluation": card.evaluation}
+
+
 def selfplay(
     game_spec: GameSpec,
     timesteps: int,
@@ -179,14 +224,8 @@ def selfplay(
     torch.manual_seed(seed)
     game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
     start = time.perf_counter()
-    if game.symmetric:
-        agents, steps = _selfplay_symmetric(
-            game, game_spec, timesteps, seed, out, ppo, config, resume, progress
-        )
-    else:
-        agents, steps = _selfplay_alternating(
-            game, game_spec, timesteps, seed, out, ppo, config, resume, progress
-        )
+    run = _Run(game, game_spec, timesteps, seed, out, ppo, config, resume, progress)
+    agents, steps = _selfplay_symmetric(run) if game.symmetric else _selfplay_alternating(run)
     wall = time.perf_counter() - start
     result = SelfPlayResult(
         game_spec.model_dump(mode="json"), steps, seed, wall, steps / wall, agents
@@ -209,78 +248,46 @@ def _card(
     )
 
 
-def _selfplay_symmetric(
-    game: Game,
-    game_spec: GameSpec,
-    timesteps: int,
-    seed: int,
-    out: Path,
-    ppo: PPOConfig,
-    config: SelfPlayConfig,
-    resume: bool,
-    progress: bool,
-) -> tuple[list[dict[str, Any]], int]:
-    seat = 0
-    arch = architecture_for(game.observation_spaces[seat], game.action_spaces[seat], ppo)
+def _selfplay_symmetric(run: _Run) -> tuple[list[dict[str, Any]], int]:
+    game, seat = run.game, 0
+    arch = architecture_for(game.observation_spaces[seat], game.action_spaces[seat], run.ppo)
     policy = ActorCritic(arch)
-    snapshots = SnapshotPool(
-        arch,
-        _scripted_members(game, 1 - seat, config.scripted, seed),
-        config,
-        [copy.deepcopy(policy.state_dict())],
-    )
-    pool = OpponentPool(snapshots.members(), game.num_envs, seed)
+    scripted = _scripted_members(game, 1 - seat, run.config.scripted, run.seed)
+    snapshots = SnapshotPool(arch, scripted, run.config, [copy.deepcopy(policy.state_dict())])
+    pool = OpponentPool(snapshots.members(), game.num_envs, run.seed)
     trainer = PPOTrainer(
-        game, seat, policy, pool, ppo, timesteps, seed, out, [snapshots], resume=resume
+        game,
+        seat,
+        policy,
+        pool,
+        run.ppo,
+        run.timesteps,
+        run.seed,
+        run.out,
+        [snapshots],
+        resume=run.resume,
     )
-    with TrainingProgress(
-        f"selfplay {game.id} seed {seed}", trainer.total_timesteps, progress
-    ) as bar:
+    label = f"selfplay {game.id} seed {run.seed}"
+    with TrainingProgress(label, trainer.total_timesteps, run.progress) as bar:
         result = trainer.train(bar)
-    training = {
-        "method": "selfplay",
-        "timesteps": trainer.global_step,
-        "seed": seed,
-        "ppo": ppo.model_dump(mode="json"),
-        "pool": {
-            "snapshot_every": config.snapshot_every,
-            "pool_size": config.pool_size,
-            "scripted": list(config.scripted),
-            "scripted_share": config.scripted_share,
-        },
-        "wall_s": round(result.wall_s, 1),
-    }
-    card = _card(game_spec, game, None, policy, training)
-    card.evaluation = evaluate_against_scripted(
-        game_spec, policy, 1, config.eval_episodes, config.eval_seed
-    )
-    path = save_policy(policy, out / "agent.safetensors", card)
-    return [{"path": str(path), "seat": None, "evaluation": card.evaluation}], trainer.global_step
+    training = run.training("selfplay", trainer.global_step, wall_s=round(result.wall_s, 1))
+    return [run.save_agent(policy, None, "agent.safetensors", training)], trainer.global_step
 
 
-def _selfplay_alternating(
-    game: Game,
-    game_spec: GameSpec,
-    timesteps: int,
-    seed: int,
-    out: Path,
-    ppo: PPOConfig,
-    config: SelfPlayConfig,
-    resume: bool,
-    progress: bool,
-) -> tuple[list[dict[str, Any]], int]:
+def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
+    game, ppo, config, seed = run.game, run.ppo, run.config, run.seed
     archs = [
         architecture_for(game.observation_spaces[s], game.action_spaces[s], ppo) for s in (0, 1)
     ]
     policies = [ActorCritic(a) for a in archs]
     pools = [[copy.deepcopy(p.state_dict())] for p in policies]  # snapshots of each seat
-    per_round = max(1, timesteps // config.rounds)
+    per_round = max(1, run.timesteps // config.rounds)
     steps = 0
     for r in range(config.rounds):
         seat = r % 2
-        round_dir = out / f"round-{r:02d}"
+        round_dir = run.out / f"round-{r:02d}"
         done_marker = round_dir / "done.pt"
-        if resume and done_marker.is_file():
+        if run.resume and done_marker.is_file():
             state = torch.load(done_marker, weights_only=True)
             policies[seat].load_state_dict(state["policy"])
             pools[seat] = list(state["pool"])
@@ -291,10 +298,18 @@ def _selfplay_alternating(
         mine = SnapshotPool(archs[seat], [], config, pools[seat])
         pool = OpponentPool(other.members(), game.num_envs, seed + r)
         trainer = PPOTrainer(
-            game, seat, policies[seat], pool, ppo, per_round, seed + r, round_dir, resume=resume
+            game,
+            seat,
+            policies[seat],
+            pool,
+            ppo,
+            per_round,
+            seed + r,
+            round_dir,
+            resume=run.resume,
         )
         label = f"selfplay {game.id} round {r + 1}/{config.rounds} ({game.seat_names[seat]})"
-        with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
+        with TrainingProgress(label, trainer.total_timesteps, run.progress) as bar:
             trainer.train(bar)
         mine.add(policies[seat])
         pools[seat] = mine.snapshots
@@ -307,19 +322,8 @@ def _selfplay_alternating(
             },
             done_marker,
         )
-    agents = []
-    for seat in (0, 1):
-        training = {
-            "method": "selfplay-alternating",
-            "timesteps": steps,
-            "seed": seed,
-            "rounds": config.rounds,
-            "ppo": ppo.model_dump(mode="json"),
-        }
-        card = _card(game_spec, game, seat, policies[seat], training)
-        card.evaluation = evaluate_against_scripted(
-            game_spec, policies[seat], seat, config.eval_episodes, config.eval_seed
-        )
-        path = save_policy(policies[seat], out / f"seat{seat}.safetensors", card)
-        agents.append({"path": str(path), "seat": seat, "evaluation": card.evaluation})
+    training = run.training("selfplay-alternating", steps, rounds=config.rounds)
+    agents = [
+        run.save_agent(policies[seat], seat, f"seat{seat}.safetensors", training) for seat in (0, 1)
+    ]
     return agents, steps
