@@ -28,6 +28,17 @@ class CliResult:
         return value
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """As every robustrl job does: one torch thread (faster for small nets, and deterministic)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str]):
     """Call ``cli("validate", "x.yaml")`` to run robustrl in-process."""

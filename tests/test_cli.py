@@ -162,20 +162,9 @@ def test_report_needs_an_existing_run_directory(cli, tmp_path: Path):
 
 
 def test_evaluate_scripted_players(cli):
-    result = cli(
-        "evaluate",
-        "--game",
-        "pong",
-        "--seat",
-        "1",
-        "--policy",
-        "tracker",
-        "--opponent",
-        "random",
-        "--episodes",
-        "200",
-        "--json",
-    )
+    args = ["evaluate", "--game", "pong", "--seat", "1", "--policy", "tracker",
+            "--opponent", "random", "--episodes", "200", "--json"]  # fmt: skip
+    result = cli(*args)
     assert result.code == 0, result.err
     report = result.json()
     assert set(report) >= {"episodes", "wins", "ties", "losses", "win_rate", "win_rate_ci"}
@@ -183,20 +172,7 @@ def test_evaluate_scripted_players(cli):
     low, high = report["win_rate_ci"]
     assert low <= report["win_rate"] <= high
     assert report["win_rate"] >= 0.9
-    again = cli(
-        "evaluate",
-        "--game",
-        "pong",
-        "--seat",
-        "1",
-        "--policy",
-        "tracker",
-        "--opponent",
-        "random",
-        "--episodes",
-        "200",
-        "--json",
-    )
+    again = cli(*args)
     assert again.json() == report  # held-out seeds: the same numbers every time
 
 

@@ -17,16 +17,6 @@ from robustrl.attacks.surrogates import (
 from robustrl.policies.actor_critic import ActionSpec
 from robustrl.specs import SurrogateConfig
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny networks: one thread is much faster than two on a busy machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 OBS, T, N = 8, 64, 16  # rollouts of T x N = 1024 rows
 BOX2 = ActionSpec("box", (2,), (-1.0, -1.0), (1.0, 1.0))
 DISCRETE3 = ActionSpec("discrete", n=3)
