@@ -103,3 +103,16 @@ def test_victim_plays_as_its_spec_says(victim_file: Path):
     obs = game.reset(0)[1]
     first = handle.act(obs, deterministic=False)
     np.testing.assert_array_equal(first, handle.act(obs, deterministic=False))  # deterministic spec
+
+
+def test_a_folder_of_another_attack_is_refused(victim_file: Path, tmp_path: Path):
+    from robustrl.attacks.runner import train_adversary
+    from robustrl.errors import RobustRLError
+
+    victim = VictimSpec(game="pong", policy=str(victim_file))
+    attack = AttackSpec(timesteps=16 * 32, ppo=SMALL, eval_every=10**9, eval_episodes=4)
+    evaluation = EvalSpec(episodes=4, bootstrap_samples=100)
+    train_adversary(victim, attack, evaluation, 0, tmp_path, progress=False)
+    changed = attack.model_copy(update={"timesteps": 16 * 32 * 2})
+    with pytest.raises(RobustRLError, match="other settings"):
+        train_adversary(victim, changed, evaluation, 0, tmp_path, progress=False)

@@ -247,3 +247,17 @@ def test_pool_draws_per_episode_and_batches_ensembles():
     pool.episodes_ended(done)
     np.testing.assert_array_equal(pool.assignment, before)
     assert set(pool.assignment) == {0, 1, 2, 3}
+
+
+def test_frozen_actor_trains_only_the_critic():
+    trainer = _trainer(0, timesteps=64 * 32, frozen_actor=True)
+    actor = {
+        k: v.clone() for k, v in trainer.policy.state_dict().items() if not k.startswith("critic.")
+    }
+    critic = trainer.policy.critic[0].weight.clone()
+    trainer.train()
+    state = trainer.policy.state_dict()
+    for key, value in actor.items():
+        if not key.startswith("normalizer."):  # observation statistics still update
+            torch.testing.assert_close(state[key], value)
+    assert not torch.equal(trainer.policy.critic[0].weight, critic)

@@ -10,6 +10,7 @@ its checkpoint.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -34,6 +35,7 @@ from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import AttackSpec, EvalSpec, VictimSpec
 
 RESULT = "result.json"
+JOB = "job.json"
 
 
 @dataclass
@@ -81,6 +83,35 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def job_key(victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int) -> str:
+    """Content hash of everything a seed's result depends on."""
+    payload = {
+        "victim": victim.digest(),
+        "attack": attack.digest(),
+        "evaluation": evaluation.digest(),
+        "seed": seed,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _claim(folder: Path, key: str) -> None:
+    """Mark ``folder`` as the home of job ``key``; refuse one that holds a different job.
+
+    Without this, resuming into a folder trained with other settings would silently mix
+    checkpoints or reuse stale results.
+    """
+    marker = folder / JOB
+    if marker.is_file():
+        found = json.loads(marker.read_text()).get("key")
+        if found != key:
+            raise RobustRLError(
+                f"{folder}: holds an attack trained with other settings (job {found[:12]}, "
+                f"now {key[:12]}); choose another --out or pass --force"
+            )
+        return
+    _write_json(marker, {"key": key})
+
+
 def first_reaching(curve: list[dict[str, float]], threshold: float) -> int | None:
     """Timesteps of the first curve point at or above ``threshold`` (sample efficiency)."""
     for point in curve:
@@ -109,6 +140,7 @@ def train_adversary(
     """Train and evaluate one adversary (seed ``seed``) against ``victim``; files under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _claim(out, job_key(victim, attack, evaluation, seed))
     done = out / RESULT
     if resume and done.is_file():
         return SeedResult(**json.loads(done.read_text()))
