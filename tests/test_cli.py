@@ -212,3 +212,36 @@ def test_selfplay_refuses_to_overwrite_a_run(cli, tmp_path: Path):
     assert result.code == 2
     assert "--resume" in result.err and "--force" in result.err
     assert (tmp_path / "run" / "metrics.jsonl").read_text() == "{}\n"
+
+
+def test_evaluate_corrupt_safetensors_exits_2(cli, victim_file: Path):
+    victim_file.write_bytes(b"\x00not safetensors")
+    result = cli("evaluate", "--game", "pong", "--seat", "1", "--policy", victim_file,
+                 "--episodes", "2")  # fmt: skip
+    assert result.code == 2
+    assert "not a valid safetensors file" in result.err and "Traceback" not in result.err
+
+
+def test_evaluate_sb3_zip_that_needs_unpickling_exits_2(cli, tmp_path: Path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    import numpy as np
+    import torch
+
+    class Env(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (13,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(13, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(13, np.float32), 0.0, False, False, {}
+
+    model = sb3.PPO("MlpPolicy", Env(), n_steps=64, batch_size=32,
+                    policy_kwargs={"activation_fn": torch.nn.ReLU})  # fmt: skip
+    model.save(tmp_path / "agent.zip")
+    result = cli("evaluate", "--game", "pong", "--policy", f"sb3:{tmp_path / 'agent.zip'}",
+                 "--episodes", "2")  # fmt: skip
+    assert result.code == 2
+    assert "trust: true" in result.err and "Traceback" not in result.err
