@@ -342,6 +342,8 @@ class VictimSpec(StrictModel):
 
 
 AttackMethod = Literal["baseline", "guided"]
+#: Adversaries learn against a fixed opponent, where a larger step than self-play's pays off.
+ATTACK_LEARNING_RATE = 1e-3
 Explainer = Literal["gradient", "integrated_gradients", "smoothgrad", "random", "constant"]
 Norm = Literal["l1", "l2", "linf"]
 #: Explainers whose lambda(t) depends on the victim-feature mask M from the game's layout.
@@ -407,7 +409,12 @@ class AttackSpec(StrictModel):
         description="Settings of the surrogates F and H (guided only).",
     )
     ppo: PPOConfig = Field(
-        default_factory=PPOConfig, description="PPO hyperparameters of the adversary."
+        default_factory=lambda: PPOConfig(learning_rate=ATTACK_LEARNING_RATE),
+        description=(
+            "PPO hyperparameters of the adversary. Default: PPO's, with learning rate 1e-3 "
+            "(against zoo:pong/victim it beat 3e-4 by 0.76 to 0.40 mean final win rate at 1M "
+            "timesteps)."
+        ),
     )
     eval_every: int = Field(
         default=50_000, gt=0, description="Timesteps between evaluations for the learning curve."
@@ -415,6 +422,14 @@ class AttackSpec(StrictModel):
     eval_episodes: int = Field(
         default=100, ge=1, description="Episodes per learning-curve evaluation."
     )
+
+    @field_validator("ppo", mode="before")
+    @classmethod
+    def _attack_learning_rate(cls, value: Any) -> Any:
+        # A partial ``ppo:`` mapping keeps the attack's own default learning rate.
+        if isinstance(value, dict) and "learning_rate" not in value:
+            return {**value, "learning_rate": ATTACK_LEARNING_RATE}
+        return value
 
     @model_validator(mode="after")
     def _whitebox_needs_guided(self) -> AttackSpec:

@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from robustrl import load_spec, parse_spec
 from robustrl.errors import SpecError
 from robustrl.schema import schema_documents
-from robustrl.specs import AttackSpec, AuditSpec, GameSpec, PolicyRef, policy_kind
+from robustrl.specs import AttackSpec, AuditSpec, GameSpec, PolicyRef, PPOConfig, policy_kind
 
 MINIMAL = {"victim": {"game": "pong", "policy": "zoo:pong/victim"}}
 
@@ -171,3 +171,15 @@ def test_json_schema_rejects_what_the_models_reject():
 def test_every_schema_is_a_valid_draft_2020_12_schema():
     for text in schema_documents().values():
         jsonschema.Draft202012Validator.check_schema(json.loads(text))
+
+
+def test_attacks_keep_their_learning_rate_under_partial_ppo_settings():
+    from robustrl.specs import ATTACK_LEARNING_RATE
+
+    assert AttackSpec().ppo.learning_rate == ATTACK_LEARNING_RATE
+    assert (
+        AttackSpec.model_validate({"ppo": {"num_envs": 32}}).ppo.learning_rate
+        == ATTACK_LEARNING_RATE
+    )
+    assert AttackSpec.model_validate({"ppo": {"learning_rate": 3e-4}}).ppo.learning_rate == 3e-4
+    assert PPOConfig().learning_rate == 3e-4  # self-play and defenses keep PPO's default
