@@ -39,6 +39,7 @@ def test_whitebox_needs_a_network():
         load_victim(VictimSpec(game="pong", policy="tracker", seat=1), game, whitebox=True)
 
 
+@pytest.mark.slow
 def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_path: Path):
     attack = AttackSpec(
         method="baseline",

@@ -142,6 +142,7 @@ def test_norms(norm: str):
     assert float(deviation(x, p)) == {"l1": 7.0, "l2": 5.0, "linf": 4.0}[norm]
 
 
+@pytest.mark.slow
 def test_whitebox_and_black_box_from_one_recipe_field(victim_file: Path, tmp_path: Path):
     base = {
         "victim": {"game": "pong", "policy": str(victim_file)},

@@ -190,6 +190,7 @@ RUNNER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_a_run_killed_with_sigkill_resumes_to_the_same_result(tmp_path: Path):
     script = tmp_path / "run.py"
     script.write_text(RUNNER.format(tests=str(Path(__file__).parent)))

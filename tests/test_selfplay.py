@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 import torch
 
 from robustrl.games import make
@@ -15,6 +16,7 @@ from robustrl.specs import GameSpec, PPOConfig
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
 
 
+@pytest.mark.slow
 def test_symmetric_selfplay_writes_one_agent_with_its_card(tmp_path: Path):
     torch.set_num_threads(1)
     config = SelfPlayConfig(snapshot_every=1, pool_size=2, scripted=("tracker",), eval_episodes=20)
@@ -38,6 +40,7 @@ def test_symmetric_selfplay_writes_one_agent_with_its_card(tmp_path: Path):
     assert json.loads((tmp_path / "selfplay.json").read_text())["timesteps"] == result.timesteps
 
 
+@pytest.mark.slow
 def test_alternating_selfplay_for_an_asymmetric_game(tmp_path: Path):
     torch.set_num_threads(1)
     spec = GameSpec(id="mpe2.simple_push_v3:parallel_env", kwargs={"continuous_actions": True})
