@@ -77,3 +77,21 @@ def victim_file(tmp_path: Path) -> Path:
         architecture={}, game={"id": "pong"}, seat=1, observation_shape=[13], action={}
     )
     return save_policy(model, tmp_path / "victim.safetensors", card)
+
+
+def pong_shaped_gym_env():
+    """A Gymnasium env with pong's spaces (13-dim observations, 2-dim actions), for SB3 archives."""
+    import gymnasium as gym
+    import numpy as np
+
+    class PongShaped(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (13,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(13, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(13, np.float32), 0.0, False, False, {}
+
+    return PongShaped()

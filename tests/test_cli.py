@@ -224,21 +224,10 @@ def test_evaluate_corrupt_safetensors_exits_2(cli, victim_file: Path):
 
 def test_evaluate_sb3_zip_that_needs_unpickling_exits_2(cli, tmp_path: Path):
     sb3 = pytest.importorskip("stable_baselines3")
-    import gymnasium as gym
-    import numpy as np
     import torch
+    from conftest import pong_shaped_gym_env
 
-    class Env(gym.Env):
-        observation_space = gym.spaces.Box(-np.inf, np.inf, (13,), np.float32)
-        action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
-
-        def reset(self, seed=None, options=None):
-            return np.zeros(13, np.float32), {}
-
-        def step(self, action):
-            return np.zeros(13, np.float32), 0.0, False, False, {}
-
-    model = sb3.PPO("MlpPolicy", Env(), n_steps=64, batch_size=32,
+    model = sb3.PPO("MlpPolicy", pong_shaped_gym_env(), n_steps=64, batch_size=32,
                     policy_kwargs={"activation_fn": torch.nn.ReLU})  # fmt: skip
     model.save(tmp_path / "agent.zip")
     result = cli("evaluate", "--game", "pong", "--policy", f"sb3:{tmp_path / 'agent.zip'}",

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import pong_shaped_gym_env
 
 from robustrl.errors import PolicyLoadError
 from robustrl.games import make
@@ -158,30 +159,16 @@ def test_unknown_zoo_agent(pong):
         load_policy("zoo:pong/nobody", pong, 1)
 
 
-class _Pong13:
-    """A Gymnasium env with pong's spaces, to build SB3 archives."""
-
-    def __new__(cls):
-        import gymnasium as gym
-
-        class Env(gym.Env):
-            observation_space = gym.spaces.Box(-np.inf, np.inf, (13,), np.float32)
-            action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
-
-            def reset(self, seed=None, options=None):
-                return np.zeros(13, np.float32), {}
-
-            def step(self, action):
-                return np.zeros(13, np.float32), 0.0, False, False, {}
-
-        return Env()
-
-
 @pytest.mark.parametrize("policy_kwargs", [None, {"net_arch": [32, 16]}])
 def test_sb3_zip_is_read_without_unpickling(pong, tmp_path: Path, policy_kwargs):
     sb3 = pytest.importorskip("stable_baselines3")
     model = sb3.PPO(
-        "MlpPolicy", _Pong13(), n_steps=64, batch_size=32, policy_kwargs=policy_kwargs, seed=0
+        "MlpPolicy",
+        pong_shaped_gym_env(),
+        n_steps=64,
+        batch_size=32,
+        policy_kwargs=policy_kwargs,
+        seed=0,
     )
     model.save(tmp_path / "agent.zip")
     loaded = load_policy(f"sb3:{tmp_path / 'agent.zip'}", pong, 0)
@@ -194,7 +181,7 @@ def test_sb3_zip_with_pickled_kwargs_needs_trust(pong, tmp_path: Path):
     sb3 = pytest.importorskip("stable_baselines3")
     model = sb3.PPO(
         "MlpPolicy",
-        _Pong13(),
+        pong_shaped_gym_env(),
         n_steps=64,
         batch_size=32,
         policy_kwargs={"activation_fn": torch.nn.ReLU},
