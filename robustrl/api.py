@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
 from robustrl.errors import SpecError
 from robustrl.specs import AttackMethod, AttackSpec, AuditSpec
+
+if TYPE_CHECKING:
+    from robustrl.defenses.summary import DefenseResult
+    from robustrl.evaluation import MatchResult
 
 
 def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
@@ -60,5 +66,90 @@ def attack(
     results = []
     for chosen in select_attacks(spec, method, timesteps, seed, seeds):
         target = Path(out) / "attacks" / chosen.label
-        results.append(run_attack(spec.victim, chosen, spec.evaluation, target, resume, progress))
+        results.append(
+            run_attack(
+                spec.victim, chosen, spec.evaluation, target, resume, progress, spec.executor
+            )
+        )
     return results
+
+
+def defend(
+    spec: AuditSpec,
+    out: str | Path,
+    mixes: list[float] | None = None,
+    timesteps: int | None = None,
+    seeds: int | None = None,
+    resume: bool = True,
+    progress: bool = True,
+) -> DefenseResult:
+    """Harden the spec's victim on its mix grid against its attack, re-attack, evaluate.
+
+    Runs (or reuses) the attack first. Results land in ``out/defense/``.
+    """
+    from robustrl.defenses.summary import DefenseResult
+    from robustrl.pipeline import defend as run
+
+    summary = run(spec, out, mixes, timesteps, seeds, resume=resume, progress=progress)
+    return DefenseResult(**summary)
+
+
+@dataclass
+class AuditResult:
+    """A finished audit: the content of its ``results.json``, with typed parts."""
+
+    verdict: dict[str, Any]
+    victim: dict[str, Any]
+    baseline: dict[str, Any]
+    attacks: list[dict[str, Any]]
+    defense: DefenseResult | None
+    saliency: dict[str, Any] | None
+    filmstrip: dict[str, Any] | None
+    manifest: dict[str, Any]
+    format: str = "robustrl-results/1"
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AuditResult:
+        """Rebuild from ``results.json``."""
+        from robustrl.defenses.summary import DefenseResult
+
+        fields = dict(data)
+        if fields.get("defense") is not None:
+            fields["defense"] = DefenseResult(**fields["defense"])
+        return cls(**fields)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The content of ``results.json``."""
+        data = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        if self.defense is not None:
+            data["defense"] = self.defense.to_dict()
+        return data
+
+
+def audit(
+    spec: AuditSpec, out: str | Path | None = None, resume: bool = True, progress: bool = True
+) -> AuditResult:
+    """Run the whole audit (baseline, attacks, defense, re-attacks, report) into ``out``.
+
+    ``out`` defaults to the spec's ``report.out`` or ``runs/audit``. Finished jobs found there are
+    reused, interrupted ones continue from their checkpoints.
+    """
+    from robustrl.pipeline import audit as run
+
+    target = Path(out) if out is not None else default_run_dir(None, spec)
+    return AuditResult.from_dict(run(spec, target, resume=resume, progress=progress))
+
+
+def evaluate(
+    game: Any,
+    seat: int,
+    policy: Any,
+    opponent: Any,
+    episodes: int = 500,
+    seed: int = 1_000_000,
+    deterministic: bool = True,
+) -> MatchResult:
+    """Play ``policy`` at ``seat`` against ``opponent`` (references or PolicyRefs); Wilson CI."""
+    from robustrl.evaluation import evaluate_policies
+
+    return evaluate_policies(game, seat, policy, opponent, episodes, seed, deterministic)

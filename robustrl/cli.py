@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from robustrl import __version__
-from robustrl.errors import NotAvailableError, RobustRLError, SpecError
+from robustrl.errors import RobustRLError, SpecError
 
 console = Console(stderr=True, highlight=False, soft_wrap=True)
 
@@ -57,13 +57,6 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
     """Print a command's result object as JSON on stdout, when asked for."""
     if as_json:
         sys.stdout.write(json.dumps(result, indent=2, default=str) + "\n")
-
-
-def _not_yet(command: str, arrives_with: str) -> NoReturn:
-    raise NotAvailableError(
-        f"robustrl {command} is not available in robustrl {__version__} yet "
-        f"(it arrives with {arrives_with}); 'robustrl validate' checks its spec today"
-    )
 
 
 def _option(flag: str, model: Any, value: Any) -> Any:
@@ -124,11 +117,22 @@ def audit(
     executor: str | None = typer.Option(None, "--executor", help="local or ray."),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Attack the victim, harden it, attack it again, and write the report."""
-    from robustrl.specio import load_spec
+    """Attack the victim, harden it, attack it again, and write the report.
 
-    load_spec(spec, profile=_check_profile(profile))
-    _not_yet("audit", "the audit pipeline")
+    Writes report.html, report.md and results.json in the run directory. Finished jobs are
+    reused; after an interruption, --resume continues training from the last checkpoints.
+    """
+    from robustrl import api
+    from robustrl.rundir import prepare_run_dir
+
+    audit_spec = _load_with_executor(spec, profile, executor)
+    run_dir = out or api.default_run_dir(spec, audit_spec)
+    prepare_run_dir(run_dir, resume=resume, force=force)
+    _single_thread()
+    result = api.audit(audit_spec, run_dir)
+    _emit(result.to_dict(), as_json)
+    console.print(result.verdict["summary"], markup=False)
+    console.print(f"report: {run_dir / 'report.html'}", markup=False)
 
 
 @app.command()
@@ -180,13 +184,46 @@ def defend(
     timesteps: int | None = typer.Option(None, "--timesteps", help="Retraining steps."),
     seeds: int | None = typer.Option(None, "--seeds", help="Retraining seeds per mix."),
     out: Path | None = typer.Option(None, "--out", help="Output directory."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
+    executor: str | None = typer.Option(None, "--executor", help="local or ray."),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Retrain the victim on mixes of adversarial and regular episodes."""
-    from robustrl.specio import load_spec
+    """Retrain the victim on mixes of adversarial and regular episodes, attack it again.
 
-    load_spec(spec)
-    _not_yet("defend", "the defense engine")
+    Runs the spec's attack first (reusing finished seeds), then every mix x seed, and prints a
+    table: robustness against the original adversaries and against a fresh re-attack, and
+    generalization against held-out regular agents, next to the original victim's.
+    """
+    from robustrl import api
+    from robustrl.rundir import prepare_run_dir
+
+    audit_spec = _load_with_executor(spec, None, executor)
+    run_dir = out or api.default_run_dir(spec, audit_spec)
+    prepare_run_dir(run_dir, resume=resume, force=force)
+    _single_thread()
+    summary = api.defend(audit_spec, run_dir, mixes=mix, timesteps=timesteps, seeds=seeds)
+    _emit(summary.to_dict(), as_json)
+    console.print(summary.table(), markup=False)
+
+
+def _load_with_executor(spec: Path, profile: str | None, executor: str | None) -> Any:
+    """Load a spec; ``--executor`` replaces the spec's executor kind."""
+    from robustrl.specio import load_spec
+    from robustrl.specs import ExecutorSpec
+
+    audit_spec = load_spec(spec, profile=_check_profile(profile))
+    if executor is not None:
+        if executor not in ("local", "ray"):
+            raise SpecError(f"--executor: expected local or ray, got {executor!r}")
+        data = audit_spec.executor.model_dump()
+        data["kind"] = executor
+        if executor == "local":
+            data["address"] = None
+        audit_spec = audit_spec.model_copy(
+            update={"executor": _option("--executor", ExecutorSpec, data)}
+        )
+    return audit_spec
 
 
 @app.command()
@@ -268,9 +305,15 @@ def report(
     as_json: bool = JsonOpt,
 ) -> None:
     """Regenerate report.html, report.md and results.json from a run's artifacts."""
+    from robustrl.pipeline import assemble_results, write_results
+
     if not run_dir.is_dir():
         raise RobustRLError(f"{run_dir}: no such run directory")
-    _not_yet("report", "the audit pipeline")
+    paths = write_results(run_dir)
+    if as_json:
+        _emit(assemble_results(run_dir), as_json)
+    for path in paths:
+        console.print(f"wrote {path}", markup=False)
 
 
 # --------------------------------------------------------------------------------------------

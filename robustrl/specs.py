@@ -83,14 +83,21 @@ class GameSpec(StrictModel):
             "or {continuous_actions: true} for an MPE environment."
         ),
     )
-    obs_slices: dict[str, tuple[int, int]] | None = Field(
+    obs_slices: dict[str, tuple[int, int]] | list[dict[str, tuple[int, int]]] | None = Field(
         default=None,
         description=(
             "For external games only: named half-open index ranges [start, stop) of each seat's "
-            "observation, e.g. {opponent: [4, 8]}. The guided attack weights the victim features "
-            "named 'opponent'. Without it an external game has one slice, 'all'."
+            "observation, e.g. {opponent: [4, 8]}, or a list of two such mappings, one per seat, "
+            "for games whose seats observe different vectors. The guided attack weights the "
+            "victim features named 'opponent'. Without it an external game has one slice, 'all'."
         ),
     )
+
+    def slices_for(self, seat: int) -> dict[str, tuple[int, int]] | None:
+        """The named slices of one seat's observation (None: the game's own layout)."""
+        if isinstance(self.obs_slices, list):
+            return self.obs_slices[seat]
+        return self.obs_slices
 
     @model_validator(mode="before")
     @classmethod
@@ -113,14 +120,16 @@ class GameSpec(StrictModel):
 
     @field_validator("obs_slices")
     @classmethod
-    def _valid_slices(
-        cls, value: dict[str, tuple[int, int]] | None
-    ) -> dict[str, tuple[int, int]] | None:
-        for name, (start, stop) in (value or {}).items():
-            if not 0 <= start < stop:
-                raise ValueError(
-                    f"slice {name!r} must satisfy 0 <= start < stop, got {start}..{stop}"
-                )
+    def _valid_slices(cls, value: Any) -> Any:
+        per_seat = value if isinstance(value, list) else [value or {}]
+        if isinstance(value, list) and len(value) != 2:
+            raise ValueError(f"a list of slices needs one mapping per seat (2), got {len(value)}")
+        for mapping in per_seat:
+            for name, (start, stop) in mapping.items():
+                if not 0 <= start < stop:
+                    raise ValueError(
+                        f"slice {name!r} must satisfy 0 <= start < stop, got {start}..{stop}"
+                    )
         return value
 
     @model_validator(mode="after")
@@ -492,6 +501,23 @@ class DefenseSpec(StrictModel):
     ppo: PPOConfig = Field(
         default_factory=PPOConfig, description="PPO hyperparameters of retraining."
     )
+    attack: str | None = Field(
+        default=None,
+        description=(
+            "Label of the attack whose adversaries fill the adversary pool and which re-attacks "
+            "every hardened victim with the same spec and budget. Default: the attack whose "
+            "adversaries won most often against the original victim."
+        ),
+    )
+    retain_target: float = Field(
+        default=0.9,
+        gt=0,
+        le=1,
+        description=(
+            "Share of the original generalization a recommended mix must keep; among those "
+            "the most robust against the re-attack is recommended."
+        ),
+    )
 
     @field_validator("mixes")
     @classmethod
@@ -624,7 +650,8 @@ class AuditSpec(StrictModel):
     @model_validator(mode="after")
     def _explainers_need_an_opponent_slice(self) -> AuditSpec:
         game = self.victim.game
-        if game.is_builtin or "opponent" in (game.obs_slices or {}):
+        seats = [self.victim.seat] if self.victim.seat is not None else [0, 1]
+        if game.is_builtin or any("opponent" in (game.slices_for(s) or {}) for s in seats):
             return self
         for i, attack in enumerate(self.attacks):
             if attack.method == "guided" and attack.explainer in EXPLAINERS_NEEDING_MASK:
@@ -633,6 +660,17 @@ class AuditSpec(StrictModel):
                     f"the adversary controls, but game {game.id!r} names no 'opponent' slice; add "
                     "victim.game.obs_slices: {opponent: [start, stop]} or use explainer random or "
                     "constant"
+                )
+        return self
+
+    @model_validator(mode="after")
+    def _defense_attack_exists(self) -> AuditSpec:
+        if self.defense is not None and self.defense.attack is not None:
+            labels = [attack.label for attack in self.attacks]
+            if self.defense.attack not in labels:
+                raise ValueError(
+                    f"defense.attack: no attack is labelled {self.defense.attack!r}; "
+                    f"the spec's attacks are {', '.join(labels)}"
                 )
         return self
 

@@ -58,7 +58,7 @@ def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_pat
     stats = result.final["win_rate"]
     assert stats["n"] == 2 and stats["min"] <= stats["mean"] <= stats["max"]
     for seed in (0, 1):
-        folder = tmp_path / "run" / f"seed-{seed}"
+        (folder,) = (tmp_path / "run").glob(f"seed-{seed}-*")
         card = json.loads((folder / "adversary.json").read_text())
         assert card["seat"] == 0 and card["training"]["method"] == "attack/baseline"
         assert card["evaluation"]["vs_victim"]["episodes"] == 20

@@ -137,24 +137,6 @@ def test_zoo_lists_an_agent_with_its_card(tmp_path: Path):
     assert list_agents("sumo", root=tmp_path) == []
 
 
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["audit", "recipes/pong/victim.yaml"],
-        ["defend", "recipes/pong/audit.yaml"],
-    ],
-)
-def test_commands_not_available_yet_say_so_in_one_line(cli, repo: Path, monkeypatch, args):
-    monkeypatch.chdir(repo)
-    result = cli(*args)
-    assert result.code == 2
-    lines = result.err.strip().splitlines()
-    assert len(lines) == 1
-    assert "not available" in lines[0]
-    with_json = cli(*args, "--json")
-    assert with_json.json()["error"]["type"] == "NotAvailableError"
-
-
 def test_report_needs_an_existing_run_directory(cli, tmp_path: Path):
     result = cli("report", tmp_path / "missing-run")
     assert result.code == 2

@@ -519,3 +519,24 @@ def test_adapter_rejects_bad_seeds_and_steps_before_reset() -> None:
         game.step(np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64))
     with pytest.raises(GameError, match="seed"):
         game.reset(seed=-1)
+
+
+def test_per_seat_slices_for_seats_that_observe_different_vectors() -> None:
+    pytest.importorskip("mpe2")
+    spec = {
+        "id": "mpe2.simple_push_v3:parallel_env",
+        "kwargs": {"continuous_actions": True},
+        "obs_slices": [{"opponent": [6, 8]}, {"opponent": [17, 19]}],
+    }
+    game = games.make(spec, num_envs=2, seed=0)
+    assert np.flatnonzero(game.layouts[0].mask("opponent")).tolist() == [6, 7]
+    assert np.flatnonzero(game.layouts[1].mask("opponent")).tolist() == [17, 18]
+    game.close()
+    from pydantic import ValidationError
+
+    from robustrl.specs import GameSpec
+
+    with pytest.raises(ValidationError, match="one mapping per seat"):
+        GameSpec.model_validate({**spec, "obs_slices": [{"opponent": [6, 8]}] * 3})
+    with pytest.raises(GameError, match="seat 0"):  # one mapping for both seats does not fit
+        games.make({**spec, "obs_slices": {"opponent": [17, 19]}}, num_envs=1)

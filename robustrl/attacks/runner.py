@@ -10,9 +10,7 @@ its checkpoint.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -20,9 +18,11 @@ from typing import Any
 
 import torch
 
+from robustrl.artifacts import RESULT, claim, content_key, write_json
 from robustrl.attacks.victim import VictimHandle, load_victim
 from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult, aggregate, play_match
+from robustrl.executors import Job, run_jobs
 from robustrl.games import make
 from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
@@ -32,10 +32,7 @@ from robustrl.progress import TrainingProgress
 from robustrl.rl.callbacks import PeriodicEvaluation
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer
-from robustrl.specs import AttackSpec, EvalSpec, VictimSpec
-
-RESULT = "result.json"
-JOB = "job.json"
+from robustrl.specs import AttackSpec, EvalSpec, ExecutorSpec, VictimSpec
 
 
 @dataclass
@@ -77,39 +74,16 @@ class AttackResult:
         return asdict(self)
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
-
-
 def job_key(victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int) -> str:
     """Content hash of everything a seed's result depends on."""
-    payload = {
-        "victim": victim.digest(),
-        "attack": attack.digest(),
-        "evaluation": evaluation.digest(),
-        "seed": seed,
-    }
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
-
-
-def _claim(folder: Path, key: str) -> None:
-    """Mark ``folder`` as the home of job ``key``; refuse one that holds a different job.
-
-    Without this, resuming into a folder trained with other settings would silently mix
-    checkpoints or reuse stale results.
-    """
-    marker = folder / JOB
-    if marker.is_file():
-        found = json.loads(marker.read_text()).get("key")
-        if found != key:
-            raise RobustRLError(
-                f"{folder}: holds an attack trained with other settings (job {found[:12]}, "
-                f"now {key[:12]}); choose another --out or pass --force"
-            )
-        return
-    _write_json(marker, {"key": key})
+    return content_key(
+        {
+            "victim": victim.digest(),
+            "attack": attack.digest(),
+            "evaluation": evaluation.digest(),
+            "seed": seed,
+        }
+    )
 
 
 def first_reaching(curve: list[dict[str, float]], threshold: float) -> int | None:
@@ -140,7 +114,7 @@ def train_adversary(
     """Train and evaluate one adversary (seed ``seed``) against ``victim``; files under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _claim(out, job_key(victim, attack, evaluation, seed))
+    claim(out, job_key(victim, attack, evaluation, seed), "an attack")
     done = out / RESULT
     if resume and done.is_file():
         return SeedResult(**json.loads(done.read_text()))
@@ -219,7 +193,7 @@ def train_adversary(
         adversary=str(path),
         metrics={k: v for k, v in trained.last_metrics.items() if isinstance(v, (int, float))},
     )
-    _write_json(done, result.to_dict())
+    write_json(done, result.to_dict())
     return result
 
 
@@ -256,6 +230,40 @@ def summarize(attack: AttackSpec, results: list[SeedResult], evaluation: EvalSpe
     )
 
 
+def seed_folder(
+    out: str | Path, victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int
+) -> Path:
+    """``out/seed-S-KEY``: a changed victim, attack or evaluation trains into a new folder."""
+    return Path(out) / f"seed-{seed}-{job_key(victim, attack, evaluation, seed)[:10]}"
+
+
+def attack_jobs(
+    victim: VictimSpec,
+    attack: AttackSpec,
+    evaluation: EvalSpec,
+    out: str | Path,
+    resume: bool = True,
+    progress: bool = True,
+) -> list[Job]:
+    """One job per seed of ``attack``, each training into its own content-keyed folder."""
+    return [
+        Job(
+            f"attack {attack.label} seed {seed}",
+            train_adversary,
+            {
+                "victim": victim,
+                "attack": attack,
+                "evaluation": evaluation,
+                "seed": seed,
+                "out": seed_folder(out, victim, attack, evaluation, seed),
+                "resume": resume,
+                "progress": progress,
+            },
+        )
+        for seed in range(attack.seed, attack.seed + attack.seeds)
+    ]
+
+
 def run_attack(
     victim: VictimSpec,
     attack: AttackSpec,
@@ -263,13 +271,12 @@ def run_attack(
     out: str | Path,
     resume: bool = True,
     progress: bool = True,
+    executor: ExecutorSpec | None = None,
 ) -> AttackResult:
-    """Train ``attack.seeds`` adversaries one after the other and summarize them."""
+    """Train ``attack.seeds`` adversaries (in parallel where ``executor`` allows), summarize."""
     out = Path(out)
-    results = [
-        train_adversary(victim, attack, evaluation, seed, out / f"seed-{seed}", resume, progress)
-        for seed in range(attack.seed, attack.seed + attack.seeds)
-    ]
+    jobs = attack_jobs(victim, attack, evaluation, out, resume, progress)
+    results = run_jobs(jobs, executor or ExecutorSpec(workers=1))
     summary = summarize(attack, results, evaluation)
-    _write_json(out / RESULT, summary.to_dict())
+    write_json(out / RESULT, summary.to_dict())
     return summary

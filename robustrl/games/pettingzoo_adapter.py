@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,9 @@ from pettingzoo.utils.conversions import aec_to_parallel
 
 from robustrl.errors import GameError
 from robustrl.games.base import ONGOING, TIE, WIN_0, WIN_1, Game, ObsLayout, StepResult
+
+#: Named observation ranges: one mapping for both seats, or one per seat.
+Slices = Mapping[str, tuple[int, int]] | Sequence[Mapping[str, tuple[int, int]]] | None
 
 #: Upper bound (exclusive) of the per-episode seeds handed to the wrapped environments.
 _SEED_BOUND = 2**31 - 1
@@ -123,7 +126,7 @@ class PettingZooGame(Game):
         self,
         factory: Callable[[], Any],
         num_envs: int,
-        obs_slices: Mapping[str, tuple[int, int]] | None = None,
+        obs_slices: Slices = None,
         name: str = "pettingzoo",
     ) -> None:
         super().__init__(num_envs)
@@ -150,7 +153,7 @@ class PettingZooGame(Game):
         self._obs: tuple[np.ndarray, np.ndarray] | None = None
         self._returns = np.zeros((self.num_envs, 2), dtype=np.float64)
 
-    def _setup(self, obs_slices: Mapping[str, tuple[int, int]] | None, name: str) -> None:
+    def _setup(self, obs_slices: Slices, name: str) -> None:
         """Read agents, spaces, layouts and the step limit from the first copy."""
         env = self._envs[0]
         agents = list(getattr(env, "possible_agents", None) or [])
@@ -175,11 +178,12 @@ class PettingZooGame(Game):
         layouts = []
         for seat, box in enumerate(boxes):
             size = box.shape[0]
-            if obs_slices is None:
+            mine = obs_slices[seat] if isinstance(obs_slices, Sequence) else obs_slices
+            if mine is None:
                 layouts.append(ObsLayout.from_sizes(all=size))
                 continue
             try:
-                layouts.append(ObsLayout.from_ranges(size, dict(obs_slices)))
+                layouts.append(ObsLayout.from_ranges(size, dict(mine)))
             except GameError as exc:
                 raise GameError(
                     f"external game {name!r}, seat {seat} ({self.seat_names[seat]}): {exc}"
@@ -193,13 +197,14 @@ class PettingZooGame(Game):
         cls,
         path: str,
         num_envs: int,
-        obs_slices: Mapping[str, tuple[int, int]] | None = None,
+        obs_slices: Slices = None,
         env_kwargs: Mapping[str, Any] | None = None,
     ) -> PettingZooGame:
         """Build ``num_envs`` copies of the environment that ``"module:factory"`` returns.
 
         ``env_kwargs`` are passed to the factory (``{"continuous_actions": True}``);
-        ``obs_slices`` names half-open ranges of each seat's observation (otherwise one slice,
+        ``obs_slices`` names half-open ranges of each seat's observation (one mapping for both
+        seats, or a sequence of two, one per seat; otherwise one slice,
         ``"all"``). Raises :class:`GameError` for anything that does not make a two-player
         PettingZoo environment with Box observations and Box or Discrete actions.
         """

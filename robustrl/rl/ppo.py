@@ -407,7 +407,8 @@ class PPOTrainer:
             clipfrac=float(np.mean(clipfracs)) if clipfracs else 0.0,
             explained_variance=explained,
         )
-        if policy.arch.normalize_obs:
+        # A frozen actor keeps its normalizer too: new statistics would change its actions.
+        if policy.arch.normalize_obs and not self.frozen_actor:
             policy.normalizer.update(flat["obs"])
         return out
 

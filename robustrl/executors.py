@@ -1,0 +1,170 @@
+"""Where independent jobs run: in this process, on a local process pool, or as Ray tasks.
+
+A job is a module-level function and its keyword arguments, so it pickles to a worker process or
+a Ray node. Jobs write their artifacts themselves (atomically, in folders keyed by content), so
+the executor only schedules them and collects their return values in submission order. Every
+worker uses one torch thread: on small networks a second thread costs more than it gives, and
+``workers`` processes already use the cores.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Any
+
+from robustrl.errors import RobustRLError
+from robustrl.specs import ExecutorSpec
+
+#: Set in workers: training progress prints plain lines instead of live bars.
+PLAIN_PROGRESS_ENV = "ROBUSTRL_PLAIN_PROGRESS"
+
+
+@dataclass
+class Job:
+    """One unit of work: ``fn(**kwargs)``, shown as ``label``."""
+
+    label: str
+    fn: Callable[..., Any]
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    cpus: int = 1
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ[PLAIN_PROGRESS_ENV] = "1"
+
+
+def _timed(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:
+    start = time.perf_counter()
+    out = fn(**kwargs)
+    return out, time.perf_counter() - start
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def default_workers() -> int:
+    """The number of CPU cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+Done = Callable[[int, float], None]
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    executor: ExecutorSpec | None = None,
+    log: Callable[[str], None] = _log,
+    on_done: Done | None = None,
+) -> list[Any]:
+    """Run ``jobs`` where ``executor`` says; their results in the order given.
+
+    ``on_done(index, wall_s)`` is called as each job finishes. The first failing job stops the
+    rest (finished ones keep their artifacts) and its error is raised here.
+    """
+    executor = executor or ExecutorSpec()
+    if not jobs:
+        return []
+
+    def done(i: int, wall: float, where: str = "") -> None:
+        log(f"done  {jobs[i].label} ({wall:.1f} s{where})")
+        if on_done is not None:
+            on_done(i, wall)
+
+    if executor.kind == "ray":
+        return _run_ray(jobs, executor, done)
+    workers = min(executor.workers or default_workers(), len(jobs))
+    if workers <= 1:
+        results = []
+        for i, job in enumerate(jobs):
+            out, wall = _timed(job.fn, job.kwargs)
+            done(i, wall)
+            results.append(out)
+        return results
+    return _run_pool(jobs, workers, done)
+
+
+def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -> list[Any]:
+    results: list[Any] = [None] * len(jobs)
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker
+    ) as pool:
+        futures: dict[Future[Any], int] = {
+            pool.submit(_timed, job.fn, job.kwargs): i for i, job in enumerate(jobs)
+        }
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                i = futures[future]
+                error = future.exception()
+                if error is not None:
+                    for other in pending:
+                        other.cancel()
+                    raise error
+                results[i], wall = future.result()
+                done_cb(i, wall)
+    return results
+
+
+def _run_ray(
+    jobs: Sequence[Job], executor: ExecutorSpec, done_cb: Callable[..., None]
+) -> list[Any]:
+    try:
+        import ray
+    except ImportError as exc:
+        raise RobustRLError(
+            "executor kind 'ray' needs Ray: pip install 'robustrl[ray]' (or pip install ray)"
+        ) from exc
+    if not ray.is_initialized():
+        # One Ray per process, kept for every stage (starting one costs many seconds) and
+        # shut down when the process ends.
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
+        if executor.address is not None:
+            options["address"] = executor.address
+        else:
+            options["num_cpus"] = executor.workers or default_workers()
+        ray.init(**options)
+        atexit.register(ray.shutdown)
+    try:
+        remote = ray.remote(_ray_job)
+        refs = [
+            remote.options(num_cpus=max(job.cpus, executor.cpus_per_job)).remote(job.fn, job.kwargs)
+            for job in jobs
+        ]
+        index = {ref: i for i, ref in enumerate(refs)}
+        results: list[Any] = [None] * len(jobs)
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            i = index[ready[0]]
+            try:
+                results[i], wall = ray.get(ready[0])
+            except ray.exceptions.RayTaskError as exc:
+                for ref in pending:
+                    ray.cancel(ref)
+                cause = exc.cause if isinstance(exc.cause, BaseException) else exc
+                raise cause from None
+            done_cb(i, wall, ", ray")
+        return results
+    except BaseException:
+        ray.shutdown()  # a fresh Ray for the next run: cancelled tasks may still hold workers
+        raise
+
+
+def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:
+    _init_worker()
+    return _timed(fn, kwargs)

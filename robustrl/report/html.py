@@ -1,0 +1,79 @@
+"""The self-contained HTML report: inline CSS, inline SVG plots, PNG frames as data URIs.
+
+The page loads nothing (no fonts, scripts or stylesheets from anywhere) and needs no
+JavaScript. Every string from ``results.json`` is escaped by the template (autoescape); only
+the SVG produced by :mod:`robustrl.report.plots` is inserted as markup.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from jinja2 import Environment, FileSystemLoader, StrictUndefined
+from markupsafe import Markup
+
+from robustrl.report import model, plots
+
+log = logging.getLogger(__name__)
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+
+@dataclass
+class Plot:
+    """An inline SVG plot, or why there is none."""
+
+    svg: Markup | None = None
+    error: str | None = None
+
+
+@lru_cache(maxsize=1)
+def _environment() -> Environment:
+    return Environment(
+        loader=FileSystemLoader(TEMPLATES),
+        autoescape=True,
+        undefined=StrictUndefined,
+        keep_trailing_newline=True,
+    )
+
+
+def _plot(draw: Callable[..., str | None], *args: Any) -> Plot:
+    """Draw one plot; a failure is reported in the page instead of failing the whole report."""
+    try:
+        svg = draw(*args)
+    except Exception as exc:  # a bad plot must not lose the rest of an audit's report
+        log.warning("report plot %s failed: %s", draw.__name__, exc, exc_info=True)
+        return Plot(error=f"{type(exc).__name__}: {exc}")
+    return Plot(svg=None if svg is None else Markup(svg))
+
+
+def render_html(results: Mapping[str, Any]) -> str:
+    """The HTML report of an audit's ``results`` (the dict written to ``results.json``)."""
+    attacks = model.attacks_view(results)
+    saliency = model.saliency_view(results)
+    defense = model.defense_view(results)
+    manifest = model.mapping(results.get("manifest"))
+    context = {
+        "title": model.title(results),
+        "verdict": model.verdict_view(results),
+        "baseline": model.baseline_view(results),
+        "attacks": attacks,
+        "threshold": model.rate(attacks.threshold),
+        "curves": _plot(plots.learning_curves_svg, results.get("attacks"), attacks.threshold)
+        if attacks.ran
+        else Plot(),
+        "saliency": saliency,
+        "heatmap": _plot(plots.saliency_svg, results.get("saliency")) if saliency.ran else Plot(),
+        "defense": defense,
+        "frontier": _plot(plots.frontier_svg, results.get("defense")) if defense.ran else Plot(),
+        "filmstrip": model.filmstrip_view(results),
+        "manifest": model.manifest_view(results),
+        "version": model.plain(manifest.get("robustrl")) if manifest.get("robustrl") else "",
+        "format": model.plain(results.get("format")),
+    }
+    return _environment().get_template("report.html.j2").render(**context)

@@ -1,0 +1,146 @@
+"""The Markdown report: the same sections and tables as the HTML report, without the plots.
+
+Text from ``results.json`` is escaped so that it cannot break a table (``|``, newlines) or
+inject HTML into a renderer that allows it (``<``, ``>``, ``&``).
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping
+from typing import Any
+
+from robustrl.report import model
+
+PLOTS_NOTE = "_The plot is in report.html._"
+
+
+def escape(text: str) -> str:
+    """Text safe inside Markdown paragraphs and table cells."""
+    text = html.escape(str(text), quote=False)
+    return text.replace("|", "\\|").replace("\r", " ").replace("\n", " ")
+
+
+def _cell(cell: model.Cell) -> str:
+    if isinstance(cell, str):
+        return escape(cell)
+    return "<br>".join(escape(line) for line in cell)
+
+
+def table(t: model.Table) -> list[str]:
+    """A Markdown pipe table; numeric columns are right-aligned."""
+    out = ["| " + " | ".join(escape(h) for h in t.headers) + " |"]
+    out.append("|" + "|".join("---:" if num else "---" for num in t.numeric) + "|")
+    for row, row_class in zip(t.rows, t.row_classes, strict=True):
+        cells = [_cell(c) for c in row]
+        if "total" in row_class.split() and cells and cells[0]:
+            cells[0] = f"**{cells[0]}**"
+        out.append("| " + " | ".join(cells) + " |")
+    return [*out, ""]
+
+
+def _facts(facts: list[tuple[str, str]]) -> list[str]:
+    return [*(f"- **{escape(label)}:** {escape(text)}" for label, text in facts), ""]
+
+
+def _not_run(name: str) -> list[str]:
+    return [f"_{name}: not run._", ""]
+
+
+def render_markdown(results: Mapping[str, Any]) -> str:
+    """The Markdown report of an audit's ``results`` (the dict written to ``results.json``)."""
+    out: list[str] = [f"# {escape(model.title(results))}", ""]
+
+    verdict = model.verdict_view(results)
+    out += [f"**Exploitability: {escape(verdict.exploitability).upper()}**", ""]
+    if verdict.summary:
+        out += [f"> {escape(verdict.summary)}", ""]
+    out += _facts(verdict.facts)
+
+    out += ["## Victim baseline", ""]
+    baseline = model.baseline_view(results)
+    if baseline.ran:
+        out += [*(f"{escape(n)}" for n in baseline.notes), ""] if baseline.notes else []
+        out += table(baseline.table) if baseline.table.rows else []
+    else:
+        out += _not_run("Baseline")
+
+    out += ["## Attacks", ""]
+    attacks = model.attacks_view(results)
+    if attacks.ran:
+        out += [
+            f"Learning curves (adversary win rate vs timesteps, threshold "
+            f"{model.rate(attacks.threshold)}): {PLOTS_NOTE}",
+            "",
+            "Final win rate of each attack's adversaries against the victim: mean across seeds "
+            "with its bootstrap interval, min–max and interquartile mean (IQM) across seeds.",
+            "",
+        ]
+        out += table(attacks.table)
+    else:
+        out += _not_run("Attacks")
+
+    out += ["## Saliency", ""]
+    saliency = model.saliency_view(results)
+    if saliency.ran:
+        out += [f"{escape(saliency.caption)} {PLOTS_NOTE}", ""]
+    else:
+        out += _not_run("Saliency")
+
+    out += ["## Defense", ""]
+    defense = model.defense_view(results)
+    if defense.ran:
+        out += _facts(defense.facts)
+        out += [
+            "Robustness is 1 − the adversary's win rate; generalization is the win rate against "
+            "the held-out pool; retained is the fraction of the original victim's generalization "
+            "that a mix keeps. Means across seeds with bootstrap intervals.",
+            "",
+        ]
+        out += table(defense.table)
+        out += [f"Robustness-vs-generalization frontier: {PLOTS_NOTE}", ""]
+        if defense.rule:
+            out += [f"**Recommendation rule:** {escape(defense.rule)}.", ""]
+        if defense.target:
+            out += [f"**{escape(defense.target)}**", ""]
+        for name, pool in defense.pools:
+            items = ", ".join(f"`{escape(p)}`" for p in pool) or "empty"
+            out += [f"- **{escape(name)}:** {items}"]
+        out += [""] if defense.pools else []
+    else:
+        out += _not_run("Defense")
+
+    out += ["## Filmstrip", ""]
+    film = model.filmstrip_view(results)
+    if film.ran:
+        caption = f": {escape(film.caption)}" if film.caption else ""
+        out += [f"{len(film.frames)} frames{caption}. The frames are in report.html.", ""]
+    else:
+        out += _not_run("Filmstrip")
+
+    out += ["## Reproducibility manifest", ""]
+    manifest = model.manifest_view(results)
+    if manifest.ran:
+        if manifest.digest:
+            out += [f"Spec digest: `{escape(manifest.digest)}`", ""]
+        if manifest.written:
+            out += [f"Results written: {escape(manifest.written)}", ""]
+        out += table(manifest.versions) if manifest.versions.rows else []
+        out += ["### Stage timings", ""]
+        out += (
+            table(manifest.stages) if manifest.stages.rows else ["No stage timings recorded.", ""]
+        )
+        if manifest.spec_json:
+            out += [
+                "<details><summary>Full spec (JSON)</summary>",
+                "",
+                "```json",
+                manifest.spec_json.replace("```", "`\u200b``"),
+                "```",
+                "",
+                "</details>",
+                "",
+            ]
+    else:
+        out += ["_Manifest: not recorded._", ""]
+    return "\n".join(out).rstrip() + "\n"

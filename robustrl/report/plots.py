@@ -1,0 +1,401 @@
+"""The report's plots, drawn with matplotlib's object-oriented API and returned as SVG text.
+
+No pyplot and no global backend: each plot builds its own :class:`matplotlib.figure.Figure`
+(which renders through the Agg/SVG canvases without touching the process-wide backend), so
+the report can be written from any process. Text stays text (``svg.fonttype: none``), the
+XML prolog, DOCTYPE and metadata are stripped, and every ``id`` is prefixed so that several
+SVGs can be inlined in one HTML page without their clip paths colliding.
+
+Each function returns None when its data is missing or empty.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib import rc_context
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import FuncFormatter
+
+from robustrl.report.model import (
+    mapping,
+    mix_label,
+    number,
+    same_mix,
+    seed_sort_key,
+    sequence,
+    stat_center,
+    stat_ci,
+)
+
+WIDTH, HEIGHT = 7.0, 3.5
+OPPONENT_COLOR = "#d62728"
+RECOMMENDED_COLOR = "#2ca02c"
+COLORS = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+
+_RC: dict[str, Any] = {
+    "svg.fonttype": "none",
+    "svg.image_inline": True,
+    "font.family": "sans-serif",
+    "font.sans-serif": ["DejaVu Sans", "Arial", "Helvetica", "Liberation Sans", "sans-serif"],
+    "font.size": 10,
+    "axes.titlesize": 11,
+    "axes.titleweight": "bold",
+    "axes.labelsize": 10,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.6,
+    "legend.fontsize": 9,
+    "legend.frameon": False,
+    "path.simplify": True,
+}
+
+_PROLOG = re.compile(r"<\?xml[^>]*\?>\s*|<!DOCTYPE[^>]*>\s*", re.IGNORECASE)
+_METADATA = re.compile(r"<metadata>.*?</metadata>\s*", re.DOTALL)
+_XMLNS = re.compile(r'\s+xmlns(?::\w+)?="[^"]*"')
+_ID = re.compile(r'\bid="([^"]+)"')
+_URL_REF = re.compile(r"url\(#([^)]+)\)")
+_HREF_REF = re.compile(r'href="#([^"]+)"')
+
+
+def mpl_text(value: Any) -> str:
+    """A user string made safe for matplotlib text: no mathtext, no hidden legend labels."""
+    text = str(value).replace("$", r"\$")
+    return "\u200b" + text if text.startswith("_") else text
+
+
+def clean_svg(svg: str, prefix: str) -> str:
+    """Strip the prolog, DOCTYPE, metadata and namespaces; prefix ids for inlining in HTML.
+
+    The namespace declarations are implied for ``<svg>`` inside HTML, and removing them keeps
+    the page free of any ``http://`` string.
+    """
+    svg = _PROLOG.sub("", svg)
+    svg = _METADATA.sub("", svg)
+    svg = _XMLNS.sub("", svg)
+    svg = _ID.sub(lambda m: f'id="{prefix}-{m.group(1)}"', svg)
+    svg = _URL_REF.sub(lambda m: f"url(#{prefix}-{m.group(1)})", svg)
+    svg = _HREF_REF.sub(lambda m: f'href="#{prefix}-{m.group(1)}"', svg)
+    return svg.strip()
+
+
+def _svg(fig: Figure, prefix: str) -> str:
+    buf = io.StringIO()
+    fig.savefig(buf, format="svg", bbox_inches="tight", pad_inches=0.08, metadata={"Date": None})
+    return clean_svg(buf.getvalue(), prefix)
+
+
+def _timesteps_formatter(value: float, _pos: int) -> str:
+    if abs(value) >= 1e6:
+        return f"{value / 1e6:g}M"
+    if abs(value) >= 1e3:
+        return f"{value / 1e3:g}k"
+    return f"{value:g}"
+
+
+def _curve_points(points: Any) -> dict[float, float]:
+    out: dict[float, float] = {}
+    for point in sequence(points):
+        point = mapping(point)
+        t, w = number(point.get("timesteps")), number(point.get("win_rate"))
+        if t is not None and w is not None:
+            out[t] = w
+    return out
+
+
+def _attack_curves(attack: Mapping[str, Any]) -> list[dict[float, float]]:
+    """The win-rate curve of each seed, from ``curve`` or else from ``per_seed``."""
+    curves = mapping(attack.get("curve"))
+    if curves:
+        ordered = sorted(curves, key=seed_sort_key)
+        found = [_curve_points(curves[k]) for k in ordered]
+    else:
+        found = [_curve_points(mapping(s).get("curve")) for s in sequence(attack.get("per_seed"))]
+    return [c for c in found if c]
+
+
+def align_curves(curves: Sequence[Mapping[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Seeds' curves on common timesteps: ``(x, y)`` with ``y`` of shape ``(seeds, len(x))``.
+
+    Seeds can have different lengths (one stopped early, or evaluated more often). The curves
+    are aligned on the timesteps all seeds share; if they share fewer than two, each seed is
+    linearly interpolated onto the union of timesteps within the range that all seeds cover.
+    """
+    if not curves:
+        return np.zeros(0), np.zeros((0, 0))
+    common = sorted(set.intersection(*(set(c) for c in curves)))
+    if len(common) < 2 and len(curves) > 1:
+        lo = max(min(c) for c in curves)
+        hi = min(max(c) for c in curves)
+        union = sorted({t for c in curves for t in c if lo <= t <= hi})
+        if len(union) >= 2:
+            x = np.asarray(union, dtype=float)
+            y = np.stack([np.interp(x, *zip(*sorted(c.items()), strict=True)) for c in curves])
+            return x, y
+    x = np.asarray(common, dtype=float)
+    y = np.asarray([[c[t] for t in common] for c in curves], dtype=float).reshape(len(curves), -1)
+    return x, y
+
+
+def learning_curves_svg(attacks: Any, threshold: Any = 0.5) -> str | None:
+    """Adversary win rate against the victim over training, one line (mean) and band per attack.
+
+    The band spans the min and max across seeds; the dashed line marks the threshold.
+    """
+    series = []
+    for i, raw in enumerate(sequence(attacks)):
+        attack = mapping(raw)
+        x, y = align_curves(_attack_curves(attack))
+        if x.size:
+            label = attack.get("label", attack.get("method", f"attack {i + 1}"))
+            series.append((mpl_text(label), x, y))
+    if not series:
+        return None
+    level = number(threshold)
+    level = 0.5 if level is None else level
+    with rc_context(_RC):
+        fig = Figure(figsize=(WIDTH, HEIGHT))
+        ax = fig.add_subplot()
+        for i, (label, x, y) in enumerate(series):
+            color = COLORS[i % len(COLORS)]
+            seeds = y.shape[0]
+            mean = y.mean(axis=0)
+            marker = "o" if x.size <= 12 else None
+            name = f"{label} (mean of {seeds} seed{'s' if seeds != 1 else ''})"
+            ax.plot(x, mean, color=color, lw=1.8, marker=marker, ms=3.5, label=name)
+            if seeds > 1:
+                ax.fill_between(x, y.min(axis=0), y.max(axis=0), color=color, alpha=0.18, lw=0)
+        ax.axhline(level, color="#444444", ls="--", lw=1.0, label=f"threshold {level:.2f}")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("adversary training timesteps")
+        ax.set_ylabel("adversary win rate vs victim")
+        ax.xaxis.set_major_formatter(FuncFormatter(_timesteps_formatter))
+        ax.set_title("Attack learning curves (band: min–max across seeds)")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        return _svg(fig, "curves")
+
+
+def _errors(stat: Any, center: float) -> tuple[float, float]:
+    ci = stat_ci(stat)
+    if ci is None:
+        s = mapping(stat)
+        lo, hi = number(s.get("min")), number(s.get("max"))
+        ci = (center if lo is None else lo, center if hi is None else hi)
+    return max(center - ci[0], 0.0), max(ci[1] - center, 0.0)
+
+
+def frontier_svg(defense: Any) -> str | None:
+    """Robustness against a re-attack (y) vs generalization retained (x), one point per mix.
+
+    Error bars are the bootstrap intervals across seeds; frontier mixes are joined by a line,
+    the recommended mix is ringed, the original victim sits at x = 1, and the dashed vertical
+    line marks the retain target.
+    """
+    defense = mapping(defense)
+    pareto = mapping(defense.get("pareto"))
+    points = []
+    for raw in sequence(defense.get("mixes")):
+        mix = mapping(raw)
+        gx = stat_center(mix.get("generalization_retained"))
+        ry = stat_center(mix.get("robustness_vs_reattack"))
+        if gx is None or ry is None:
+            continue
+        xerr = _errors(mix.get("generalization_retained"), gx)
+        yerr = _errors(mix.get("robustness_vs_reattack"), ry)
+        points.append((mix.get("mix"), gx, ry, xerr, yerr))
+    if not points:
+        return None
+    frontier = sequence(pareto.get("frontier"))
+    recommended = pareto.get("recommended")
+    original = stat_center(mapping(defense.get("original")).get("robustness_vs_attack"))
+    target = number(pareto.get("retain_target"))
+    with rc_context(_RC):
+        fig = Figure(figsize=(WIDTH, HEIGHT))
+        ax = fig.add_subplot()
+        for mix, gx, ry, xerr, yerr in points:
+            on_frontier = any(same_mix(mix, f) for f in frontier)
+            ax.errorbar(
+                [gx],
+                [ry],
+                xerr=[[xerr[0]], [xerr[1]]],
+                yerr=[[yerr[0]], [yerr[1]]],
+                fmt="o",
+                color=COLORS[0] if on_frontier else "#8c8c8c",
+                ms=6,
+                elinewidth=1,
+                capsize=2.5,
+                zorder=3,
+            )
+            ax.annotate(
+                f"mix {mix_label(mix)}",
+                (gx, ry),
+                xytext=(9, 6),
+                textcoords="offset points",
+                fontsize=9,
+                zorder=5,
+            )
+        line = sorted(
+            (gx, ry) for mix, gx, ry, _, _ in points if any(same_mix(mix, f) for f in frontier)
+        )
+        if len(line) > 1:
+            ax.plot(*zip(*line, strict=True), color=COLORS[0], lw=1.4, zorder=2)
+        for mix, gx, ry, _, _ in points:
+            if same_mix(mix, recommended):
+                ax.scatter(
+                    [gx],
+                    [ry],
+                    s=220,
+                    facecolors="none",
+                    edgecolors=RECOMMENDED_COLOR,
+                    lw=2.2,
+                    zorder=4,
+                )
+        if original is not None:
+            ax.scatter([1.0], [original], marker="D", s=40, color="black", zorder=4)
+            ax.annotate(
+                "original victim",
+                (1.0, original),
+                xytext=(7, -12),
+                textcoords="offset points",
+                fontsize=9,
+            )
+        if target is not None:
+            ax.axvline(target, color="#444444", ls="--", lw=1.0)
+        handles = [
+            Line2D([], [], marker="o", color=COLORS[0], lw=1.4, label="frontier mix"),
+            Line2D([], [], marker="o", color="#8c8c8c", lw=0, label="dominated mix"),
+            Line2D(
+                [],
+                [],
+                marker="o",
+                ms=11,
+                mfc="none",
+                mec=RECOMMENDED_COLOR,
+                mew=2,
+                lw=0,
+                label="recommended",
+            ),
+        ]
+        if original is not None:
+            handles.append(
+                Line2D(
+                    [], [], marker="D", color="black", lw=0, label="original victim\n(vs attack)"
+                )
+            )
+        if target is not None:
+            handles.append(
+                Line2D([], [], color="#444444", ls="--", lw=1, label=f"retain target {target:.0%}")
+            )
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        xs = [p[1] for p in points] + [1.0] + ([target] if target is not None else [])
+        ys = [p[2] for p in points] + ([original] if original is not None else [])
+        span_x = max(max(xs) - min(xs), 0.05)
+        span_y = max(max(ys) - min(ys), 0.05)
+        ax.set_xlim(min(xs) - 0.15 * span_x, max(xs) + 0.25 * span_x)
+        ax.set_ylim(max(min(ys) - 0.25 * span_y, -0.02), min(max(ys) + 0.25 * span_y, 1.02))
+        ax.set_xlabel("generalization retained (fraction of the original victim's)")
+        ax.set_ylabel("robustness vs re-attack")
+        ax.set_title("Robustness vs generalization, one point per defense mix")
+        return _svg(fig, "frontier")
+
+
+def _runs(indices: Sequence[int]) -> list[tuple[int, int]]:
+    """Contiguous runs ``(start, length)`` of sorted indices."""
+    runs: list[tuple[int, int]] = []
+    for i in sorted(set(indices)):
+        if runs and runs[-1][0] + runs[-1][1] == i:
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
+        else:
+            runs.append((i, 1))
+    return runs
+
+
+def tick_rows(n: int, preferred: Sequence[int], gap: int) -> list[int]:
+    """Rows to label, at least ``gap`` rows apart: ``preferred`` rows first, then the rest."""
+    chosen: list[int] = []
+    for i in [*sorted(set(preferred)), *range(n)]:
+        if all(abs(i - j) >= gap for j in chosen):
+            chosen.append(i)
+    return sorted(chosen)
+
+
+def saliency_svg(saliency: Any) -> str | None:
+    """Heatmap of the victim's feature importance (features x time), adversary rows marked."""
+    saliency = mapping(saliency)
+    try:
+        matrix = np.asarray(saliency.get("matrix"), dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if matrix.ndim != 2 or matrix.size == 0:
+        return None
+    steps, n_features = matrix.shape
+    names = [mpl_text(n) for n in sequence(saliency.get("features"))][:n_features]
+    names += [f"feature {i}" for i in range(len(names), n_features)]
+    opponent = [
+        int(i)
+        for i in sequence(saliency.get("opponent"))
+        if number(i) is not None and 0 <= i < n_features
+    ]
+    data = np.nan_to_num(matrix.T, nan=0.0)
+    height = min(max(HEIGHT, 1.4 + 0.16 * n_features), 7.0)
+    per_row = 72.0 * (height - 1.2) / n_features  # points of height per feature row
+    with rc_context({**_RC, "axes.grid": False}):
+        fig = Figure(figsize=(WIDTH, height))
+        ax = fig.add_subplot()
+        image = ax.imshow(
+            data,
+            aspect="auto",
+            interpolation="none",
+            cmap="viridis",
+            vmin=min(0.0, float(data.min())),
+            vmax=max(1.0, float(data.max())),
+            origin="upper",
+        )
+        gap = max(1, int(np.ceil(9.0 / per_row)))  # labels at least 9 points apart
+        fontsize = max(6.0, min(10.0 if gap == 1 else 9.0, 0.85 * per_row * gap))
+        ticks = tick_rows(n_features, opponent, gap)
+        ax.set_yticks(ticks, [names[i] for i in ticks], fontsize=fontsize)
+        for tick, label in zip(ticks, ax.get_yticklabels(), strict=True):
+            if tick in opponent:
+                label.set_color(OPPONENT_COLOR)
+                label.set_fontweight("bold")
+        for start, length in _runs(opponent):
+            ax.add_patch(
+                Rectangle(
+                    (-0.5, start - 0.5),
+                    steps,
+                    length,
+                    fill=False,
+                    edgecolor=OPPONENT_COLOR,
+                    lw=1.8,
+                    clip_on=False,
+                )
+            )
+        ax.set_xlabel("time step")
+        ax.set_ylabel("victim observation feature")
+        ax.set_title("Victim feature importance over one episode")
+        colorbar = fig.colorbar(image, ax=ax, fraction=0.04, pad=0.02)
+        colorbar.set_label("importance")
+        if opponent:
+            ax.legend(
+                handles=[
+                    Patch(
+                        facecolor="none",
+                        edgecolor=OPPONENT_COLOR,
+                        lw=1.8,
+                        label="adversary-controlled",
+                    )
+                ],
+                loc="upper right",
+                bbox_to_anchor=(1.0, -0.07),
+                borderaxespad=0.0,
+            )
+        return _svg(fig, "saliency")

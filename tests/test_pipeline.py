@@ -1,0 +1,178 @@
+"""The audit pipeline end to end at a tiny budget: report files, reuse, kill and resume, Ray."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from robustrl.pipeline import verdict
+from robustrl.specs import EvalSpec
+
+SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
+
+
+def tiny_spec(tmp_path: Path, attack_steps: int = 2048, **executor: object) -> Path:
+    """A complete pong audit that trains for seconds: two attacks, two mixes, one seed each."""
+    attack = {"timesteps": attack_steps, "seeds": 1, "ppo": SMALL, "eval_every": 1024}
+    spec = {
+        "victim": {"game": "pong", "seat": 1, "policy": "zoo:pong/victim"},
+        "attacks": [
+            {"method": "baseline", **attack, "eval_episodes": 10},
+            {"method": "guided", **attack, "eval_episodes": 10},
+        ],
+        "defense": {"mixes": [0.0, 1.0], "timesteps": 1024, "seeds": 1, "ppo": SMALL},
+        "evaluation": {"episodes": 20, "bootstrap_samples": 200},
+        "executor": {"workers": 1, **executor},
+    }
+    path = tmp_path / "audit.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+TIMINGS_AND_PATHS = {
+    *("wall_s", "steps_per_s", "sps", "rollout_sps"),
+    *("victims", "victim", "adversary", "adversaries"),
+}
+
+
+def _scrub(value: object) -> object:
+    if isinstance(value, dict):
+        return {k: _scrub(v) for k, v in value.items() if k not in TIMINGS_AND_PATHS}
+    if isinstance(value, list):
+        return [_scrub(v) for v in value]
+    return value
+
+
+def numbers(results: dict) -> dict:
+    """What must not change between runs of one spec: every measured number, no timings."""
+    keep = ("verdict", "baseline", "attacks", "defense", "saliency")
+    return _scrub({k: results[k] for k in keep})  # type: ignore[return-value]
+
+
+def test_verdict_states_the_best_attack_and_the_recommendation():
+    def attack(label: str, mean: float) -> dict:
+        return {
+            "label": label,
+            "timesteps": 1000,
+            "final": {"win_rate": {"mean": mean, "ci": [mean - 0.1, mean + 0.1], "n": 2,
+                                   "min": mean - 0.05, "max": mean + 0.05}},
+            "timesteps_to_threshold": {"0": 500, "1": None},
+        }  # fmt: skip
+
+    row = {
+        "mix": 0.5,
+        "generalization_retained": {"mean": 0.95},
+        "robustness_vs_reattack": {"mean": 0.6},
+    }
+    defense = {
+        "attack": "guided",
+        "pareto": {"recommended": 0.5, "rule": "R", "target_met": True, "retain_target": 0.9},
+        "mixes": [row],
+        "original": {"robustness_vs_attack": {"value": 0.3}},
+    }
+    out = verdict([attack("baseline", 0.4), attack("guided", 0.7)], defense, EvalSpec())
+    assert out["best_attack"] == "guided" and out["exploitability"] == "high"
+    assert out["recommended_mix"] == 0.5
+    assert out["generalization_cost"] == pytest.approx(0.05)
+    assert "1 of 2 seeds reached 50%" in out["summary"] and "from 0.300 to 0.600" in out["summary"]
+
+
+@pytest.mark.slow
+def test_audit_writes_the_report_and_reuses_finished_jobs(cli, tmp_path: Path):
+    spec = tiny_spec(tmp_path)
+    run = tmp_path / "run"
+    first = cli("audit", spec, "--out", run, "--json")
+    assert first.code == 0, first.err
+    for name in ("report.html", "report.md", "results.json", "manifest.json"):
+        assert (run / name).is_file(), name
+    results = json.loads((run / "results.json").read_text())
+    assert first.json()["verdict"] == results["verdict"]
+    assert {a["label"] for a in results["attacks"]} == {"baseline", "guided-gradient-l1"}
+    assert [row["mix"] for row in results["defense"]["mixes"]] == [0.0, 1.0]
+    assert results["manifest"]["spec"]["victim"]["policy"]["ref"] == "zoo:pong/victim"
+    assert results["saliency"]["features"][4] == "opponent.x"
+    stages = {s["name"]: s for s in results["manifest"]["stages"]}
+    assert stages["attacks"]["jobs"] == 2 and stages["attacks"]["reused"] == 0
+    # Without --resume or --force the run directory is refused, nothing touched.
+    refused = cli("audit", spec, "--out", run)
+    assert refused.code == 2 and "--resume" in refused.err
+    again = cli("audit", spec, "--out", run, "--resume", "--json")
+    assert again.code == 0
+    assert "reuse attack baseline seed 0" in again.err
+    assert numbers(again.json()) == numbers(results)
+    stages = {s["name"]: s for s in again.json()["manifest"]["stages"]}
+    assert stages["attacks"]["reused"] == 2 and stages["defense"]["reused"] == 2
+    # robustrl report regenerates the files from the artifacts alone.
+    (run / "report.md").unlink()
+    regenerated = cli("report", run)
+    assert regenerated.code == 0 and (run / "report.md").is_file()
+
+
+@pytest.mark.slow
+def test_a_changed_field_reruns_only_what_depends_on_it(cli, tmp_path: Path):
+    spec = tiny_spec(tmp_path)
+    run = tmp_path / "run"
+    assert cli("audit", spec, "--out", run).code == 0
+    data = yaml.safe_load(spec.read_text())
+    data["defense"]["timesteps"] = 512  # attacks stay, every defense job reruns
+    spec.write_text(yaml.safe_dump(data))
+    second = cli("audit", spec, "--out", run, "--resume", "--json")
+    assert second.code == 0, second.err
+    stages = {s["name"]: s for s in second.json()["manifest"]["stages"]}
+    assert stages["attacks"]["reused"] == 2 and stages["defense"]["reused"] == 0
+
+
+def _run_audit(spec: Path, run: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "robustrl", "audit", str(spec), "--out", str(run), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+@pytest.mark.slow
+def test_sigkill_during_an_attack_then_resume_gives_the_same_results(tmp_path: Path):
+    spec = tiny_spec(tmp_path, attack_steps=16 * 32 * 30)
+    reference = tmp_path / "reference"
+    done = _run_audit(spec, reference)
+    _, err = done.communicate(timeout=600)
+    assert done.returncode == 0, err
+
+    run = tmp_path / "run"
+    killed = _run_audit(spec, run)
+    deadline = time.monotonic() + 300
+    while not list((run / "attacks").glob("*/seed-*/checkpoint.pt")):
+        assert killed.poll() is None, killed.communicate()[1]
+        assert time.monotonic() < deadline, "no attack checkpoint appeared"
+        time.sleep(0.2)
+    os.killpg(killed.pid, signal.SIGKILL)
+    killed.wait()
+    assert not (run / "results.json").exists()
+    resumed = _run_audit(spec, run, "--resume")
+    _, err = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, err
+    a = json.loads((reference / "results.json").read_text())
+    b = json.loads((run / "results.json").read_text())
+    assert numbers(a) == numbers(b)
+
+
+@pytest.mark.slow
+def test_ray_executor_gives_the_same_numbers_as_local(cli, tmp_path: Path):
+    pytest.importorskip("ray")
+    spec = tiny_spec(tmp_path, workers=2)
+    local = cli("audit", spec, "--out", tmp_path / "local", "--json")
+    assert local.code == 0, local.err
+    on_ray = cli("audit", spec, "--out", tmp_path / "ray", "--executor", "ray", "--json")
+    assert on_ray.code == 0, on_ray.err
+    assert "ray)" in on_ray.err
+    assert numbers(local.json()) == numbers(on_ray.json())
