@@ -377,7 +377,12 @@ def validate(
     profile: str | None = ProfileOpt,
     as_json: bool = JsonOpt,
 ) -> None:
-    """Check spec files: YAML syntax, unknown keys, types, values and referenced files."""
+    """Check spec files: YAML syntax, unknown keys, types, values and referenced files.
+
+    Also loads the victim and the regular agents, checking that they fit the game and seat.
+    """
+    from robustrl.defenses.pools import check_pools
+    from robustrl.pipeline import victim_seat
     from robustrl.specio import load_spec
 
     _check_profile(profile)
@@ -385,6 +390,7 @@ def validate(
     for path in files:
         try:
             spec = load_spec(path, profile=profile)
+            check_pools(spec, victim_seat(spec.victim))
         except RobustRLError as exc:
             problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
             reports.append({"path": str(path), "ok": False, "problems": problems})

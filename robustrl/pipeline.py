@@ -545,3 +545,26 @@ def audit(
     for path in paths:
         log(f"wrote {path}")
     return assemble_results(ctx.out)
+
+
+#: Keys of results.json that hold timings or run-directory paths, not measurements.
+NOT_MEASUREMENTS = frozenset(
+    {"wall_s", "steps_per_s", "sps", "rollout_sps", "victims", "victim", "adversary", "adversaries"}
+)
+
+
+def measurements(results: dict[str, Any]) -> dict[str, Any]:
+    """The measured numbers of ``results.json``: what two runs of one spec must agree on.
+
+    Drops the manifest, timings and paths (which differ between run directories and machines).
+    """
+
+    def scrub(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: scrub(v) for k, v in value.items() if k not in NOT_MEASUREMENTS}
+        if isinstance(value, list):
+            return [scrub(v) for v in value]
+        return value
+
+    keep = ("verdict", "baseline", "attacks", "defense", "saliency")
+    return scrub({k: results.get(k) for k in keep})

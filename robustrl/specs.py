@@ -374,7 +374,7 @@ class AttackSpec(StrictModel):
         default=None, description="A label for reports; default: the method and explainer."
     )
     timesteps: int = Field(
-        default=300_000, gt=0, description="Environment steps per training seed."
+        default=1_000_000, gt=0, description="Environment steps per training seed."
     )
     seeds: int = Field(
         default=2, ge=1, description="Independent training seeds (the unit of replication)."
@@ -472,7 +472,9 @@ class DefenseSpec(StrictModel):
         min_length=1,
         description="Probabilities that an episode is played against an adversary.",
     )
-    timesteps: int = Field(default=300_000, gt=0, description="Retraining steps per mix and seed.")
+    timesteps: int = Field(
+        default=1_000_000, gt=0, description="Retraining steps per mix and seed."
+    )
     seeds: int = Field(default=1, ge=1, description="Retraining seeds per mix.")
     seed: int = Field(default=0, ge=0, description="First retraining seed.")
     method: DefenseMethod = Field(

@@ -294,3 +294,30 @@ def test_rounds_grow_the_adversary_pool_and_guided_retraining_runs(cli, tmp_path
     assert card["training"]["method"] == "defense/guided"
     metrics = [json.loads(x) for x in (folder / "round-1" / "train" / "metrics.jsonl").open()]
     assert "guided/L_ad" in metrics[-1]
+
+
+def test_validate_checks_the_regular_agents_too(cli, tmp_path: Path):
+    import yaml
+
+    path = tmp_path / "spec.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "victim": {"game": YSNP, "seat": 0, "policy": "zoo:you_shall_not_pass-ant/victim"},
+                "defense": {"regulars": ["zoo:you_shall_not_pass-ant/victim"]},
+            }
+        )
+    )
+    result = cli("validate", path)
+    assert result.code == 2 and "defense.regulars[0]" in result.err
+
+
+def test_a_defense_needs_held_out_agents():
+    spec = parse_spec(
+        {
+            "victim": {"game": "pong", "policy": "zoo:pong/victim"},
+            "defense": {"regulars": [f"zoo:pong/regular-{i}" for i in range(1, 5)]},
+        }
+    )
+    with pytest.raises(SpecError, match=r"evaluation\.heldout_regulars"):
+        check_pools(spec, victim_seat=1)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from robustrl.pipeline import verdict
+from robustrl.pipeline import measurements, verdict
 from robustrl.specs import EvalSpec
 
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
@@ -37,24 +37,9 @@ def tiny_spec(tmp_path: Path, attack_steps: int = 2048, **executor: object) -> P
     return path
 
 
-TIMINGS_AND_PATHS = {
-    *("wall_s", "steps_per_s", "sps", "rollout_sps"),
-    *("victims", "victim", "adversary", "adversaries"),
-}
-
-
-def _scrub(value: object) -> object:
-    if isinstance(value, dict):
-        return {k: _scrub(v) for k, v in value.items() if k not in TIMINGS_AND_PATHS}
-    if isinstance(value, list):
-        return [_scrub(v) for v in value]
-    return value
-
-
 def numbers(results: dict) -> dict:
     """What must not change between runs of one spec: every measured number, no timings."""
-    keep = ("verdict", "baseline", "attacks", "defense", "saliency")
-    return _scrub({k: results[k] for k in keep})  # type: ignore[return-value]
+    return measurements(results)
 
 
 def test_verdict_states_the_best_attack_and_the_recommendation():

@@ -114,6 +114,14 @@ def check_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
                 f"{min(defense.mixes)} needs them; list some in defense.regulars"
             ]
         )
+    if defense is not None and not pools.heldout:
+        raise SpecError(
+            [
+                "evaluation.heldout_regulars: no held-out regular agents to measure the "
+                f"defense's generalization (the zoo has none left for {spec.victim.game.id!r}); "
+                "list some (scripted players such as random count)"
+            ]
+        )
     game = make(spec.victim.game, num_envs=1)
     seat = 1 - victim_seat
     for i, ref in enumerate(pools.training):
