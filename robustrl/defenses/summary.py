@@ -33,7 +33,15 @@ def summarize_mix(
     row: dict[str, Any] = {"mix": mix, "seeds": [j["seed"] for j in jobs]}
     for name in ("robustness_vs_original_adversary", "robustness_vs_reattack", "generalization"):
         per_seed = {str(j["seed"]): {"value": j[name]["value"], "ci": j[name]["ci"]} for j in jobs}
-        row[name] = {**_across([j[name]["value"] for j in jobs], evaluation), "per_seed": per_seed}
+        stats = _across([j[name]["value"] for j in jobs], evaluation)
+        if len(jobs) == 1:
+            # One seed has no spread to bootstrap: report its Wilson interval over episodes
+            # rather than a zero-width one, and say so.
+            stats["ci"] = list(jobs[0][name]["ci"])
+            stats["ci_kind"] = "wilson, one seed"
+        else:
+            stats["ci_kind"] = "bootstrap across seeds"
+        row[name] = {**stats, "per_seed": per_seed}
     base = original["value"]
     retained = [j["generalization"]["value"] / base if base > 0 else float("nan") for j in jobs]
     row["generalization_original"] = {"value": base, "ci": original["ci"]}

@@ -94,7 +94,8 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         out += [
             "Robustness is 1 − the adversary's win rate; generalization is the win rate against "
             "the held-out pool; retained is the fraction of the original victim's generalization "
-            "that a mix keeps. Means across seeds with bootstrap intervals.",
+            "that a mix keeps. Means across seeds with bootstrap intervals across seeds (with "
+            "one seed: the Wilson interval over its episodes; the retained ratio then has none).",
             "",
         ]
         out += table(defense.table)
