@@ -216,6 +216,12 @@ def summarize(attack: AttackSpec, results: list[SeedResult], evaluation: EvalSpe
         },
         "win_rate": aggregate(win_rates, evaluation.confidence, evaluation.bootstrap_samples),
     }
+    if len(results) == 1:
+        # One seed has no spread to bootstrap: its Wilson interval over episodes, labelled.
+        final["win_rate"]["ci"] = list(results[0].final["win_rate_ci"])
+        final["win_rate"]["ci_kind"] = "wilson, one seed"
+    else:
+        final["win_rate"]["ci_kind"] = "bootstrap across seeds"
     return AttackResult(
         method=attack.method,
         label=attack.label,
