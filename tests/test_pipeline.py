@@ -161,3 +161,17 @@ def test_ray_executor_gives_the_same_numbers_as_local(cli, tmp_path: Path):
     assert on_ray.code == 0, on_ray.err
     assert "ray)" in on_ray.err
     assert numbers(local.json()) == numbers(on_ray.json())
+
+
+@pytest.mark.slow
+def test_an_audit_without_a_defense_reports_it_as_not_run(cli, tmp_path: Path):
+    spec = tiny_spec(tmp_path)
+    data = yaml.safe_load(spec.read_text())
+    data["defense"] = None
+    data["attacks"] = data["attacks"][:1]
+    spec.write_text(yaml.safe_dump(data))
+    result = cli("audit", spec, "--out", tmp_path / "run", "--json")
+    assert result.code == 0, result.err
+    out = result.json()
+    assert out["defense"] is None and "recommended_mix" not in out["verdict"]
+    assert "Defense: not run" in (tmp_path / "run" / "report.md").read_text()
