@@ -69,6 +69,8 @@ class RunContext:
     progress: bool = True
     log: Callable[[str], None] = _log
     stages: list[Stage] = field(default_factory=list)
+    #: Folders (relative to ``out``) of the single-job stages, recorded in the manifest.
+    artifacts: dict[str, str] = field(default_factory=dict)
 
     def run_stage(
         self,
@@ -140,7 +142,7 @@ def baseline_job(
     from robustrl.games.scripted import SCRIPTED
     from robustrl.policies.io import load_policy
 
-    claim(out, content_key([victim.digest(), seat, pools, evaluation.digest()]), "a baseline")
+    claim(out, baseline_key(victim, seat, pools, evaluation), "a baseline")
     done = finished(out)
     if done is not None:
         return done
@@ -164,13 +166,22 @@ def baseline_job(
     return result
 
 
+def baseline_key(
+    victim: VictimSpec, seat: int, pools: dict[str, list[str]], evaluation: EvalSpec
+) -> str:
+    """Content hash of the baseline evaluation's inputs."""
+    return content_key([victim.digest(), seat, pools, evaluation.digest()])
+
+
 def _headline(entry: dict[str, Any]) -> dict[str, Any]:
     return {k: entry[k] for k in ("value", "ci", "wins", "episodes")}
 
 
 def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> dict[str, Any]:
     """Stage 1."""
-    folder = ctx.out / "baseline"
+    key = baseline_key(ctx.spec.victim, seat, pools.to_dict(), ctx.spec.evaluation)
+    folder = ctx.out / f"baseline-{key[:10]}"
+    ctx.artifacts["baseline"] = folder.name
     job = Job(
         "baseline evaluation",
         baseline_job,
@@ -373,6 +384,7 @@ def write_manifest(
         "victim_seat": seat,
         "executor": ctx.spec.executor.model_dump(mode="json"),
         "stages": [stage.__dict__ for stage in ctx.stages],
+        "artifacts": ctx.artifacts,
         "wall_s": None if wall_s is None else round(wall_s, 2),
         "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
@@ -389,18 +401,25 @@ def showcase_job(
     """The report's episode of the best adversary against the victim (cached by content)."""
     from robustrl.showcase import episode_showcase
 
-    key = content_key([victim.digest(), seat, file_digest(Path(adversary)), seed])
-    claim(out, key, "a showcase")
+    claim(out, showcase_key(victim, seat, adversary, seed), "a showcase")
     done = finished(out)
     if done is not None:
         return done
     return episode_showcase(victim, seat, adversary, seed, out=out / RESULT)
 
 
+def showcase_key(victim: VictimSpec, seat: int, adversary: str, seed: int) -> str:
+    """Content hash of the showcase episode's inputs (the adversary by its weights)."""
+    return content_key([victim.digest(), seat, file_digest(Path(adversary)), seed])
+
+
 def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> dict[str, Any]:
     """Stage 4: the best seed's adversary of the strongest attack, one episode."""
     top = max(best.per_seed, key=lambda r: r["final"]["win_rate"])
-    folder = ctx.out / "showcase"
+    seed = ctx.spec.evaluation.seed + 99_991
+    key = showcase_key(ctx.spec.victim, seat, top["adversary"], seed)
+    folder = ctx.out / f"showcase-{key[:10]}"
+    ctx.artifacts["showcase"] = folder.name
     job = Job(
         "showcase episode",
         showcase_job,
@@ -408,7 +427,7 @@ def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> dict[str, An
             "victim": ctx.spec.victim,
             "seat": seat,
             "adversary": top["adversary"],
-            "seed": ctx.spec.evaluation.seed + 99_991,
+            "seed": seed,
             "out": folder,
         },
     )
@@ -493,13 +512,14 @@ def assemble_results(out: str | Path) -> dict[str, Any]:
 
     attacks = [read(out / "attacks" / a.label / RESULT, f"attack {a.label}") for a in spec.attacks]
     defense = read(out / "defense" / RESULT, "defense") if spec.defense is not None else None
-    showcase_path = out / "showcase" / RESULT
+    artifacts = manifest.get("artifacts", {})
+    showcase_path = out / artifacts.get("showcase", "showcase") / RESULT
     showcase = json.loads(showcase_path.read_text()) if showcase_path.is_file() else {}
     return {
         "format": "robustrl-results/1",
         "verdict": verdict(attacks, defense, spec.evaluation),
         "victim": {**spec.victim.model_dump(mode="json"), "seat": manifest.get("victim_seat")},
-        "baseline": read(out / "baseline" / RESULT, "baseline"),
+        "baseline": read(out / artifacts.get("baseline", "baseline") / RESULT, "baseline"),
         "attacks": attacks,
         "defense": defense,
         "saliency": showcase.get("saliency"),

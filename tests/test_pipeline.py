@@ -113,6 +113,16 @@ def test_a_changed_field_reruns_only_what_depends_on_it(cli, tmp_path: Path):
     assert second.code == 0, second.err
     stages = {s["name"]: s for s in second.json()["manifest"]["stages"]}
     assert stages["attacks"]["reused"] == 2 and stages["defense"]["reused"] == 0
+    data["evaluation"]["episodes"] = 16  # every evaluation reruns, under a new key
+    spec.write_text(yaml.safe_dump(data))
+    third = cli("audit", spec, "--out", run, "--resume", "--json")
+    assert third.code == 0, third.err
+    stages = {s["name"]: s for s in third.json()["manifest"]["stages"]}
+    assert [stages[n]["reused"] for n in ("baseline", "attacks", "defense")] == [0, 0, 0]
+    # The showcase episode depends on the adversary's weights, which the evaluation does not
+    # change (training is the same), so it is reused.
+    assert stages["showcase"]["reused"] == 1
+    assert third.json()["baseline"]["scripted"]["random"]["episodes"] == 16
 
 
 def _run_audit(spec: Path, run: Path, *extra: str) -> subprocess.Popen:
