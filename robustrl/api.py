@@ -9,11 +9,14 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 
 from robustrl.errors import SpecError
+from robustrl.evaluation import evaluate_policies
 from robustrl.specs import AttackMethod, AttackSpec, AuditSpec
+
+#: ``robustrl.evaluate``: the machinery of ``robustrl evaluate`` under the command's name.
+evaluate = evaluate_policies
 
 if TYPE_CHECKING:
     from robustrl.defenses.summary import DefenseResult
-    from robustrl.evaluation import MatchResult
 
 
 def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
@@ -138,18 +141,3 @@ def audit(
 
     target = Path(out) if out is not None else default_run_dir(None, spec)
     return AuditResult.from_dict(run(spec, target, resume=resume, progress=progress))
-
-
-def evaluate(
-    game: Any,
-    seat: int,
-    policy: Any,
-    opponent: Any,
-    episodes: int = 500,
-    seed: int = 1_000_000,
-    deterministic: bool = True,
-) -> MatchResult:
-    """Play ``policy`` at ``seat`` against ``opponent`` (references or PolicyRefs); Wilson CI."""
-    from robustrl.evaluation import evaluate_policies
-
-    return evaluate_policies(game, seat, policy, opponent, episodes, seed, deterministic)

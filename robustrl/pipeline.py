@@ -33,6 +33,7 @@ from robustrl.defenses.pools import RegularPools, check_pools
 from robustrl.defenses.runner import (
     DefenseInputs,
     defense_job,
+    evaluation_game,
     generalization,
     mix_folder,
     robustness_entry,
@@ -146,21 +147,20 @@ def baseline_job(
     done = finished(out)
     if done is not None:
         return done
-    from robustrl.games import make
-
-    game = make(victim.game, num_envs=1)
+    game = evaluation_game(victim.game, evaluation)
     mine = load_policy(victim.policy, game, seat).actor
-    game.close()
     scripted: dict[str, Any] = {}
     for name in SCRIPTED:
         try:
-            scripted[name] = _headline(generalization(mine, victim.game, seat, [name], evaluation))
+            entry = generalization(mine, victim.game, seat, [name], evaluation, game)
         except RobustRLError:  # a scripted player that does not fit this game (tracker)
             continue
+        scripted[name] = _headline(entry)
     regulars = {
-        part: generalization(mine, victim.game, seat, refs, evaluation) if refs else None
+        part: generalization(mine, victim.game, seat, refs, evaluation, game) if refs else None
         for part, refs in pools.items()
     }
+    game.close()
     result = {"seat": seat, "scripted": scripted, "regulars": regulars}
     write_json(out / RESULT, result)
     return result
@@ -232,6 +232,16 @@ def run_attacks(ctx: RunContext, attacks: list[AttackSpec] | None = None) -> lis
 def strongest(results: list[AttackResult]) -> AttackResult:
     """The attack whose adversaries won most often (mean final win rate across seeds)."""
     return max(results, key=lambda r: r.final["win_rate"]["mean"])
+
+
+def defended_attack(
+    spec: AuditSpec, results: list[AttackResult]
+) -> tuple[AttackSpec, AttackResult]:
+    """The attack the defense hardens against and re-attacks with: ``defense.attack`` if named,
+    else the strongest of ``results``."""
+    named = spec.defense.attack if spec.defense is not None else None
+    chosen = next((r for r in results if r.label == named), None) or strongest(results)
+    return next(a for a in spec.attacks if a.label == chosen.label), chosen
 
 
 # -- defense ---------------------------------------------------------------------------------
@@ -354,9 +364,7 @@ def defend(
     pools = check_pools(spec, seat)
     baseline = run_baseline(ctx, seat, pools)
     wanted = [a for a in spec.attacks if a.label == spec.defense.attack] or list(spec.attacks)
-    attack_results = run_attacks(ctx, wanted)
-    chosen = strongest(attack_results)
-    attack = next(a for a in wanted if a.label == chosen.label)
+    attack, chosen = defended_attack(spec, run_attacks(ctx, wanted))
     summary = run_defense(ctx, seat, pools, attack, chosen, baseline)
     write_manifest(ctx, seat)
     return summary
@@ -552,12 +560,8 @@ def audit(
     pools = check_pools(spec, seat)
     baseline = run_baseline(ctx, seat, pools)
     attack_results = run_attacks(ctx)
-    if spec.defense is not None and spec.defense.attack is not None:
-        chosen = next(r for r in attack_results if r.label == spec.defense.attack)
-    else:
-        chosen = strongest(attack_results)
     if spec.defense is not None:
-        attack = next(a for a in spec.attacks if a.label == chosen.label)
+        attack, chosen = defended_attack(spec, attack_results)
         run_defense(ctx, seat, pools, attack, chosen, baseline)
     run_showcase(ctx, seat, strongest(attack_results))
     write_manifest(ctx, seat, time.perf_counter() - start)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from robustrl.attacks.explainers import gradient, normalized_magnitude
 from robustrl.games import make
 from robustrl.games.base import ObsLayout
 from robustrl.policies.io import load_policy
@@ -83,12 +84,10 @@ def episode_showcase(
     steps = len(observations)
     result_map: dict[str, Any] = {"saliency": None, "filmstrip": None}
     if mine.module is not None:
-        x = torch.as_tensor(np.stack(observations), dtype=torch.float32).requires_grad_(True)
-        head = mine.module.head(x)
-        out_sum = (head.softmax(-1) if mine.module.is_discrete else head).sum()
-        (grad,) = torch.autograd.grad(out_sum, x)
-        g = grad.abs()
-        g = g / g.amax(dim=1, keepdim=True).clamp_min(1e-12)
+        x = torch.as_tensor(np.stack(observations), dtype=torch.float32)
+        # The head's raw output: mean actions, or logits for a Discrete victim (the gradient
+        # of summed probabilities is identically zero).
+        g = normalized_magnitude(gradient(mine.module.head, x))
         layout = game.layouts[seat]
         opponent = np.flatnonzero(layout.mask("opponent")).tolist() if "opponent" in layout else []
         result_map["saliency"] = {

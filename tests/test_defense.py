@@ -44,9 +44,10 @@ def test_pareto_frontier_and_the_recommended_mix():
     assert summary["frontier"] == [0.0, 0.25, 1.0]
     assert summary["recommended"] == 0.25 and summary["target_met"]
     assert "90%" in summary["rule"]
-    # Nothing keeps 99%: the mix that keeps the most is recommended, and the target is not met.
-    fallback = pareto(rows, retain_target=0.99)
-    assert fallback["recommended"] == 0.0 and fallback["target_met"]
+    # At 99% only mix 0.0 (105%) qualifies, so it wins despite the lowest robustness.
+    only_one = pareto(rows, retain_target=0.99)
+    assert only_one["recommended"] == 0.0 and only_one["target_met"]
+    # Without it nothing keeps 99%: the mix that keeps the most, and the target is not met.
     strict = pareto(rows[1:], retain_target=0.99)
     assert strict["recommended"] == 0.25 and not strict["target_met"]
 

@@ -10,7 +10,6 @@ from robustrl.attacks.explainers import (
     gauss_legendre,
     gradient,
     importance,
-    importance_weights,
     integrated_gradients,
     make_explainer,
     minmax,
@@ -192,35 +191,35 @@ def test_features_outside_mask_are_zeroed():
 
 
 def test_constant_and_random_ablations(net, x):
-    const = importance_weights(net, x, MASK, make_explainer("constant", lambda_constant=0.3))
+    const = importance(net, x, MASK, make_explainer("constant", lambda_constant=0.3)).weights
     torch.testing.assert_close(const, torch.full((B,), 0.3))
-    a = importance_weights(net, x, MASK, make_explainer("random", seed=7))
-    b = importance_weights(net, x, MASK, make_explainer("random", seed=7))
-    c = importance_weights(net, x, MASK, make_explainer("random", seed=8))
+    a = importance(net, x, MASK, make_explainer("random", seed=7)).weights
+    b = importance(net, x, MASK, make_explainer("random", seed=7)).weights
+    c = importance(net, x, MASK, make_explainer("random", seed=8)).weights
     torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert not torch.equal(a, c)
     assert float(a.min()) >= 0.0 and float(a.max()) <= 1.0
     # The ablations never call the network and accept an empty mask.
     empty = torch.zeros(P, dtype=torch.bool)
     for name in ["random", "constant"]:
-        assert importance_weights(None, x, empty, make_explainer(name)).shape == (B,)
+        assert importance(None, x, empty, make_explainer(name)).weights.shape == (B,)
 
 
 def test_random_state_round_trip(x):
     explainer = make_explainer("random", seed=1)
     state = explainer.state_dict()
-    first = importance_weights(None, x, MASK, explainer)
+    first = importance(None, x, MASK, explainer).weights
     explainer.load_state_dict(state)
-    torch.testing.assert_close(importance_weights(None, x, MASK, explainer), first)
+    torch.testing.assert_close(importance(None, x, MASK, explainer).weights, first)
 
 
 def test_mask_errors(net, x):
     empty = torch.zeros(P, dtype=torch.bool)
     for name in ["gradient", "integrated_gradients", "smoothgrad"]:
         with pytest.raises(ValueError, match="selects none"):
-            importance_weights(net, x, empty, make_explainer(name))
+            importance(net, x, empty, make_explainer(name))
     with pytest.raises(ValueError, match="13 features"):
-        importance_weights(net, x, torch.ones(P + 1, dtype=torch.bool), make_explainer("gradient"))
+        importance(net, x, torch.ones(P + 1, dtype=torch.bool), make_explainer("gradient"))
     with pytest.raises(ValueError, match="13 features"):
         validate_mask([True, False], P, "constant")
 

@@ -283,6 +283,13 @@ def minmax(values: Tensor, span_tol: float = DEGENERATE_SPAN) -> Tensor:
     return ((values - lo) / span).clamp_(0.0, 1.0)
 
 
+def normalized_magnitude(attribution: Tensor) -> Tensor:
+    """|attribution| divided per sample by its maximum (Eq. 14); all-zero rows stay zero."""
+    g = attribution.abs()
+    peak = g.amax(-1, keepdim=True)
+    return torch.where(peak > 0, g / torch.where(peak > 0, peak, 1.0), 0.0)
+
+
 def importance(
     f: Network,
     x: Tensor,
@@ -318,22 +325,8 @@ def importance(
     attribution = explainer.attribution(explain if explain is not None else f, x, noise_scale)
     assert attribution is not None
     with torch.no_grad():
-        g = attribution.abs()
-        peak = g.amax(-1, keepdim=True)
-        g_norm = torch.where(peak > 0, g / torch.where(peak > 0, peak, 1.0), 0.0)
+        g_norm = normalized_magnitude(attribution)
         masked = g_norm * mask_t.to(g_norm.dtype)
         score = (f(x) - f(x * masked)).abs().reshape(batch, -1).amax(-1)
         raw = 1.0 / (1.0 + score)
         return Importance(minmax(raw).detach(), raw.detach(), score.detach())
-
-
-def importance_weights(
-    f: Network,
-    x: Tensor,
-    mask: Tensor | np.ndarray | list[bool],
-    explainer: Explainer,
-    explain: Network | None = None,
-    noise_scale: Tensor | None = None,
-) -> Tensor:
-    """lambda (B,) of Eq. 14 in [0, 1], detached; see :func:`importance`."""
-    return importance(f, x, mask, explainer, explain, noise_scale).weights

@@ -38,20 +38,17 @@ def zoo_regulars(game: GameSpec, seat: int) -> list[PolicyRef]:
     from robustrl.policies.zoo import list_agents
 
     found = []
+    symmetric = bool(make(game, num_envs=1).symmetric)
     for agent in list_agents():
         card_game = agent.card.get("game", {})
         if agent.role != "regular" or card_game.get("id") != game.id:
             continue
         if card_game.get("kwargs", {}).get("body") != game.kwargs.get("body"):
             continue
-        if agent.seat is not None and agent.seat != seat and not _symmetric(game):
+        if agent.seat is not None and agent.seat != seat and not symmetric:
             continue
         found.append(PolicyRef(ref=f"zoo:{agent.name}"))
     return found
-
-
-def _symmetric(game: GameSpec) -> bool:
-    return bool(make(game, num_envs=1).symmetric)
 
 
 def resolve_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:

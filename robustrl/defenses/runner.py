@@ -29,7 +29,7 @@ from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult, play_match, wilson_interval
 from robustrl.games import make
 from robustrl.games.base import Game
-from robustrl.policies.actor import Actor
+from robustrl.policies.actor import Actor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import load_policy, save_policy
@@ -128,20 +128,31 @@ def generalization(
     victim_seat: int,
     heldout: tuple[str, ...] | list[str],
     evaluation: EvalSpec,
+    game: Game | None = None,
 ) -> dict[str, Any]:
-    """The victim's pooled win rate against the held-out regular agents."""
+    """The victim's pooled win rate against the held-out regular agents.
+
+    ``game`` (optional) is an evaluation game to reuse; every match resets it with its seed.
+    """
     if not heldout:
         raise RobustRLError(
             "evaluation.heldout_regulars: no held-out regular agents to measure generalization "
             "(the zoo has none left for this game); list some"
         )
-    game = make(game_spec, num_envs=min(evaluation.episodes, 100), seed=evaluation.seed)
+    own = game is None
+    batch = evaluation_game(game_spec, evaluation) if game is None else game
     results = []
     for i, ref in enumerate(heldout):
-        opponent = load_policy(ref, game, 1 - victim_seat, seed=evaluation.seed).actor
-        results.append(_match(game, victim_seat, victim, opponent, evaluation, 31 * (i + 1)))
-    game.close()
+        opponent = load_policy(ref, batch, 1 - victim_seat, seed=evaluation.seed).actor
+        results.append(_match(batch, victim_seat, victim, opponent, evaluation, 31 * (i + 1)))
+    if own:
+        batch.close()
     return win_entry(results, list(heldout), evaluation.confidence)
+
+
+def evaluation_game(game_spec: Any, evaluation: EvalSpec) -> Game:
+    """The batched game that evaluations play on (up to 100 environments)."""
+    return make(game_spec, num_envs=min(evaluation.episodes, 100), seed=evaluation.seed)
 
 
 def robustness_vs(
@@ -152,7 +163,7 @@ def robustness_vs(
     evaluation: EvalSpec,
 ) -> dict[str, Any]:
     """1 - the adversaries' pooled win rate against ``victim`` (each plays its mean action)."""
-    game = make(game_spec, num_envs=min(evaluation.episodes, 100), seed=evaluation.seed)
+    game = evaluation_game(game_spec, evaluation)
     adv_wins, episodes = 0, 0
     per: dict[str, Any] = {}
     for i, path in enumerate(adversaries):
@@ -184,6 +195,7 @@ def _extensions(inputs: DefenseInputs, game_spec: Any, seed: int) -> list[Extens
 def _save_hardened(
     policy: ActorCritic,
     path: Path,
+    observation_shape: list[int],
     base_card: PolicyCard | None,
     inputs: DefenseInputs,
     mix: float,
@@ -192,14 +204,13 @@ def _save_hardened(
     adversaries: list[str],
     timesteps: int,
 ) -> Path:
-    game = make(inputs.victim.game, num_envs=1)
     seat = inputs.victim_seat
     card = PolicyCard(
         name=f"hardened/{mix_folder(mix)}/seed-{seed}/round-{round_index}",
         architecture=policy.arch.to_dict(),
         game=inputs.victim.game.model_dump(mode="json"),
         seat=seat,
-        observation_shape=list(game.observation_spaces[seat].shape),
+        observation_shape=observation_shape,
         action=policy.arch.action.to_dict(),
         training={
             "method": f"defense/{inputs.defense.method}",
@@ -217,7 +228,6 @@ def _save_hardened(
             "previous": base_card.training if base_card is not None else None,
         },
     )
-    game.close()
     return save_policy(policy, path, card)
 
 
@@ -251,10 +261,13 @@ def defense_job(
     for r in range(1, inputs.defense.rounds + 1):
         round_dir = out / f"round-{r}"
         entries = [
-            (f"adversary-{i}", load_policy(PolicyRef(ref=p), probe, 1 - seat).actor, mix)
+            (
+                f"adversary-{i}",
+                load_policy(PolicyRef(ref=p), probe, 1 - seat).actor,
+                mix / len(adversaries),
+            )
             for i, p in enumerate(adversaries)
         ]
-        entries = [(n, a, w / len(adversaries)) for n, a, w in entries]
         if regulars:
             entries += [(ref, rl.actor, (1.0 - mix) / len(regulars)) for ref, rl in regulars]
         label = f"defense mix {mix:.2f} seed {seed}" + (
@@ -276,7 +289,16 @@ def defense_job(
         )
         timesteps += retrained.timesteps
         path = _save_hardened(
-            policy, round_dir / VICTIM_FILE, base.card, inputs, mix, seed, r, adversaries, timesteps
+            policy,
+            round_dir / VICTIM_FILE,
+            list(probe.observation_spaces[seat].shape),
+            base.card,
+            inputs,
+            mix,
+            seed,
+            r,
+            adversaries,
+            timesteps,
         )
         hardened_ref = PolicyRef(ref=str(path))
         hardened = VictimSpec(
@@ -300,7 +322,7 @@ def defense_job(
         )
         adversaries.append(reattack.adversary)
     probe.close()
-    final_victim = load_policy(hardened_ref, make(spec.game, num_envs=1), seat).actor
+    final_victim = TorchActor(policy, policy.is_discrete)  # the weights just saved as hardened_ref
     last = rounds[-1]["reattack"]["final"]
     result = {
         "mix": mix,

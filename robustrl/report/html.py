@@ -75,5 +75,6 @@ def render_html(results: Mapping[str, Any]) -> str:
         "manifest": model.manifest_view(results),
         "version": model.plain(manifest.get("robustrl")) if manifest.get("robustrl") else "",
         "format": model.plain(results.get("format")),
+        "notes": {"attacks": model.ATTACKS_NOTE, "defense": model.DEFENSE_NOTE},
     }
     return _environment().get_template("report.html.j2").render(**context)

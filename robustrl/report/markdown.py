@@ -72,8 +72,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             f"Learning curves (adversary win rate vs timesteps, threshold "
             f"{model.rate(attacks.threshold)}): {PLOTS_NOTE}",
             "",
-            "Final win rate of each attack's adversaries against the victim: mean across seeds "
-            "with its bootstrap interval, min–max and interquartile mean (IQM) across seeds.",
+            model.ATTACKS_NOTE,
             "",
         ]
         out += table(attacks.table)
@@ -91,13 +90,7 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     defense = model.defense_view(results)
     if defense.ran:
         out += _facts(defense.facts)
-        out += [
-            "Robustness is 1 − the adversary's win rate; generalization is the win rate against "
-            "the held-out pool; retained is the fraction of the original victim's generalization "
-            "that a mix keeps. Means across seeds with bootstrap intervals across seeds (with "
-            "one seed: the Wilson interval over its episodes; the retained ratio then has none).",
-            "",
-        ]
+        out += [model.DEFENSE_NOTE, ""]
         out += table(defense.table)
         out += [f"Robustness-vs-generalization frontier: {PLOTS_NOTE}", ""]
         if defense.rule:

@@ -17,6 +17,26 @@ from typing import Any
 MISSING = "—"
 NOT_REACHED = "not reached"
 
+#: How the attack and defense tables are computed, shared by the HTML and Markdown reports.
+INTERVALS_NOTE = (
+    "Intervals are bootstrap intervals across seeds; with one seed, the Wilson interval over "
+    "its episodes."
+)
+ATTACKS_NOTE = (
+    "Final win rate of each attack's adversaries against the victim, evaluated after training: "
+    "the mean across seeds with its interval, min–max and interquartile mean (IQM) across "
+    "seeds. " + INTERVALS_NOTE
+)
+DEFENSE_NOTE = (
+    "Each mix retrains the victim with PPO, playing each episode against one of the attack's "
+    "adversaries with probability mix and otherwise against a regular training agent; then a "
+    "fresh adversary attacks the hardened victim again. Robustness is 1 − the adversary's win "
+    "rate; generalization is the win rate against the held-out pool, and retained the fraction "
+    "of the original victim's generalization that a mix keeps. Values are means across seeds. "
+    + INTERVALS_NOTE
+    + " The retained ratio of a single seed has no interval."
+)
+
 #: A table cell: one line of text, or several lines shown one below the other.
 Cell = str | list[str]
 
