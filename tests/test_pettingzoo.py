@@ -374,7 +374,7 @@ def test_make_with_obs_slices_gives_the_named_layout() -> None:
         ("mpe2.simple_push_v3:no_such_factory", "has no attribute 'no_such_factory'"),
         ("builtins:dict", "returned dict, not a PettingZoo ParallelEnv or AECEnv"),
         ("math:pi", "is not callable"),
-        ("mpe2.simple_spread_v3:parallel_env", "exactly two agents.*has 3"),
+        ("mpe2.simple_adversary_v3:parallel_env", "exactly two agents.*has 3"),
         ("missing_colon", "import path 'module:factory'"),
     ],
 )
@@ -385,7 +385,7 @@ def test_adapter_rejects_bad_import_paths(path: str, message: str) -> None:
 
 def test_make_turns_bad_external_games_into_game_errors() -> None:
     with pytest.raises(GameError, match="exactly two agents"):
-        games.make({"id": "mpe2.simple_spread_v3:parallel_env", "kwargs": {"N": 3}}, num_envs=2)
+        games.make({"id": "mpe2.simple_adversary_v3:parallel_env", "kwargs": {"N": 2}}, num_envs=2)
     with pytest.raises(GameError, match=r"building the environment failed.*bogus"):
         games.make(PUSH, num_envs=2, bogus=1)
 
