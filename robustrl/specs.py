@@ -83,6 +83,13 @@ class GameSpec(StrictModel):
             "or {continuous_actions: true} for an MPE environment."
         ),
     )
+    trust: bool = Field(
+        default=False,
+        description=(
+            "Allow an external game: robustrl imports the module and calls the factory, which "
+            "runs its code. Only set it for code you wrote or reviewed."
+        ),
+    )
     obs_slices: dict[str, tuple[int, int]] | list[dict[str, tuple[int, int]]] | None = Field(
         default=None,
         description=(
