@@ -21,8 +21,8 @@ from tempfile import TemporaryDirectory
 
 import torch
 
-from robustrl.attacks.runner import run_attack
-from robustrl.specs import AttackSpec, EvalSpec, VictimSpec
+from robustrl.api import attack as run_attacks
+from robustrl.specs import AttackSpec, AuditSpec, EvalSpec, VictimSpec
 
 VICTIM = VictimSpec(game="pong", policy="zoo:pong/victim", seat=1)
 EXPLAINERS = ("gradient", "integrated_gradients", "smoothgrad", "random", "constant")
@@ -30,7 +30,9 @@ EXPLAINERS = ("gradient", "integrated_gradients", "smoothgrad", "random", "const
 
 def train(method: str, timesteps: int, seeds: int, out: Path, evaluation: EvalSpec, **kw):
     attack = AttackSpec(method=method, timesteps=timesteps, seeds=seeds, **kw)
-    return attack, run_attack(VICTIM, attack, evaluation, out / attack.label, progress=False)
+    spec = AuditSpec(victim=VICTIM, attacks=[attack], evaluation=evaluation, defense=None)
+    (result,) = run_attacks(spec, out / attack.label, progress=False)
+    return attack, result
 
 
 def describe(attack: AttackSpec, result) -> str:

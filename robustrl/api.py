@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -16,7 +17,9 @@ from robustrl.specs import AttackMethod, AttackSpec, AuditSpec
 evaluate = evaluate_policies
 
 if TYPE_CHECKING:
+    from robustrl.attacks.runner import AttackResult
     from robustrl.defenses.summary import DefenseResult
+    from robustrl.rundir import RunDir
 
 
 def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
@@ -62,19 +65,20 @@ def attack(
     seeds: int | None = None,
     resume: bool = True,
     progress: bool = True,
-) -> list:
-    """Run the spec's attacks against its victim; results land in ``out/attacks/<label>/``."""
-    from robustrl.attacks.runner import run_attack
+    force: bool = False,
+    protect: Sequence[str | Path] = (),
+    command: str | None = None,
+) -> list[AttackResult]:
+    """Run the spec's attacks against its victim; results land in ``out/attacks/<label>/``.
 
-    results = []
-    for chosen in select_attacks(spec, method, timesteps, seed, seeds):
-        target = Path(out) / "attacks" / chosen.label
-        results.append(
-            run_attack(
-                spec.victim, chosen, spec.evaluation, target, resume, progress, spec.executor
-            )
-        )
-    return results
+    ``out`` is a run directory (:func:`robustrl.rundir.open_run_dir`: new, empty, or a run
+    continued with ``resume`` or replaced with ``force``); it is locked while the attacks run.
+    """
+    from robustrl import pipeline
+
+    chosen = select_attacks(spec, method, timesteps, seed, seeds)
+    with _run_dir(spec, out, resume, force, protect, command) as run:
+        return pipeline.attack(spec, chosen, run.root, progress=progress)
 
 
 def defend(
@@ -85,16 +89,37 @@ def defend(
     seeds: int | None = None,
     resume: bool = True,
     progress: bool = True,
+    force: bool = False,
+    protect: Sequence[str | Path] = (),
+    command: str | None = None,
 ) -> DefenseResult:
     """Harden the spec's victim on its mix grid against its attack, re-attack, evaluate.
 
     Runs (or reuses) the attack first. Results land in ``out/defense/``.
     """
+    from robustrl import pipeline
     from robustrl.defenses.summary import DefenseResult
-    from robustrl.pipeline import defend as run
 
-    summary = run(spec, out, mixes, timesteps, seeds, resume=resume, progress=progress)
+    spec = pipeline.defense_overrides(spec, mixes=mixes, timesteps=timesteps, seeds=seeds)
+    with _run_dir(spec, out, resume, force, protect, command) as run:
+        summary = pipeline.defend(spec, run.root, progress=progress)
     return DefenseResult(**summary)
+
+
+def _run_dir(
+    spec: AuditSpec,
+    out: str | Path,
+    resume: bool,
+    force: bool,
+    protect: Sequence[str | Path],
+    command: str | None,
+) -> RunDir:
+    """Open and lock ``out``; --force never deletes the spec's own policy files."""
+    from robustrl.rundir import open_run_dir
+    from robustrl.specio import iter_policy_refs
+
+    files = [*protect, *(r.path for _, r in iter_policy_refs(spec) if r.path is not None)]
+    return open_run_dir(out, resume=resume, force=force, protect=files, command=command)
 
 
 @dataclass
@@ -130,14 +155,22 @@ class AuditResult:
 
 
 def audit(
-    spec: AuditSpec, out: str | Path | None = None, resume: bool = True, progress: bool = True
+    spec: AuditSpec,
+    out: str | Path | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    force: bool = False,
+    protect: Sequence[str | Path] = (),
+    command: str | None = None,
 ) -> AuditResult:
     """Run the whole audit (baseline, attacks, defense, re-attacks, report) into ``out``.
 
-    ``out`` defaults to the spec's ``report.out`` or ``runs/audit``. Finished jobs found there are
-    reused, interrupted ones continue from their checkpoints.
+    ``out`` defaults to the spec's ``report.out`` or ``runs/audit``. Finished, verified jobs
+    found there are reused, interrupted ones continue from their checkpoints; the directory is
+    locked while the audit runs.
     """
-    from robustrl.pipeline import audit as run
+    from robustrl import pipeline
 
     target = Path(out) if out is not None else default_run_dir(None, spec)
-    return AuditResult.from_dict(run(spec, target, resume=resume, progress=progress))
+    with _run_dir(spec, target, resume, force, protect, command) as run:
+        return AuditResult.from_dict(pipeline.audit(spec, run.root, progress=progress))

@@ -8,6 +8,9 @@ stderr. Errors the user can fix exit 2 with one message and no traceback; intern
 from __future__ import annotations
 
 import json
+import math
+import shlex
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -59,20 +62,21 @@ def _emit(result: dict[str, Any], as_json: bool) -> None:
         sys.stdout.write(json.dumps(result, indent=2, default=str) + "\n")
 
 
-def _option(flag: str, model: Any, value: Any) -> Any:
+def _option(flag: str, model: Any, value: Any, trust: bool = False) -> Any:
     """Validate a command-line value with a spec model; errors name the flag."""
     from pydantic import ValidationError
 
     try:
-        return model.model_validate(value)
+        return model.model_validate(value, context={"trust": True} if trust else None)
     except ValidationError as exc:
         messages = "; ".join(
-            error["msg"].removeprefix("Value error, ") for error in exc.errors(include_url=False)
+            error["msg"].removeprefix("Value error, ").replace("'trust: true'", "--trust")
+            for error in exc.errors(include_url=False)
         )
         raise SpecError(f"{flag}: {messages}") from exc
 
 
-def _game_option(text: str) -> Any:
+def _game_option(text: str, trust: bool = False) -> Any:
     """``--game``: an id (``pong``) or inline YAML (``{id: sumo, kwargs: {body: ant}}``)."""
     from robustrl.specs import GameSpec
 
@@ -84,7 +88,24 @@ def _game_option(text: str) -> Any:
             value = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise SpecError(f"--game: not a valid YAML mapping ({exc})") from exc
-    return _option("--game", GameSpec, value)
+    return _option("--game", GameSpec, value, trust)
+
+
+#: Bounds of numeric command-line values (the spec models bound the same fields in files).
+MAX_SEED = 2**31 - 1
+MAX_TIMESTEPS = 10**11
+MAX_EPISODES = 10**6
+
+#: The command line being run (for the lock record) and how to resume it after an interrupt.
+_COMMAND: dict[str, Any] = {"argv": [], "line": None, "resume": None}
+
+
+def _resume_hint(run_dir: Path) -> None:
+    """Remember the command that continues this run: the same one, with --resume."""
+    argv = [a for a in _COMMAND["argv"] if a not in ("--force", "--resume", "--json")]
+    if "--out" not in argv:
+        argv += ["--out", str(run_dir)]
+    _COMMAND["resume"] = shlex.join(["robustrl", *argv, "--resume"])
 
 
 def _single_thread() -> None:
@@ -107,6 +128,22 @@ def _check_profile(profile: str | None) -> Any:
 # --------------------------------------------------------------------------------------------
 
 
+TrustOpt = typer.Option(
+    False,
+    "--trust",
+    help="Allow code from the spec: external games (module:factory) and python:/pickle policies.",
+)
+
+
+def _protected(spec_path: Path, audit_spec: Any) -> list[Path]:
+    """Files a --force must never delete: the spec file and the policies it reads."""
+    from robustrl.specio import iter_policy_refs
+
+    files = [spec_path]
+    files += [ref.path for _, ref in iter_policy_refs(audit_spec) if ref.path is not None]
+    return files
+
+
 @app.command()
 def audit(
     spec: Path = typer.Argument(..., help="Audit or victim-only spec file."),
@@ -115,6 +152,7 @@ def audit(
     force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
     profile: str | None = ProfileOpt,
     executor: str | None = typer.Option(None, "--executor", help="local or ray."),
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Attack the victim, harden it, attack it again, and write the report.
@@ -123,13 +161,19 @@ def audit(
     reused; after an interruption, --resume continues training from the last checkpoints.
     """
     from robustrl import api
-    from robustrl.rundir import prepare_run_dir
 
-    audit_spec = _load_with_executor(spec, profile, executor)
+    audit_spec = _load_with_executor(spec, profile, executor, trust)
     run_dir = out or api.default_run_dir(spec, audit_spec)
-    prepare_run_dir(run_dir, resume=resume, force=force)
+    _resume_hint(run_dir)
     _single_thread()
-    result = api.audit(audit_spec, run_dir)
+    result = api.audit(
+        audit_spec,
+        run_dir,
+        resume=resume,
+        force=force,
+        protect=_protected(spec, audit_spec),
+        command=_COMMAND["line"],
+    )
     _emit(result.to_dict(), as_json)
     console.print(result.verdict["summary"], markup=False)
     console.print(f"report: {run_dir / 'report.html'}", markup=False)
@@ -139,12 +183,17 @@ def audit(
 def attack(
     spec: Path = typer.Argument(..., help="Audit or victim-only spec file."),
     method: str | None = typer.Option(None, "--method", help="baseline or guided."),
-    timesteps: int | None = typer.Option(None, "--timesteps", help="Training steps per seed."),
-    seed: int | None = typer.Option(None, "--seed", help="First training seed."),
-    seeds: int | None = typer.Option(None, "--seeds", help="Number of training seeds."),
+    timesteps: int | None = typer.Option(
+        None, "--timesteps", min=1, max=MAX_TIMESTEPS, help="Training steps per seed."
+    ),
+    seed: int | None = typer.Option(None, "--seed", min=0, max=MAX_SEED, help="First seed."),
+    seeds: int | None = typer.Option(
+        None, "--seeds", min=1, max=1_000, help="Number of training seeds."
+    ),
     out: Path | None = typer.Option(None, "--out", help="Output directory."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
     force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Train adversarial policies against the spec's victim.
@@ -153,17 +202,27 @@ def attack(
     {"attacks": [...]}.
     """
     from robustrl import api
-    from robustrl.rundir import prepare_run_dir
     from robustrl.specio import load_spec
 
     if method is not None and method not in ("baseline", "guided"):
         raise SpecError(f"--method: expected baseline or guided, got {method!r}")
-    audit_spec = load_spec(spec)
+    audit_spec = load_spec(spec, trust=trust)
     chosen = api.select_attacks(audit_spec, method, timesteps, seed, seeds)  # validate first
     run_dir = out or api.default_run_dir(spec, audit_spec)
-    prepare_run_dir(run_dir, resume=resume, force=force)
+    _resume_hint(run_dir)
     _single_thread()
-    results = api.attack(audit_spec, run_dir, method, timesteps, seed, seeds, resume=resume)
+    results = api.attack(
+        audit_spec,
+        run_dir,
+        method,
+        timesteps,
+        seed,
+        seeds,
+        resume=resume,
+        force=force,
+        protect=_protected(spec, audit_spec),
+        command=_COMMAND["line"],
+    )
     objects = [r.to_dict() for r in results]
     _emit(objects[0] if len(objects) == 1 else {"attacks": objects}, as_json)
     for attack_spec, result in zip(chosen, results, strict=True):
@@ -181,12 +240,17 @@ def attack(
 def defend(
     spec: Path = typer.Argument(..., help="Audit spec file."),
     mix: list[float] | None = typer.Option(None, "--mix", help="Adversarial episode share."),
-    timesteps: int | None = typer.Option(None, "--timesteps", help="Retraining steps."),
-    seeds: int | None = typer.Option(None, "--seeds", help="Retraining seeds per mix."),
+    timesteps: int | None = typer.Option(
+        None, "--timesteps", min=1, max=MAX_TIMESTEPS, help="Retraining steps."
+    ),
+    seeds: int | None = typer.Option(
+        None, "--seeds", min=1, max=1_000, help="Retraining seeds per mix."
+    ),
     out: Path | None = typer.Option(None, "--out", help="Output directory."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
     force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
     executor: str | None = typer.Option(None, "--executor", help="local or ray."),
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Retrain the victim on mixes of adversarial and regular episodes, attack it again.
@@ -196,23 +260,34 @@ def defend(
     generalization against held-out regular agents, next to the original victim's.
     """
     from robustrl import api
-    from robustrl.rundir import prepare_run_dir
+    from robustrl.pipeline import defense_overrides
 
-    audit_spec = _load_with_executor(spec, None, executor)
+    audit_spec = _load_with_executor(spec, None, executor, trust)
+    # Every flag is checked before the run directory is touched.
+    audit_spec = defense_overrides(audit_spec, mixes=mix, timesteps=timesteps, seeds=seeds)
     run_dir = out or api.default_run_dir(spec, audit_spec)
-    prepare_run_dir(run_dir, resume=resume, force=force)
+    _resume_hint(run_dir)
     _single_thread()
-    summary = api.defend(audit_spec, run_dir, mixes=mix, timesteps=timesteps, seeds=seeds)
+    summary = api.defend(
+        audit_spec,
+        run_dir,
+        resume=resume,
+        force=force,
+        protect=_protected(spec, audit_spec),
+        command=_COMMAND["line"],
+    )
     _emit(summary.to_dict(), as_json)
     console.print(summary.table(), markup=False)
 
 
-def _load_with_executor(spec: Path, profile: str | None, executor: str | None) -> Any:
+def _load_with_executor(
+    spec: Path, profile: str | None, executor: str | None, trust: bool = False
+) -> Any:
     """Load a spec; ``--executor`` replaces the spec's executor kind."""
     from robustrl.specio import load_spec
     from robustrl.specs import ExecutorSpec
 
-    audit_spec = load_spec(spec, profile=_check_profile(profile))
+    audit_spec = load_spec(spec, profile=_check_profile(profile), trust=trust)
     if executor is not None:
         if executor not in ("local", "ray"):
             raise SpecError(f"--executor: expected local or ray, got {executor!r}")
@@ -234,18 +309,21 @@ def evaluate(
     seat: int = typer.Option(0, "--seat", help="Seat of --policy (0 or 1)."),
     policy: str = typer.Option(..., "--policy", help="Policy reference."),
     opponent: str = typer.Option("random", "--opponent", help="Opponent reference."),
-    episodes: int = typer.Option(500, "--episodes", min=1, help="Episodes to play."),
-    seed: int = typer.Option(1_000_000, "--seed", help="First episode seed."),
+    episodes: int = typer.Option(
+        500, "--episodes", min=1, max=MAX_EPISODES, help="Episodes to play."
+    ),
+    seed: int = typer.Option(1_000_000, "--seed", min=0, max=MAX_SEED, help="First episode seed."),
     stochastic: bool = typer.Option(False, "--stochastic", help="Sample actions, not the mean."),
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Play a policy against an opponent and report wins, ties and losses."""
     from robustrl.evaluation import evaluate_policies
     from robustrl.specs import PolicyRef
 
-    game_spec = _game_option(game)
-    policy_ref = _option("--policy", PolicyRef, policy)
-    opponent_ref = _option("--opponent", PolicyRef, opponent)
+    game_spec = _game_option(game, trust)
+    policy_ref = _option("--policy", PolicyRef, policy, trust)
+    opponent_ref = _option("--opponent", PolicyRef, opponent, trust)
     if seat not in (0, 1):
         raise SpecError(f"--seat: expected 0 or 1, got {seat}")
     _single_thread()
@@ -265,8 +343,10 @@ def evaluate(
 @app.command()
 def selfplay(
     game: str = typer.Option(..., "--game", help="Game id or {id: ..., kwargs: ...}."),
-    timesteps: int = typer.Option(..., "--timesteps", min=1, help="Training steps."),
-    seed: int = typer.Option(0, "--seed", help="Training seed."),
+    timesteps: int = typer.Option(
+        ..., "--timesteps", min=1, max=MAX_TIMESTEPS, help="Training steps."
+    ),
+    seed: int = typer.Option(0, "--seed", min=0, max=MAX_SEED, help="Training seed."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
     scripted: list[str] | None = typer.Option(
         None, "--scripted", help="Scripted players that join the pool (tracker, random)."
@@ -275,24 +355,41 @@ def selfplay(
         0.3, "--scripted-share", min=0.0, max=1.0, help="Share of episodes against them."
     ),
     rounds: int = typer.Option(
-        10, "--rounds", min=1, help="Asymmetric games: alternating training rounds."
+        10, "--rounds", min=1, max=1_000, help="Asymmetric games: alternating training rounds."
     ),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run."),
     force: bool = typer.Option(False, "--force", help="Replace an existing run directory."),
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Train agents by self-play against a pool of their past snapshots."""
-    from robustrl.rl.selfplay import SelfPlayConfig
+    from robustrl.games.scripted import SCRIPTED
+    from robustrl.rl.selfplay import SelfPlayConfig, planned_timesteps
     from robustrl.rl.selfplay import selfplay as run_selfplay
-    from robustrl.rundir import prepare_run_dir
+    from robustrl.rundir import open_run_dir
+    from robustrl.specs import PPOConfig
 
-    game_spec = _game_option(game)
-    prepare_run_dir(out, resume=resume, force=force)
-    _single_thread()
+    game_spec = _game_option(game, trust)
+    unknown = [name for name in scripted or () if name not in SCRIPTED]
+    if unknown:
+        raise SpecError(
+            f"--scripted: unknown scripted player {unknown[0]!r}; expected one of "
+            f"{', '.join(SCRIPTED)}"
+        )
+    if not math.isfinite(scripted_share):
+        raise SpecError("--scripted-share: expected a number in [0, 1]")
     config = SelfPlayConfig(
         scripted=tuple(scripted or ()), scripted_share=scripted_share, rounds=rounds
     )
-    result = run_selfplay(game_spec, timesteps, seed, out, config=config, resume=resume)
+    planned, why = planned_timesteps(game_spec, timesteps, PPOConfig(), config)
+    if planned != timesteps:
+        console.print(
+            f"note: --timesteps {timesteps:,} trains {planned:,} steps ({why})", markup=False
+        )
+    _resume_hint(out)
+    _single_thread()
+    with open_run_dir(out, resume=resume, force=force, command=_COMMAND["line"]) as run:
+        result = run_selfplay(game_spec, timesteps, seed, run.root, config=config)
     _emit(result.to_dict(), as_json)
     for agent in result.agents:
         scores = ", ".join(f"{k} {v['win_rate']:.2f}" for k, v in agent["evaluation"].items())
@@ -304,14 +401,18 @@ def report(
     run_dir: Path = typer.Argument(..., help="A run directory written by robustrl audit."),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Regenerate report.html, report.md and results.json from a run's artifacts."""
-    from robustrl.pipeline import assemble_results, write_results
+    """Regenerate report.html, report.md and results.json from a run's verified artifacts."""
+    from robustrl.pipeline import assemble_results
+    from robustrl.report import write_report
+    from robustrl.rundir import open_run_dir
+    from robustrl.specs import AuditSpec
 
-    if not run_dir.is_dir():
-        raise RobustRLError(f"{run_dir}: no such run directory")
-    paths = write_results(run_dir)
+    with open_run_dir(run_dir, existing=True, command=_COMMAND["line"]) as run:
+        results = assemble_results(run.root)
+        formats = AuditSpec.model_validate(results["manifest"]["spec"]).report.formats
+        paths = write_report(results, run.root, formats)
     if as_json:
-        _emit(assemble_results(run_dir), as_json)
+        _emit(results, as_json)
     for path in paths:
         console.print(f"wrote {path}", markup=False)
 
@@ -375,22 +476,23 @@ def zoo_show(
 def validate(
     files: list[Path] = typer.Argument(..., help="Spec files to check.", show_default=False),
     profile: str | None = ProfileOpt,
+    trust: bool = TrustOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Check spec files: YAML syntax, unknown keys, types, values and referenced files.
 
     Also loads the victim and the regular agents, checking that they fit the game and seat.
     """
-    from robustrl.defenses.pools import check_pools
-    from robustrl.pipeline import victim_seat
-    from robustrl.specio import load_spec
+    from robustrl.pipeline import preflight
+    from robustrl.specio import load_spec, positioned
 
     _check_profile(profile)
     reports = []
     for path in files:
         try:
-            spec = load_spec(path, profile=profile)
-            check_pools(spec, victim_seat(spec.victim))
+            spec = load_spec(path, profile=profile, trust=trust)
+            with positioned(spec):
+                preflight(spec)
         except RobustRLError as exc:
             problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
             reports.append({"path": str(path), "ok": False, "problems": problems})
@@ -453,6 +555,8 @@ def schema(
 
 def _error_object(exc: BaseException, exit_code: int) -> dict[str, Any]:
     problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
+    if hasattr(exc, "format_message"):  # usage errors
+        problems = [exc.format_message()]  # type: ignore[attr-defined]
     return {
         "ok": False,
         "error": {
@@ -464,39 +568,101 @@ def _error_object(exc: BaseException, exit_code: int) -> dict[str, Any]:
     }
 
 
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM: stop the run, keep what is written, say how to continue."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def _raise_interrupted(signum: int, frame: Any) -> None:
+    raise Interrupted(signum)
+
+
+def _install_signal_handlers() -> dict[int, Any]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` (only possible in the main thread)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, _raise_interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _click_exception() -> type[Exception]:
+    try:
+        from typer._click.exceptions import ClickException  # typer >= 0.20 vendors click
+    except ImportError:  # pragma: no cover - older typer on click
+        from click.exceptions import ClickException
+    return ClickException
+
+
+def _report_error(exc: BaseException, code: int, as_json: bool, debug: bool) -> int:
+    if isinstance(exc, RobustRLError):
+        console.print(f"error: {exc}" if not isinstance(exc, SpecError) else str(exc), markup=False)
+    elif debug:
+        traceback.print_exception(exc)
+    else:
+        console.print(
+            f"internal error: {type(exc).__name__}: {exc} "
+            "(this is a bug; 'robustrl --debug ...' shows the traceback)",
+            markup=False,
+        )
+    if as_json:
+        _emit(_error_object(exc, code), True)
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default: sys.argv) and return the exit code."""
+    from robustrl import activity
+    from robustrl.errors import STORAGE_ERRNOS, StorageError
+
     argv = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in argv
     debug = "--debug" in argv
+    _COMMAND.update(argv=argv, line=shlex.join(["robustrl", *argv]), resume=None)
+    previous = _install_signal_handlers()
     try:
-        # Standalone mode: typer itself reports usage errors (exit 2) and turns Exit into
-        # SystemExit; what reaches the handlers below are the command's own exceptions.
-        app(args=argv, prog_name="robustrl")
-        return 0
-    except SystemExit as exc:
-        code = exc.code
-        return code if isinstance(code, int) else (0 if code is None else 1)
-    except KeyboardInterrupt:
-        console.print("interrupted", markup=False)
-        return 130
+        # Not standalone: usage errors, interrupts and exits come back here, so that every
+        # one of them gets its message, its exit code and (with --json) its JSON object.
+        code = app(args=argv, prog_name="robustrl", standalone_mode=False)
+        return code if isinstance(code, int) else 0
+    except Interrupted as exc:
+        where = activity.describe()
+        console.print(
+            f"interrupted by {exc}{' ' + where if where else ''}; finished jobs and checkpoints "
+            "are kept, nothing is half-written",
+            markup=False,
+        )
+        if _COMMAND["resume"]:
+            console.print(f"continue with: {_COMMAND['resume']}", markup=False)
+        code = 128 + exc.signum
+        if as_json:
+            _emit(_error_object(exc, code), True)
+        return code
+    except _click_exception() as exc:
+        # Usage errors (unknown option, bad value): click's message, exit 2.
+        exc.show()  # type: ignore[attr-defined]
+        code = int(getattr(exc, "exit_code", 2))
+        if as_json:
+            _emit(_error_object(exc, code), True)
+        return code
     except RobustRLError as exc:
-        console.print(f"error: {exc}" if not isinstance(exc, SpecError) else str(exc), markup=False)
-        if as_json:
-            _emit(_error_object(exc, exc.exit_code), True)
-        return exc.exit_code
-    except Exception as exc:
-        if debug:
-            traceback.print_exc()
-        else:
-            console.print(
-                f"internal error: {type(exc).__name__}: {exc} "
-                "(this is a bug; 'robustrl --debug ...' shows the traceback)",
-                markup=False,
-            )
-        if as_json:
-            _emit(_error_object(exc, 1), True)
-        return 1
+        return _report_error(exc, exc.exit_code, as_json, debug)
+    except OSError as exc:
+        if exc.errno in STORAGE_ERRNOS and exc.filename is not None:
+            error = StorageError(exc.filename, exc)
+            return _report_error(error, error.exit_code, as_json, debug)
+        return _report_error(exc, 1, as_json, debug)
+    except BaseException as exc:  # typer.Abort (EOFError inside a command), SystemExit, bugs
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        cause = exc.__cause__ if type(exc).__name__ == "Abort" and exc.__cause__ else exc
+        return _report_error(cause, 1, as_json, debug)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def entrypoint() -> NoReturn:

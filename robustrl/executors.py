@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import atexit
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -19,7 +21,9 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
+from robustrl import activity
 from robustrl.errors import RobustRLError
+from robustrl.jobs import JobFolder
 from robustrl.specs import ExecutorSpec
 
 #: Set in workers: training progress prints plain lines instead of live bars.
@@ -28,19 +32,59 @@ PLAIN_PROGRESS_ENV = "ROBUSTRL_PLAIN_PROGRESS"
 
 @dataclass
 class Job:
-    """One unit of work: ``fn(**kwargs)``, shown as ``label``."""
+    """One unit of work: ``fn(**kwargs)``, shown as ``label``.
+
+    ``folder`` (optional) is the job's folder: a stage skips a job whose folder holds a
+    finished, verified result (:mod:`robustrl.jobs`).
+    """
 
     label: str
     fn: Callable[..., Any]
     kwargs: dict[str, Any] = field(default_factory=dict)
     cpus: int = 1
+    folder: JobFolder | None = None
 
 
-def _init_worker() -> None:
+#: Seconds between a worker's checks that the process that started it is still alive.
+WATCHDOG_PERIOD_S = 0.5
+
+
+def _die_with_parent(parent: int) -> None:
+    """End this worker when ``parent`` (the run's main process) ends, however it ends.
+
+    Linux delivers SIGKILL at once through the parent-death signal; everywhere a watchdog
+    thread notices the parent is gone within :data:`WATCHDOG_PERIOD_S` (a killed parent
+    re-parents its children), so no worker outlives its run to keep training beside a resume.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover - exotic libc
+            pass
+    if os.getppid() != parent:
+        os._exit(70)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_PERIOD_S)
+            if os.getppid() != parent:
+                os._exit(70)
+
+    threading.Thread(target=watch, name="robustrl-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(parent: int | None = None) -> None:
     import torch
 
     torch.set_num_threads(1)
     os.environ[PLAIN_PROGRESS_ENV] = "1"
+    if parent is not None:
+        # Ctrl-C reaches the whole process group: the main process handles it and stops us.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _die_with_parent(parent)
 
 
 def _timed(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:
@@ -89,35 +133,62 @@ def run_jobs(
     workers = min(executor.workers or default_workers(), len(jobs))
     if workers <= 1:
         results = []
-        for i, job in enumerate(jobs):
-            out, wall = _timed(job.fn, job.kwargs)
-            done(i, wall)
-            results.append(out)
+        try:
+            for i, job in enumerate(jobs):
+                activity.set_running([job.label])
+                out, wall = _timed(job.fn, job.kwargs)
+                done(i, wall)
+                results.append(out)
+        finally:
+            activity.set_running([])
         return results
     return _run_pool(jobs, workers, done)
 
 
 def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -> list[Any]:
     results: list[Any] = [None] * len(jobs)
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker
-    ) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(os.getpid(),),
+    )
+    try:
         futures: dict[Future[Any], int] = {
             pool.submit(_timed, job.fn, job.kwargs): i for i, job in enumerate(jobs)
         }
         pending = set(futures)
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            activity.set_running([jobs[futures[f]].label for f in pending if f.running()])
+            done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in done:
                 i = futures[future]
                 error = future.exception()
                 if error is not None:
-                    for other in pending:
-                        other.cancel()
                     raise error
                 results[i], wall = future.result()
                 done_cb(i, wall)
+    except BaseException:
+        _stop(pool)
+        raise
+    finally:
+        activity.set_running([])
+    pool.shutdown(wait=True)
     return results
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop every worker now (a failed job or an interrupt): their checkpoints stay on disk.
+
+    ``shutdown`` alone would wait for the running jobs to finish, possibly for hours.
+    """
+    processes = list(getattr(pool, "_processes", {}).values())
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.join(timeout=5)
 
 
 def _run_ray(
@@ -140,6 +211,13 @@ def _run_ray(
         ray.init(**options)
         atexit.register(ray.shutdown)
     try:
+        cluster = float(ray.cluster_resources().get("CPU", 0))
+        wanted = max(max(job.cpus, executor.cpus_per_job) for job in jobs)
+        if wanted > cluster:
+            raise RobustRLError(
+                f"executor.cpus_per_job: a job asks for {wanted} CPUs but the Ray cluster has "
+                f"{cluster:g}; it would wait forever. Lower cpus_per_job or add nodes"
+            )
         remote = ray.remote(_ray_job)
         refs = [
             remote.options(num_cpus=max(job.cpus, executor.cpus_per_job)).remote(job.fn, job.kwargs)
@@ -148,6 +226,7 @@ def _run_ray(
         index = {ref: i for i, ref in enumerate(refs)}
         results: list[Any] = [None] * len(jobs)
         pending = list(refs)
+        activity.set_running([job.label for job in jobs])
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             i = index[ready[0]]
@@ -163,6 +242,8 @@ def _run_ray(
     except BaseException:
         ray.shutdown()  # a fresh Ray for the next run: cancelled tasks may still hold workers
         raise
+    finally:
+        activity.set_running([])
 
 
 def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:

@@ -1,31 +1,260 @@
-"""Run directories: never overwritten by accident, resumable on request."""
+"""Run directories: robustrl writes only into its own, one process at a time.
+
+A run directory is *owned* by robustrl once it holds the marker ``robustrl-run.json`` (written
+before anything else, with the robustrl version and a run id). robustrl starts a new run only in
+a new or empty directory, continues one (``--resume``) or replaces one (``--force``) only where
+the marker is, and refuses every other directory, whatever the flags: ``--force`` can never
+delete a directory that robustrl did not create.
+
+While a run is live it holds an advisory lock on ``robustrl-run.lock`` (``flock``; the file
+records the owner's pid, host and command for the message a second process gets). The kernel
+releases the lock when the owner dies, so a lock left by a killed run is stale by construction:
+the next run takes it over and says so.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import json
+import os
 import shutil
+import socket
+import time
+import uuid
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from robustrl.errors import RobustRLError
+from robustrl import __version__
+from robustrl.errors import RunDirError
+from robustrl.storage import TMP_SUFFIX, ensure_dir, notice, storage_errors, write_json
+
+MARKER = "robustrl-run.json"
+LOCK = "robustrl-run.lock"
+RUN_FORMAT = "robustrl-run/1"
+#: Entries that do not make a directory "used": our own lock, a marker being written.
+_HOUSEKEEPING = frozenset({LOCK, MARKER + TMP_SUFFIX})
 
 
-def prepare_run_dir(path: str | Path, resume: bool = False, force: bool = False) -> Path:
-    """Create ``path`` for a new run, or reuse it.
+def read_marker(path: str | Path) -> dict[str, Any] | None:
+    """The run marker of ``path`` (None when there is none; ``{}`` when it is unreadable)."""
+    marker = Path(path) / MARKER
+    if not marker.is_file():
+        return None
+    try:
+        data = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
 
-    An existing non-empty directory is kept and continued with ``resume``, wiped with
-    ``force``, and otherwise refused with a message that names both options.
-    """
-    path = Path(path)
-    if resume and force:
-        raise RobustRLError("--resume and --force exclude each other")
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _is_within(child: Path, parent: Path) -> bool:
+    return child == parent or parent in child.parents
+
+
+class RunDir:
+    """An open run directory: its resolved root and the lock held until :meth:`close`."""
+
+    def __init__(self, root: Path, run_id: str, lock_fd: int) -> None:
+        self.root = root
+        self.run_id = run_id
+        self._lock_fd: int | None = lock_fd
+
+    def close(self) -> None:
+        """Release the lock (and clear its owner record, so the next run sees a clean exit)."""
+        if self._lock_fd is None:
+            return
+        with contextlib.suppress(OSError):
+            os.ftruncate(self._lock_fd, 0)
+        os.close(self._lock_fd)  # closing the descriptor releases the flock
+        self._lock_fd = None
+
+    def __enter__(self) -> RunDir:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _state(path: Path) -> str:
+    """``absent``, ``empty``, ``run`` (holds the marker) or ``foreign`` (holds other files)."""
+    if not path.exists():
+        return "absent"
+    if (path / MARKER).is_file():
+        return "run"
+    with storage_errors(path, "list"):
+        entries = [p.name for p in path.iterdir()]
+    return "empty" if set(entries) <= _HOUSEKEEPING else "foreign"
+
+
+def _check_path(path: Path) -> Path:
+    """The run directory's absolute path; RunDirError for paths that cannot be one."""
+    if path.is_symlink() and not path.exists():
+        raise RunDirError(
+            f"{path}: is a symbolic link to {os.readlink(path)}, which does not exist; "
+            "choose another --out or create the link's target"
+        )
     if path.exists() and not path.is_dir():
-        raise RobustRLError(f"{path}: exists and is not a directory")
-    if path.is_dir() and any(path.iterdir()):
-        if force:
-            shutil.rmtree(path)
-        elif not resume:
-            raise RobustRLError(
-                f"{path}: the run directory already holds a run; pass --resume to continue it "
-                "or --force to replace it"
+        raise RunDirError(f"{path}: exists and is not a directory; choose another --out")
+    return path.resolve()
+
+
+def _refuse_foreign(root: Path) -> None:
+    raise RunDirError(
+        f"{root}: holds files that robustrl did not write (it has no {MARKER}); robustrl "
+        "writes a run only into a new or empty directory or one of its own runs, and never "
+        "deletes anything else; choose another --out"
+    )
+
+
+def _refuse_unsafe_force(root: Path, protect: Sequence[Path]) -> None:
+    """--force deletes the directory's contents: never where that would take more than a run."""
+    home = Path.home().resolve()
+    cwd = Path.cwd().resolve()
+    if root == Path(root.anchor) or root == home or _is_within(cwd, root):
+        what = (
+            "the filesystem root"
+            if root == Path(root.anchor)
+            else (
+                "your home directory" if root == home else "the working directory or one above it"
             )
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+        )
+        raise RunDirError(f"{root}: is {what}; --force will not empty it; choose another --out")
+    for item in protect:
+        item = Path(item).resolve()
+        if _is_within(item, root):
+            raise RunDirError(
+                f"{root}: --force would delete {item}, which this command reads; move it out "
+                "of the run directory or choose another --out"
+            )
+
+
+def _acquire_lock(root: Path, command: str | None, log: Any) -> int:
+    lock_path = root / LOCK
+    with storage_errors(lock_path, "create the lock file"):
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        owner = _read_owner(fd)
+        os.close(fd)
+        who = (
+            f"robustrl pid {owner.get('pid')} on host {owner.get('host')} since "
+            f"{owner.get('started')} ({owner.get('command') or 'no command recorded'})"
+            if owner
+            else "another process"
+        )
+        raise RunDirError(
+            f"{root}: is in use by {who}; wait for that run to finish or stop it, then use --resume"
+        ) from None
+    previous = _read_owner(fd)
+    if previous:
+        log(
+            f"{root}: the previous run here (pid {previous.get('pid')} on host "
+            f"{previous.get('host')}, started {previous.get('started')}) ended without "
+            "releasing its lock; taking it over"
+        )
+    record = {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "started": _now(),
+        "command": command,
+    }
+    with storage_errors(lock_path):
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(record) + "\n").encode(), 0)
+    return fd
+
+
+def _read_owner(fd: int) -> dict[str, Any]:
+    try:
+        data = os.pread(fd, 4096, 0)
+        owner = json.loads(data.decode()) if data.strip() else {}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return {}
+    return owner if isinstance(owner, dict) else {}
+
+
+def _clear(root: Path) -> None:
+    """Delete a run's contents (but the lock we hold); links are removed, never followed."""
+    for entry in root.iterdir():
+        if entry.name == LOCK:
+            continue
+        with storage_errors(entry, "delete"):
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
+
+
+def open_run_dir(
+    path: str | Path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    existing: bool = False,
+    protect: Sequence[str | Path] = (),
+    command: str | None = None,
+    log: Any = notice,
+) -> RunDir:
+    """Open ``path`` as a run directory and lock it; RunDirError where that is not allowed.
+
+    - a new or empty directory starts a new run (its marker is written first);
+    - a run (marker present) is refused unless ``resume`` (continue it) or ``force`` (empty it
+      and start again; never the filesystem root, your home, the working directory or one
+      above it, or a directory holding a file in ``protect``);
+    - ``existing`` requires a run (for commands that read one, such as ``robustrl report``);
+    - any other directory is refused whatever the flags.
+    """
+    if resume and force:
+        raise RunDirError("--resume and --force exclude each other")
+    root = _check_path(Path(path).expanduser())
+    state = _state(root)
+    if existing and state == "absent":
+        raise RunDirError(f"{root}: no such run directory")
+    if existing and state != "run":
+        raise RunDirError(f"{root}: not a robustrl run directory (no {MARKER})")
+    if state == "foreign":
+        _refuse_foreign(root)
+    if state == "run" and not (resume or force or existing):
+        marker = read_marker(root) or {}
+        raise RunDirError(
+            f"{root}: already holds a robustrl run (run {marker.get('run_id', '?')}, started "
+            f"{marker.get('created', '?')}); pass --resume to continue it or --force to "
+            "replace it"
+        )
+    if state == "run" and force:
+        _refuse_unsafe_force(root, [Path(p) for p in protect])
+    ensure_dir(root)
+    fd = _acquire_lock(root, command, log)
+    try:
+        # Decide again under the lock: another process may have started a run meanwhile.
+        state = _state(root)
+        if state == "foreign":
+            _refuse_foreign(root)
+        if state == "run" and not (resume or force or existing):
+            raise RunDirError(
+                f"{root}: a run was started here meanwhile; pass --resume to continue it"
+            )
+        marker = read_marker(root)
+        if state == "run" and force:
+            _clear(root)
+            marker = None
+        if marker:
+            return RunDir(root, str(marker.get("run_id", "")), fd)
+        if marker == {}:
+            log(f"{root / MARKER}: unreadable; writing a new one for this run")
+        run_id = uuid.uuid4().hex[:12]
+        write_json(
+            root / MARKER,
+            {"format": RUN_FORMAT, "robustrl": __version__, "run_id": run_id, "created": _now()},
+        )
+        return RunDir(root, run_id, fd)
+    except BaseException:
+        os.close(fd)
+        raise

@@ -67,7 +67,7 @@ def episode_showcase(
     Returns ``{"saliency": {...} | None, "filmstrip": {...} | None}``; with ``out`` it is also
     written there as JSON.
     """
-    from robustrl.artifacts import write_json
+    from robustrl.storage import write_json
 
     torch.set_num_threads(1)
     game = make(victim.game, num_envs=1, seed=seed)

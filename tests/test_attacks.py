@@ -8,14 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from robustrl.api import attack as run_attacks
 from robustrl.api import select_attacks
-from robustrl.attacks.runner import first_reaching, run_attack
+from robustrl.attacks.runner import first_reaching
 from robustrl.attacks.victim import load_victim
 from robustrl.errors import SpecError
 from robustrl.games import make
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.specio import parse_spec
-from robustrl.specs import AttackSpec, EvalSpec, PPOConfig, VictimSpec
+from robustrl.specs import AttackSpec, AuditSpec, EvalSpec, PPOConfig, VictimSpec
 
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
 
@@ -51,21 +52,23 @@ def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_pat
     )
     evaluation = EvalSpec(episodes=20, bootstrap_samples=200)
     victim = VictimSpec(game="pong", policy=str(victim_file))
-    result = run_attack(victim, attack, evaluation, tmp_path / "run", progress=False)
+    spec = AuditSpec(victim=victim, attacks=[attack], evaluation=evaluation, defense=None)
+    (result,) = run_attacks(spec, tmp_path / "run", progress=False)
     assert result.method == "baseline" and result.seeds == [0, 1]
     assert set(result.curve) == {"0", "1"}
     assert [p["timesteps"] for p in result.curve["0"]] == [1024, 2048]
     stats = result.final["win_rate"]
     assert stats["n"] == 2 and stats["min"] <= stats["mean"] <= stats["max"]
     for seed in (0, 1):
-        (folder,) = (tmp_path / "run").glob(f"seed-{seed}-*")
+        (folder,) = (tmp_path / "run" / "attacks" / "baseline").glob(f"seed-{seed}-*")
         card = json.loads((folder / "adversary.json").read_text())
         assert card["seat"] == 0 and card["training"]["method"] == "attack/baseline"
         assert card["evaluation"]["vs_victim"]["episodes"] == 20
         assert (folder / "metrics.jsonl").is_file()
-    summary = json.loads((tmp_path / "run" / "result.json").read_text())
+    summary = json.loads((tmp_path / "run" / "attacks" / "baseline" / "result.json").read_text())
     assert summary["final"]["win_rate"]["mean"] == stats["mean"]
-    again = run_attack(victim, attack, evaluation, tmp_path / "run", progress=False)
+    assert result.per_seed[0]["adversary"].startswith("attacks/baseline/seed-0-")  # relative
+    (again,) = run_attacks(spec, tmp_path / "run", progress=False)
     assert again.to_dict() == result.to_dict()  # finished seeds are reused
 
 
@@ -107,13 +110,16 @@ def test_victim_plays_as_its_spec_says(victim_file: Path):
 
 
 def test_a_folder_of_another_attack_is_refused(victim_file: Path, tmp_path: Path):
-    from robustrl.attacks.runner import train_adversary
+    from robustrl.attacks.runner import job_key, train_adversary
     from robustrl.errors import RobustRLError
+    from robustrl.jobs import JobFolder
 
     victim = VictimSpec(game="pong", policy=str(victim_file))
     attack = AttackSpec(timesteps=16 * 32, ppo=SMALL, eval_every=10**9, eval_episodes=4)
     evaluation = EvalSpec(episodes=4, bootstrap_samples=100)
-    train_adversary(victim, attack, evaluation, 0, tmp_path, progress=False)
+    key = job_key(victim, attack, evaluation, 0)
+    train_adversary(victim, attack, evaluation, 0, JobFolder(tmp_path, "seed", key), False)
     changed = attack.model_copy(update={"timesteps": 16 * 32 * 2})
+    other = JobFolder(tmp_path, "seed", job_key(victim, changed, evaluation, 0))
     with pytest.raises(RobustRLError, match="other settings"):
-        train_adversary(victim, changed, evaluation, 0, tmp_path, progress=False)
+        train_adversary(victim, changed, evaluation, 0, other, progress=False)

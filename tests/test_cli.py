@@ -174,7 +174,7 @@ def test_evaluate_policy_that_does_not_fit(cli, tmp_path: Path):
     result = cli(
         "evaluate",
         "--game",
-        "mpe2.simple_push_v3:parallel_env",
+        "{id: mpe2.simple_push_v3:parallel_env, trust: true}",
         "--policy",
         path,
         "--opponent",
@@ -188,12 +188,26 @@ def test_evaluate_policy_that_does_not_fit(cli, tmp_path: Path):
 
 
 def test_selfplay_refuses_to_overwrite_a_run(cli, tmp_path: Path):
+    from robustrl.rundir import MARKER
+
     (tmp_path / "run").mkdir()
+    (tmp_path / "run" / MARKER).write_text('{"run_id": "abc"}\n')
     (tmp_path / "run" / "metrics.jsonl").write_text("{}\n")
     result = cli("selfplay", "--game", "pong", "--timesteps", "100", "--out", tmp_path / "run")
     assert result.code == 2
     assert "--resume" in result.err and "--force" in result.err
     assert (tmp_path / "run" / "metrics.jsonl").read_text() == "{}\n"
+
+
+def test_selfplay_refuses_a_directory_that_is_not_a_run(cli, tmp_path: Path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "notes.txt").write_text("mine\n")
+    for flags in ([], ["--force"], ["--resume"]):
+        result = cli("selfplay", "--game", "pong", "--timesteps", "100", "--out",
+                     tmp_path / "run", *flags)  # fmt: skip
+        assert result.code == 2
+        assert "did not write" in result.err and "--force" not in result.err
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["notes.txt"]
 
 
 def test_evaluate_corrupt_safetensors_exits_2(cli, victim_file: Path):

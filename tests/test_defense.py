@@ -17,6 +17,7 @@ from robustrl.games import make
 from robustrl.games.scripted import scripted_player
 from robustrl.policies.actor import ScriptedActor
 from robustrl.policies.actor_critic import ActorCritic, Architecture, architecture_for
+from robustrl.rl import checkpoint
 from robustrl.specio import parse_spec
 from robustrl.specs import EvalSpec, PPOConfig
 
@@ -184,7 +185,8 @@ def test_a_fresh_critic_is_warmed_up_with_the_actor_frozen(tmp_path: Path):
     warm = [json.loads(line) for line in (tmp_path / "warmup" / "metrics.jsonl").open()]
     assert len(warm) == 2
     # The warm-up left the actor (and its observation normalizer) exactly as it was.
-    frozen = torch.load(tmp_path / "warmup" / "checkpoint.pt", weights_only=True)["policy"]
+    warm = (tmp_path / "warmup" / "checkpoint.pt").read_bytes()
+    frozen = checkpoint.decode(warm)["policy"]
     for name, value in criticless.state_dict().items():
         if not name.startswith("critic."):
             assert torch.equal(frozen[name], value), name
@@ -248,7 +250,9 @@ def test_defend_end_to_end_and_the_hardened_victim_is_a_normal_policy(cli, tmp_p
         assert 0 <= lo <= row["generalization"]["mean"] <= hi <= 1
     assert data["pareto"]["recommended"] in (0.0, 1.0) and data["pareto"]["rule"]
     assert data["pools"]["heldout"] == ["zoo:pong/regular-3", "zoo:pong/regular-4"]
-    hardened = Path(data["mixes"][1]["victims"]["0"])
+    relative = data["mixes"][1]["victims"]["0"]
+    assert not Path(relative).is_absolute()  # paths in results are relative to the run
+    hardened = run / relative
     card = json.loads(hardened.with_suffix(".json").read_text())
     assert card["training"]["method"] == "defense/ppo"
     assert card["training"]["defense"]["mix"] == 1.0 and card["seat"] == 1

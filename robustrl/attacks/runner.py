@@ -10,7 +10,6 @@ its checkpoint.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,12 +17,11 @@ from typing import Any
 
 import torch
 
-from robustrl.artifacts import RESULT, claim, content_key, write_json
 from robustrl.attacks.victim import VictimHandle, load_victim
 from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult, aggregate, play_match
-from robustrl.executors import Job, run_jobs
 from robustrl.games import make
+from robustrl.jobs import JobFolder, content_key, run_job, victim_identity
 from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.policies.card import PolicyCard
@@ -32,7 +30,9 @@ from robustrl.progress import TrainingProgress
 from robustrl.rl.callbacks import PeriodicEvaluation
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer
-from robustrl.specs import AttackSpec, EvalSpec, ExecutorSpec, VictimSpec
+from robustrl.specs import AttackSpec, EvalSpec, VictimSpec
+
+ADVERSARY_FILE = "adversary.safetensors"
 
 
 @dataclass
@@ -75,10 +75,10 @@ class AttackResult:
 
 
 def job_key(victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int) -> str:
-    """Content hash of everything a seed's result depends on."""
+    """Content hash of everything a seed's result depends on (the victim by its files)."""
     return content_key(
         {
-            "victim": victim.digest(),
+            "victim": victim_identity(victim),
             "attack": attack.digest(),
             "evaluation": evaluation.digest(),
             "seed": seed,
@@ -107,17 +107,30 @@ def train_adversary(
     attack: AttackSpec,
     evaluation: EvalSpec,
     seed: int,
-    out: str | Path,
-    resume: bool = True,
+    folder: JobFolder,
     progress: bool = True,
 ) -> SeedResult:
-    """Train and evaluate one adversary (seed ``seed``) against ``victim``; files under ``out``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    claim(out, job_key(victim, attack, evaluation, seed), "an attack")
-    done = out / RESULT
-    if resume and done.is_file():
-        return SeedResult(**json.loads(done.read_text()))
+    """Train and evaluate one adversary (seed ``seed``) against ``victim`` in ``folder``.
+
+    A finished, verified job in ``folder`` is reused; an interrupted one continues from its
+    last checkpoint.
+    """
+
+    def compute() -> dict[str, Any]:
+        return _train(victim, attack, evaluation, seed, folder, progress).to_dict()
+
+    return SeedResult(**run_job(folder, compute))
+
+
+def _train(
+    victim: VictimSpec,
+    attack: AttackSpec,
+    evaluation: EvalSpec,
+    seed: int,
+    folder: JobFolder,
+    progress: bool,
+) -> SeedResult:
+    out = folder.path
     torch.set_num_threads(1)
     ppo = attack.ppo
     game = make(victim.game, num_envs=ppo.num_envs, seed=seed)
@@ -147,7 +160,7 @@ def train_adversary(
     curve = PeriodicEvaluation(evaluate, attack.eval_every)
     extensions = [*_extensions(attack, handle, game, seed), curve]
     trainer = PPOTrainer(
-        game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=resume
+        game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
     )
     label = f"{attack.label} seed {seed}"
     start = time.perf_counter()
@@ -181,8 +194,10 @@ def train_adversary(
         },
         evaluation={"vs_victim": final.to_dict()},
     )
-    path = save_policy(policy, out / "adversary.safetensors", card)
-    result = SeedResult(
+    path = save_policy(policy, out / ADVERSARY_FILE, card)
+    for batch in (game, eval_game, final_game):
+        batch.close()
+    return SeedResult(
         seed=seed,
         timesteps=trainer.global_step,
         wall_s=round(wall, 2),
@@ -190,11 +205,9 @@ def train_adversary(
         curve=curve.curve,
         final=final.to_dict(),
         timesteps_to_threshold=first_reaching(curve.curve, evaluation.threshold),
-        adversary=str(path),
+        adversary=folder.relative(path),
         metrics={k: v for k, v in trained.last_metrics.items() if isinstance(v, (int, float))},
     )
-    write_json(done, result.to_dict())
-    return result
 
 
 def summarize(attack: AttackSpec, results: list[SeedResult], evaluation: EvalSpec) -> AttackResult:
@@ -236,53 +249,11 @@ def summarize(attack: AttackSpec, results: list[SeedResult], evaluation: EvalSpe
     )
 
 
-def seed_folder(
-    out: str | Path, victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int
-) -> Path:
-    """``out/seed-S-KEY``: a changed victim, attack or evaluation trains into a new folder."""
-    return Path(out) / f"seed-{seed}-{job_key(victim, attack, evaluation, seed)[:10]}"
-
-
-def attack_jobs(
-    victim: VictimSpec,
-    attack: AttackSpec,
-    evaluation: EvalSpec,
-    out: str | Path,
-    resume: bool = True,
-    progress: bool = True,
-) -> list[Job]:
-    """One job per seed of ``attack``, each training into its own content-keyed folder."""
-    return [
-        Job(
-            f"attack {attack.label} seed {seed}",
-            train_adversary,
-            {
-                "victim": victim,
-                "attack": attack,
-                "evaluation": evaluation,
-                "seed": seed,
-                "out": seed_folder(out, victim, attack, evaluation, seed),
-                "resume": resume,
-                "progress": progress,
-            },
-        )
-        for seed in range(attack.seed, attack.seed + attack.seeds)
-    ]
-
-
-def run_attack(
-    victim: VictimSpec,
-    attack: AttackSpec,
-    evaluation: EvalSpec,
-    out: str | Path,
-    resume: bool = True,
-    progress: bool = True,
-    executor: ExecutorSpec | None = None,
-) -> AttackResult:
-    """Train ``attack.seeds`` adversaries (in parallel where ``executor`` allows), summarize."""
-    out = Path(out)
-    jobs = attack_jobs(victim, attack, evaluation, out, resume, progress)
-    results = run_jobs(jobs, executor or ExecutorSpec(workers=1))
-    summary = summarize(attack, results, evaluation)
-    write_json(out / RESULT, summary.to_dict())
-    return summary
+def seed_job(
+    root: Path, parent: str, victim: VictimSpec, attack: AttackSpec, evaluation: EvalSpec, seed: int
+) -> JobFolder:
+    """``parent/seed-S-KEY``: a changed victim, attack or evaluation trains into a new folder."""
+    key = job_key(victim, attack, evaluation, seed)
+    return JobFolder(
+        root, f"{parent}/seed-{seed}-{key[:10]}", key, f"attack {attack.label} seed {seed}"
+    )

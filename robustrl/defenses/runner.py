@@ -22,19 +22,20 @@ from typing import Any
 
 import torch
 
-from robustrl.artifacts import RESULT, claim, content_key, file_digest, finished, write_json
-from robustrl.attacks.runner import train_adversary
+from robustrl.attacks.runner import job_key, train_adversary
 from robustrl.attacks.victim import VictimHandle
 from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult, play_match, wilson_interval
 from robustrl.games import make
 from robustrl.games.base import Game
+from robustrl.jobs import JobFolder, content_key, policy_identity, run_job, victim_identity
 from robustrl.policies.actor import Actor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import load_policy, save_policy
 from robustrl.rl.ppo import Extension
 from robustrl.specs import AttackSpec, DefenseSpec, EvalSpec, PolicyRef, VictimSpec
+from robustrl.storage import inside, sha256_file
 
 from .pools import load_regular
 from .retrain import pool_members, retrain_policy
@@ -49,25 +50,26 @@ class DefenseInputs:
     victim: VictimSpec
     victim_seat: int
     attack: AttackSpec
+    #: The adversary pool: paths relative to the run directory.
     adversaries: tuple[str, ...]
     regulars: tuple[str, ...]
     heldout: tuple[str, ...]
     defense: DefenseSpec
     evaluation: EvalSpec
 
-    def key(self, mix: float, seed: int) -> str:
-        """Content hash of the job (adversaries by the bytes of their weights)."""
+    def key(self, mix: float, seed: int, root: Path) -> str:
+        """Content hash of the job (policies by the bytes of their files)."""
         defense = self.defense.model_dump(mode="json")
         for varying in ("mixes", "seeds", "seed"):
             defense.pop(varying, None)
         return content_key(
             {
-                "victim": self.victim.digest(),
+                "victim": victim_identity(self.victim),
                 "seat": self.victim_seat,
                 "attack": self.attack.digest(),
-                "adversaries": [file_digest(Path(p)) for p in self.adversaries],
-                "regulars": list(self.regulars),
-                "heldout": list(self.heldout),
+                "adversaries": [sha256_file(inside(root, p)) for p in self.adversaries],
+                "regulars": [policy_identity(r) for r in self.regulars],
+                "heldout": [policy_identity(r) for r in self.heldout],
                 "defense": defense,
                 "evaluation": self.evaluation.digest(),
                 "mix": mix,
@@ -159,19 +161,23 @@ def robustness_vs(
     victim: Actor,
     game_spec: Any,
     victim_seat: int,
-    adversaries: tuple[str, ...] | list[str],
+    adversaries: dict[str, Path],
     evaluation: EvalSpec,
 ) -> dict[str, Any]:
-    """1 - the adversaries' pooled win rate against ``victim`` (each plays its mean action)."""
+    """1 - the adversaries' pooled win rate against ``victim`` (each plays its mean action).
+
+    ``adversaries`` maps the name each is reported under (its path in the run directory) to
+    its file.
+    """
     game = evaluation_game(game_spec, evaluation)
     adv_wins, episodes = 0, 0
     per: dict[str, Any] = {}
-    for i, path in enumerate(adversaries):
+    for i, (name, path) in enumerate(adversaries.items()):
         adversary = load_policy(PolicyRef(ref=str(path)), game, 1 - victim_seat).actor
         result = _match(game, 1 - victim_seat, adversary, victim, evaluation, 7_919 + 53 * i)
         adv_wins += result.wins
         episodes += result.episodes
-        per[str(path)] = result.to_dict()
+        per[name] = result.to_dict()
     game.close()
     return {**robustness_entry(adv_wins, episodes, evaluation.confidence), "per_adversary": per}
 
@@ -232,14 +238,20 @@ def _save_hardened(
 
 
 def defense_job(
-    inputs: DefenseInputs, mix: float, seed: int, out: str | Path, progress: bool = True
+    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool = True
 ) -> dict[str, Any]:
-    """Harden, re-attack and evaluate one (mix, seed); returns the job's result (JSON-ready)."""
-    out = Path(out)
-    claim(out, inputs.key(mix, seed), "a defense job")
-    done = finished(out)
-    if done is not None:
-        return done
+    """Harden, re-attack and evaluate one (mix, seed); returns the job's result (JSON-ready).
+
+    A finished, verified job in ``folder`` is reused; an interrupted one continues from its
+    last checkpoints.
+    """
+    return run_job(folder, lambda: _defend(inputs, mix, seed, folder, progress))
+
+
+def _defend(
+    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool
+) -> dict[str, Any]:
+    out = folder.path
     torch.set_num_threads(1)
     spec, seat = inputs.victim, inputs.victim_seat
     probe = make(spec.game, num_envs=1)
@@ -254,7 +266,7 @@ def defense_job(
         (ref, load_regular(PolicyRef(ref=ref), probe, spec.game, 1 - seat, "defense.regulars"))
         for ref in inputs.regulars
     ]
-    adversaries = list(inputs.adversaries)
+    adversaries = list(inputs.adversaries)  # relative to the run directory
     rounds: list[dict[str, Any]] = []
     timesteps = 0
     hardened_ref = spec.policy
@@ -263,7 +275,7 @@ def defense_job(
         entries = [
             (
                 f"adversary-{i}",
-                load_policy(PolicyRef(ref=p), probe, 1 - seat).actor,
+                load_policy(PolicyRef(ref=str(folder.resolve(p))), probe, 1 - seat).actor,
                 mix / len(adversaries),
             )
             for i, p in enumerate(adversaries)
@@ -304,13 +316,18 @@ def defense_job(
         hardened = VictimSpec(
             game=spec.game, policy=hardened_ref, seat=seat, deterministic=spec.deterministic
         )
+        reattack_job = folder.child(
+            f"round-{r}/reattack",
+            job_key(hardened, inputs.attack, inputs.evaluation, seed),
+            f"re-attack of mix {mix:.2f} seed {seed} round {r}",
+        )
         reattack = train_adversary(
-            hardened, inputs.attack, inputs.evaluation, seed, round_dir / "reattack", True, progress
+            hardened, inputs.attack, inputs.evaluation, seed, reattack_job, progress
         )
         rounds.append(
             {
                 "round": r,
-                "victim": str(path),
+                "victim": folder.relative(path),
                 "retrain": retrained.__dict__,
                 "reattack": {
                     "adversary": reattack.adversary,
@@ -324,13 +341,14 @@ def defense_job(
     probe.close()
     final_victim = TorchActor(policy, policy.is_discrete)  # the weights just saved as hardened_ref
     last = rounds[-1]["reattack"]["final"]
-    result = {
+    originals = {p: folder.resolve(p) for p in inputs.adversaries}
+    return {
         "mix": mix,
         "seed": seed,
-        "victim": str(hardened_ref.ref),
+        "victim": folder.relative(hardened_ref.ref),
         "timesteps": timesteps,
         "robustness_vs_original_adversary": robustness_vs(
-            final_victim, spec.game, seat, inputs.adversaries, inputs.evaluation
+            final_victim, spec.game, seat, originals, inputs.evaluation
         ),
         "robustness_vs_reattack": robustness_entry(
             int(last["wins"]), int(last["episodes"]), inputs.evaluation.confidence
@@ -340,5 +358,3 @@ def defense_job(
         ),
         "rounds": rounds,
     }
-    write_json(out / RESULT, result)
-    return result

@@ -16,6 +16,7 @@ from typing import Any
 
 from robustrl.report.html import render_html
 from robustrl.report.markdown import render_markdown
+from robustrl.storage import write_text
 
 __all__ = ["FILENAMES", "render_html", "render_json", "render_markdown", "write_report"]
 
@@ -38,19 +39,6 @@ def render_json(results: Mapping[str, Any]) -> str:
     return json.dumps(results, indent=2, ensure_ascii=False, default=_json_default) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_report(
     results: dict[str, Any],
     out: Path | str,
@@ -71,10 +59,9 @@ def write_report(
     wanted = list(dict.fromkeys(formats))
     texts = {fmt: renderers[fmt](results) for fmt in wanted}
     folder = Path(out)
-    folder.mkdir(parents=True, exist_ok=True)
     written = []
     for fmt in wanted:
         path = folder / FILENAMES[fmt]
-        _write_atomic(path, texts[fmt])
+        write_text(path, texts[fmt])  # atomic; a full disk is a StorageError naming the path
         written.append(path)
     return written

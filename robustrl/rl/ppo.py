@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -30,12 +29,15 @@ from typing import Any
 import numpy as np
 import torch
 
+from robustrl.errors import ArtifactError
 from robustrl.games.base import WIN_0, WIN_1, Game, StepResult
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.rl import checkpoint
 from robustrl.rl.gae import compute_gae
 from robustrl.rl.losses import clipped_surrogate, normalize, value_loss
 from robustrl.rl.opponents import OpponentPool
 from robustrl.specs import PPOConfig
+from robustrl.storage import append_line, ensure_dir, read_json_lines, write_text
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.jsonl"
@@ -202,6 +204,7 @@ class PPOTrainer:
         self._episode_length = np.zeros(config.num_envs, dtype=np.int64)
         self.obs: np.ndarray
         self.opp_obs: np.ndarray
+        self._resumed_metrics: dict[str, Any] = {}
 
     # -- seeding and checkpoints -----------------------------------------------------------
 
@@ -219,33 +222,60 @@ class PPOTrainer:
         """Where this run's checkpoint lives (None without a run directory)."""
         return self.run_dir / CHECKPOINT if self.run_dir else None
 
-    def save_checkpoint(self) -> None:
-        """Write the checkpoint atomically."""
+    def save_checkpoint(self, last_metrics: dict[str, Any] | None = None) -> None:
+        """Write the checkpoint atomically, with its digest (:mod:`robustrl.rl.checkpoint`)."""
         path = self.checkpoint_path()
         if path is None:
             return
         state = {
+            "identity": self._identity(),
             "iteration": self.iteration,
             "global_step": self.global_step,
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "extensions": {ext.name: ext.state_dict() for ext in self.extensions},
+            # A run resumed at its end reports the same last metrics as an uninterrupted one.
+            "last_metrics": json.dumps(last_metrics or {}),
         }
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, path)
+        checkpoint.save(path, state)
+
+    def _identity(self) -> dict[str, Any]:
+        """What a checkpoint must match to be resumed by this trainer."""
+        return {
+            "seed": self.seed,
+            "seat": self.seat,
+            "num_iterations": self.num_iterations,
+            "batch_size": self.batch_size,
+            "config": self.config.digest(),
+        }
+
+    def _check_state(self, state: dict[str, Any]) -> None:
+        if state.get("identity") != self._identity():
+            raise ValueError("it belongs to a run with other settings")
+        if not 0 <= int(state.get("iteration", -1)) <= self.num_iterations:
+            raise ValueError("its iteration counter is out of range")
+        checkpoint.finite_tensors(state.get("policy"), "policy")
 
     def _load_checkpoint(self) -> int | None:
         path = self.checkpoint_path()
-        if not (self.resume and path is not None and path.is_file()):
+        if not (self.resume and path is not None):
             return None
-        state = torch.load(path, weights_only=True)
-        self.policy.load_state_dict(state["policy"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        for ext in self.extensions:
-            ext.load_state_dict(state["extensions"].get(ext.name, {}))
+        state = checkpoint.load(path, self._check_state)
+        if state is None:
+            return None
+        try:
+            self.policy.load_state_dict(state["policy"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            for ext in self.extensions:
+                ext.load_state_dict(state["extensions"].get(ext.name, {}))
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise ArtifactError(
+                f"{path}: verified but does not fit this trainer ({exc}); delete it to start "
+                "this job from the beginning"
+            ) from exc
         self.iteration = int(state["iteration"])
         self.global_step = int(state["global_step"])
+        self._resumed_metrics = json.loads(state.get("last_metrics") or "{}")
         self._truncate_metrics(self.iteration)
         return self.iteration
 
@@ -254,14 +284,8 @@ class PPOTrainer:
         path = self.run_dir / METRICS if self.run_dir else None
         if path is None or not path.is_file():
             return
-        kept = [
-            line
-            for line in path.read_text().splitlines()
-            if json.loads(line)["iteration"] <= iteration
-        ]
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text("".join(line + "\n" for line in kept))
-        os.replace(tmp, path)
+        kept = [r for r in read_json_lines(path) if r.get("iteration", iteration + 1) <= iteration]
+        write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
 
     # -- rollout ---------------------------------------------------------------------------
 
@@ -417,12 +441,12 @@ class PPOTrainer:
     def train(self, progress: Any = None) -> TrainResult:
         """Run (or resume) training to ``total_timesteps``; returns a summary."""
         if self.run_dir is not None:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+            ensure_dir(self.run_dir)
         resumed = self._load_checkpoint()
         if resumed is None and self.run_dir is not None:
-            (self.run_dir / METRICS).write_text("")
+            write_text(self.run_dir / METRICS, "")
         start_step, start = self.global_step, time.perf_counter()
-        metrics: dict[str, Any] = {}
+        metrics: dict[str, Any] = dict(self._resumed_metrics)
         while self.iteration < self.num_iterations:
             if self.iteration % self.checkpoint_every == 0 or self.iteration == resumed:
                 self._restart_streams()
@@ -455,10 +479,9 @@ class PPOTrainer:
             for ext in self.extensions:
                 ext.on_iteration(self, metrics)
             if self.run_dir is not None:
-                with open(self.run_dir / METRICS, "a") as handle:
-                    handle.write(json.dumps(metrics) + "\n")
+                append_line(self.run_dir / METRICS, json.dumps(metrics))
             if self.iteration % self.checkpoint_every == 0 or self.iteration == self.num_iterations:
-                self.save_checkpoint()
+                self.save_checkpoint(metrics)
             if progress is not None:
                 progress(metrics, self)
         wall = time.perf_counter() - start

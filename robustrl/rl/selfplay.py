@@ -10,7 +10,7 @@ the episodes, so agents also learn to beat them; the card records the pool.
 from __future__ import annotations
 
 import copy
-import json
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -29,9 +29,11 @@ from robustrl.policies.actor_critic import ActorCritic, Architecture, architectu
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import save_policy
 from robustrl.progress import TrainingProgress
+from robustrl.rl import checkpoint
 from robustrl.rl.opponents import EnsembleActor, OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import GameSpec, PPOConfig
+from robustrl.storage import ensure_dir, write_json
 
 
 @dataclass
@@ -202,6 +204,30 @@ class _Run:
         return {"path": str(path), "seat": seat, "evaluation": card.evaluation}
 
 
+def planned_timesteps(
+    game_spec: GameSpec, timesteps: int, ppo: PPOConfig, config: SelfPlayConfig
+) -> tuple[int, str]:
+    """The steps self-play will train for ``timesteps``, and why they may differ.
+
+    Training runs in whole rollouts of ``num_envs x num_steps`` steps; asymmetric games split
+    the budget into ``rounds`` alternating rounds, each rounded up on its own.
+    """
+    batch = ppo.num_envs * ppo.num_steps
+    with make(game_spec, num_envs=1) as probe:
+        symmetric = probe.symmetric
+    if symmetric:
+        planned = max(1, math.ceil(timesteps / batch)) * batch
+        why = f"whole rollouts of {ppo.num_envs} envs x {ppo.num_steps} steps"
+    else:
+        per_round = max(1, timesteps // config.rounds)
+        planned = config.rounds * max(1, math.ceil(per_round / batch)) * batch
+        why = (
+            f"{config.rounds} alternating rounds, each whole rollouts of {ppo.num_envs} envs x "
+            f"{ppo.num_steps} steps"
+        )
+    return planned, why
+
+
 def selfplay(
     game_spec: GameSpec,
     timesteps: int,
@@ -219,8 +245,7 @@ def selfplay(
     """
     ppo = ppo or PPOConfig()
     config = config or SelfPlayConfig()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(out)
     torch.manual_seed(seed)
     game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
     start = time.perf_counter()
@@ -230,8 +255,15 @@ def selfplay(
     result = SelfPlayResult(
         game_spec.model_dump(mode="json"), steps, seed, wall, steps / wall, agents
     )
-    (out / "selfplay.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    write_json(out / "selfplay.json", result.to_dict())
     return result
+
+
+def _round_state(state: dict[str, Any]) -> None:
+    """A finished round's record must hold finite weights and a step count."""
+    if not {"policy", "pool", "timesteps"} <= set(state):
+        raise ValueError("it is not a finished self-play round")
+    checkpoint.finite_tensors(state["policy"], "policy")
 
 
 def _card(
@@ -287,8 +319,8 @@ def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
         seat = r % 2
         round_dir = run.out / f"round-{r:02d}"
         done_marker = round_dir / "done.pt"
-        if run.resume and done_marker.is_file():
-            state = torch.load(done_marker, weights_only=True)
+        state = checkpoint.load(done_marker, _round_state) if run.resume else None
+        if state is not None:
             policies[seat].load_state_dict(state["policy"])
             pools[seat] = list(state["pool"])
             steps += int(state["timesteps"])
@@ -314,13 +346,13 @@ def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
         mine.add(policies[seat])
         pools[seat] = mine.snapshots
         steps += trainer.global_step
-        torch.save(
+        checkpoint.save(
+            done_marker,
             {
                 "policy": policies[seat].state_dict(),
                 "pool": pools[seat],
                 "timesteps": trainer.global_step,
             },
-            done_marker,
         )
     training = run.training("selfplay-alternating", steps, rounds=config.rounds)
     agents = [

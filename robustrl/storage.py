@@ -1,0 +1,155 @@
+"""Files on disk: atomic writes, digests, tolerant reads, and storage errors that name the path.
+
+Every file robustrl writes goes through here. A file is written under a temporary name
+(``NAME.tmp``), flushed, and renamed over the old one, so a killed or full-disk run leaves the
+previous version or a ``*.tmp`` leftover, never a half-written file under the real name. An
+``OSError`` from the filesystem (no space, read-only, permissions) becomes a
+:class:`~robustrl.errors.StorageError` that names the path and what to do (exit 2).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from robustrl.errors import ArtifactError, StorageError
+
+TMP_SUFFIX = ".tmp"
+
+
+def notice(message: str) -> None:
+    """A line for people on stderr (workers share the terminal; one line each, flushed)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+@contextmanager
+def storage_errors(path: str | Path, action: str = "write") -> Iterator[None]:
+    """Turn an ``OSError`` raised inside the block into a StorageError naming ``path``."""
+    try:
+        yield
+    except StorageError:
+        raise
+    except OSError as exc:
+        raise StorageError(exc.filename or path, exc, action) from exc
+
+
+def sha256_bytes(data: bytes) -> str:
+    """sha256 of ``data`` as hex."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | Path) -> str:
+    """sha256 of a file's bytes as hex (read in chunks)."""
+    digest = hashlib.sha256()
+    with storage_errors(path, "read"), open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def ensure_dir(path: str | Path) -> Path:
+    """Create ``path`` and its parents; StorageError when the filesystem refuses."""
+    path = Path(path)
+    with storage_errors(path, "create the directory"):
+        path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def write_bytes(path: str | Path, data: bytes) -> str:
+    """Write ``data`` to ``path`` atomically; returns its sha256."""
+    path = Path(path)
+    ensure_dir(path.parent)
+    tmp = path.with_name(path.name + TMP_SUFFIX)
+    with storage_errors(path):
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    return sha256_bytes(data)
+
+
+def write_text(path: str | Path, text: str) -> str:
+    """Write UTF-8 ``text`` to ``path`` atomically; returns its sha256."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: str | Path, data: Any) -> str:
+    """Write ``data`` as indented JSON to ``path`` atomically; returns its sha256."""
+    return write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def append_line(path: str | Path, line: str) -> None:
+    """Append one line (a JSON-lines record) to ``path``.
+
+    Appends are not atomic: a killed process may leave a partial last line, which
+    :func:`read_json_lines` skips.
+    """
+    with storage_errors(path), open(path, "a", encoding="utf-8") as handle:
+        handle.write(line.rstrip("\n") + "\n")
+
+
+def read_json(path: str | Path, what: str = "file") -> Any:
+    """Parse a JSON file; ArtifactError naming it when it is missing, unreadable or not JSON."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError as exc:
+        raise ArtifactError(f"{path}: the {what} is missing") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ArtifactError(
+            f"{path}: the {what} is not valid JSON (truncated or edited?): {exc.msg} at line "
+            f"{exc.lineno}"
+        ) from exc
+
+
+def read_json_lines(path: str | Path) -> list[dict[str, Any]]:
+    """The records of a JSON-lines file, skipping lines that do not parse (a torn last line)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise StorageError(path, exc, "read") from exc
+    records = []
+    for line in text.splitlines():
+        try:
+            value = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(value, dict):
+            records.append(value)
+    return records
+
+
+def inside(root: str | Path, path: str | Path) -> Path:
+    """``path`` resolved (relative paths against ``root``), refused unless it lies in ``root``.
+
+    Symbolic links are followed, so a link inside a run directory that leads elsewhere is
+    refused too.
+    """
+    base = Path(root).resolve()
+    target = Path(path)
+    target = (target if target.is_absolute() else base / target).resolve()
+    if target != base and base not in target.parents:
+        raise ArtifactError(
+            f"{path}: lies outside the run directory {base}; robustrl reads and writes run "
+            "files only inside it"
+        )
+    return target
+
+
+def relative_to_root(root: str | Path, path: str | Path) -> str:
+    """``path`` (inside ``root``) as a POSIX path relative to ``root``, for results files."""
+    return inside(root, path).relative_to(Path(root).resolve()).as_posix()
