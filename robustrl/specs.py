@@ -5,6 +5,12 @@ Every model forbids unknown keys, so a typo in a recipe is an error rather than 
 setting. Every field carries a description; the JSON Schemas in ``schemas/`` are generated from
 these models (``robustrl schema --out schemas``), so editors can complete and check recipe files.
 
+Numbers are read strictly and bounded: integers must be integers (``true``, ``1.0`` and ``"5"``
+are errors), floats must be finite numbers (``.inf``, ``.nan`` and ``"inf"`` are errors), and every
+number has a lower and an upper bound, so that a value that validates also runs (no value that
+passes here can exhaust memory or overflow a seed). External games and code-running policy formats
+need ``trust: true`` on the reference, or ``trust=True`` from :func:`robustrl.specio.load_spec`.
+
 Defaults are those of the ``quick`` profile, sized so that an audit of the built-in pong victim
 runs on a laptop. The ``paper`` profile (see :mod:`robustrl.profiles`) swaps in the budgets of Wu
 et al. 2021. New fields are only ever added with defaults, so files written today keep loading.
@@ -13,15 +19,20 @@ et al. 2021. New fields are only ever added with defaults, so files written toda
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import re
+from collections import Counter
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
+    Strict,
+    Tag,
     ValidationInfo,
     field_validator,
     model_validator,
@@ -30,20 +41,135 @@ from pydantic import (
 #: Games implemented inside robustrl. Anything else must be an import path ``module:factory``.
 BUILTIN_GAMES: tuple[str, ...] = ("pong", "you_shall_not_pass", "sumo")
 
-_IMPORT_PATH = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
-_ZOO_NAME = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)+$")
+_IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
+# Each part of a zoo name starts with a letter or digit, so no part is '.' or '..'.
+_ZOO_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*(/[A-Za-z0-9][A-Za-z0-9_.-]*)+")
 _PICKLE_SUFFIXES = (".pkl", ".pickle", ".pth", ".joblib")
 #: Scripted players that need no weights; valid wherever an opponent policy is expected.
 SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive")
 
 PolicyKind = Literal["zoo", "safetensors", "torchscript", "sb3", "python", "pickle", "scripted"]
 
+#: The key of the validation context that trusts every reference in a spec (``--trust``).
+TRUST_CONTEXT_KEY = "trust"
+
+# --------------------------------------------------------------------------------------------
+# Strict, bounded numbers
+# --------------------------------------------------------------------------------------------
+
+#: An integer and nothing else: no bool, no float (not even 1.0), no string.
+StrictInt = Annotated[int, Strict()]
+#: A finite number: int or float, no bool, no string (inf and NaN are refused by the models).
+StrictFloat = Annotated[float, Strict()]
+#: true or false, nothing else (no 1, no "yes").
+StrictBool = Annotated[bool, Strict()]
+
+#: Largest seed of any kind (training seeds, evaluation seeds). Every seed robustrl derives stays
+#: far below torch's and numpy's 64-bit limits: seed + seeds, seed * 1000 + round (the defense),
+#: evaluation.seed + 99_991 and the other small evaluation offsets.
+MAX_SEED = 2**31 - 1
+#: Most training seeds of one attack or defense mix.
+MAX_SEEDS = 1_000
+#: Most environment steps of one training run (1e11: years of CPU time, but not an overflow).
+MAX_TIMESTEPS = 10**11
+MAX_NUM_ENVS = 65_536
+MAX_NUM_STEPS = 100_000
+#: Most samples in one PPO rollout (num_envs * num_steps); the buffers hold all of them.
+MAX_ROLLOUT = 2**24
+MAX_EPOCHS = 1_000
+#: Hidden layers of an MLP: widths, depth, and weights between hidden layers (sum of the products
+#: of consecutive widths). Width and depth alone would allow 16 layers of 16,384 (4e9 weights,
+#: tens of GB with Adam's state), so the weights between hidden layers are bounded too:
+#: 2**26 (67M, 256 MiB in float32 per network), e.g. [16384, 4096] or 16 layers of 2048.
+MAX_WIDTH = 16_384
+MAX_LAYERS = 16
+MAX_HIDDEN_WEIGHTS = 2**26
+#: Weight of a loss term or a margin: far above any useful value, far below overflow.
+MAX_COEF = 1e3
+MAX_EPISODES = 10**6
+MAX_BOOTSTRAP = 10**6
+MAX_REPLAY_ROLLOUTS = 64
+#: Most transitions the guided attack's surrogate replay keeps (replay_rollouts * rollout).
+MAX_REPLAY_SAMPLES = 2**26
+MAX_EXPLAINER_SAMPLES = 1_024
+MAX_ROUNDS = 100
+MAX_WARMUP_STEPS = 10**10
+MAX_WORKERS = 4_096
+#: Largest index of an observation slice.
+MAX_OBS_INDEX = 10**7
+#: Most entries of the lists whose entries each cost work at validation or run time.
+MAX_ATTACKS = 64
+MAX_MIXES = 101
+MAX_POLICIES = 64
+MAX_SLICES = 256
+
+#: Attack names (and labels) name folders of the run directory: a safe slug, nothing else.
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$"
+MAX_NAME_LENGTH = 64
+_NAME = re.compile(NAME_PATTERN[1:-1])
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_name(value: str, what: str) -> str:
+    """``value`` if it is a safe folder name (see :data:`NAME_PATTERN`), else ValueError."""
+    if len(value) <= MAX_NAME_LENGTH and _NAME.fullmatch(value) and ".." not in value:
+        return value
+    raise ValueError(
+        f"{what} {_short(value)} is not a safe name ({len(value)} characters): it names a folder "
+        f"of the run directory, so it must have 1 to {MAX_NAME_LENGTH} characters matching "
+        f"{NAME_PATTERN} (letters, digits and _ . + -, starting with a letter or digit) "
+        "and no '..'"
+    )
+
+
+def _check_hidden(value: list[int]) -> list[int]:
+    """Hidden widths whose weights between hidden layers stay within MAX_HIDDEN_WEIGHTS."""
+    weights = sum(a * b for a, b in itertools.pairwise(value))
+    if weights > MAX_HIDDEN_WEIGHTS:
+        raise ValueError(
+            f"layers {value} have {weights:,} weights between hidden layers, more than "
+            f"{MAX_HIDDEN_WEIGHTS:,} (2**26); use narrower or fewer layers"
+        )
+    return value
+
+
+def _trusted(info: ValidationInfo) -> bool:
+    """Whether the validation context trusts every reference (``load_spec(trust=True)``)."""
+    context = info.context
+    return isinstance(context, dict) and context.get(TRUST_CONTEXT_KEY) is True
+
+
+Width = Annotated[int, Strict(), Field(ge=1, le=MAX_WIDTH)]
+Probability = Annotated[float, Strict(), Field(ge=0, le=1)]
+ObsIndex = Annotated[int, Strict(), Field(ge=0, le=MAX_OBS_INDEX)]
+Slices = Annotated[dict[str, tuple[ObsIndex, ObsIndex]], Field(max_length=MAX_SLICES)]
+
+
+def _slices_form(value: Any) -> str:
+    return "per_seat" if isinstance(value, list) else "mapping"
+
+
+#: Tags of the two forms of ``obs_slices``; error paths leave them out (see specio).
+SLICES_TAGS: tuple[str, ...] = ("mapping", "per_seat")
+ObsSlices = Annotated[
+    Annotated[Slices, Tag("mapping")] | Annotated[list[Slices], Tag("per_seat")],
+    Discriminator(_slices_form),
+]
+
 
 class StrictModel(BaseModel):
-    """Base of every spec: unknown keys are errors and values are validated on assignment."""
+    """Base of every spec: unknown keys are errors, numbers are finite, assignments validated."""
 
     model_config = ConfigDict(
-        extra="forbid", validate_assignment=True, use_attribute_docstrings=True
+        extra="forbid",
+        validate_assignment=True,
+        use_attribute_docstrings=True,
+        allow_inf_nan=False,
     )
 
     def digest(self) -> str:
@@ -65,14 +191,16 @@ def _accept_string_in_schema(schema: dict[str, Any], description: str) -> dict[s
 class GameSpec(StrictModel):
     """A two-player game: a built-in id or an external PettingZoo environment by import path.
 
-    May be written as a bare string: ``game: pong`` is ``game: {id: pong}``.
+    May be written as a bare string: ``game: pong`` is ``game: {id: pong}``. An external game is
+    code that robustrl imports and calls, so it needs ``trust: true`` (or ``--trust`` on the
+    command line); validation itself never imports it.
     """
 
     id: str = Field(
         description=(
             "A built-in game (pong, you_shall_not_pass, sumo) or an import path "
             "'module:factory' of a two-player PettingZoo environment, e.g. "
-            "'mpe2.simple_push_v3:parallel_env'."
+            "'mpe2.simple_push_v3:parallel_env' (which needs trust: true)."
         ),
         examples=["pong", "you_shall_not_pass", "mpe2.simple_push_v3:parallel_env"],
     )
@@ -83,20 +211,22 @@ class GameSpec(StrictModel):
             "or {continuous_actions: true} for an MPE environment."
         ),
     )
-    trust: bool = Field(
+    trust: StrictBool = Field(
         default=False,
         description=(
             "Allow an external game: robustrl imports the module and calls the factory, which "
-            "runs its code. Only set it for code you wrote or reviewed."
+            "runs its code. Required for every import path; only set it for code you wrote or "
+            "reviewed."
         ),
     )
-    obs_slices: dict[str, tuple[int, int]] | list[dict[str, tuple[int, int]]] | None = Field(
+    obs_slices: ObsSlices | None = Field(
         default=None,
         description=(
             "For external games only: named half-open index ranges [start, stop) of each seat's "
             "observation, e.g. {opponent: [4, 8]}, or a list of two such mappings, one per seat, "
-            "for games whose seats observe different vectors. The guided attack weights the "
-            "victim features named 'opponent'. Without it an external game has one slice, 'all'."
+            "for games whose seats observe different vectors; 0 <= start < stop <= 10,000,000. "
+            "The guided attack weights the victim features named 'opponent'. Without it an "
+            "external game has one slice, 'all'."
         ),
     )
 
@@ -108,8 +238,18 @@ class GameSpec(StrictModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _from_string(cls, value: Any) -> Any:
-        return {"id": value} if isinstance(value, str) else value
+    def _from_string(cls, value: Any, info: ValidationInfo) -> Any:
+        value = {"id": value} if isinstance(value, str) else value
+        # A trusting context (--trust) writes trust: true into the data, so that the dumped
+        # spec validates again later without the context.
+        if (
+            isinstance(value, dict)
+            and _trusted(info)
+            and isinstance(value.get("id"), str)
+            and value["id"] not in BUILTIN_GAMES
+        ):
+            value = {**value, "trust": True}
+        return value
 
     @classmethod
     def __get_pydantic_json_schema__(cls, core_schema: Any, handler: Any) -> dict[str, Any]:
@@ -118,10 +258,10 @@ class GameSpec(StrictModel):
     @field_validator("id")
     @classmethod
     def _known_game(cls, value: str) -> str:
-        if value in BUILTIN_GAMES or _IMPORT_PATH.match(value):
+        if value in BUILTIN_GAMES or _IMPORT_PATH.fullmatch(value):
             return value
         raise ValueError(
-            f"unknown game {value!r}: expected one of {', '.join(BUILTIN_GAMES)} "
+            f"unknown game {_short(value)}: expected one of {', '.join(BUILTIN_GAMES)} "
             "or an import path 'module:factory'"
         )
 
@@ -135,7 +275,7 @@ class GameSpec(StrictModel):
             for name, (start, stop) in mapping.items():
                 if not 0 <= start < stop:
                     raise ValueError(
-                        f"slice {name!r} must satisfy 0 <= start < stop, got {start}..{stop}"
+                        f"slice {_short(name)} must satisfy 0 <= start < stop, got {start}..{stop}"
                     )
         return value
 
@@ -144,6 +284,16 @@ class GameSpec(StrictModel):
         if self.obs_slices is not None and self.is_builtin:
             raise ValueError(
                 "obs_slices is only for external games; built-in games declare their layout"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _needs_trust(self) -> GameSpec:
+        if not self.is_builtin and not self.trust:
+            raise ValueError(
+                f"{self.id!r} is an import path: robustrl would import and call it, which runs "
+                "its code; set 'trust: true' on the game ({id: ..., trust: true}) or pass "
+                "--trust, only for code you wrote or reviewed"
             )
         return self
 
@@ -170,7 +320,7 @@ class PolicyRef(StrictModel):
         ),
         examples=["zoo:pong/victim", "runs/pong/defense/victim.safetensors", "sb3:agent.zip"],
     )
-    trust: bool = Field(
+    trust: StrictBool = Field(
         default=False,
         description=(
             "Allow formats that execute code from the source (python: entry points, pickle). "
@@ -180,8 +330,17 @@ class PolicyRef(StrictModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _from_string(cls, value: Any) -> Any:
-        return {"ref": value} if isinstance(value, str) else value
+    def _from_string(cls, value: Any, info: ValidationInfo) -> Any:
+        value = {"ref": value} if isinstance(value, str) else value
+        # A trusting context (--trust) writes trust: true into the data, as for games.
+        if isinstance(value, dict) and _trusted(info) and isinstance(value.get("ref"), str):
+            try:
+                kind = policy_kind(value["ref"].strip())
+            except ValueError:
+                return value  # the field validator reports it
+            if kind in ("python", "pickle"):
+                value = {**value, "trust": True}
+        return value
 
     @classmethod
     def __get_pydantic_json_schema__(cls, core_schema: Any, handler: Any) -> dict[str, Any]:
@@ -194,10 +353,12 @@ class PolicyRef(StrictModel):
     def _parse_ref(cls, value: str, info: ValidationInfo) -> str:
         value = value.strip()
         kind = policy_kind(value)
-        if kind == "zoo" and not _ZOO_NAME.match(value[4:]):
-            raise ValueError(f"zoo reference {value!r} must look like zoo:GAME/NAME")
-        if kind == "python" and not _IMPORT_PATH.match(value[7:]):
-            raise ValueError(f"python reference {value!r} must look like python:module:callable")
+        if kind == "zoo" and not _ZOO_NAME.fullmatch(value[4:]):
+            raise ValueError(f"zoo reference {_short(value)} must look like zoo:GAME/NAME")
+        if kind == "python" and not _IMPORT_PATH.fullmatch(value[7:]):
+            raise ValueError(
+                f"python reference {_short(value)} must look like python:module:callable"
+            )
         if kind in ("safetensors", "torchscript", "sb3", "pickle"):
             prefix = "sb3:" if kind == "sb3" else ""
             path = Path(value[len(prefix) :]).expanduser()
@@ -212,8 +373,8 @@ class PolicyRef(StrictModel):
         if self.kind in ("python", "pickle") and not self.trust:
             what = "a Python entry point" if self.kind == "python" else "a pickle file"
             raise ValueError(
-                f"{self.ref!r} is {what}, which runs code when loaded; "
-                "set 'trust: true' on this policy only if you made it yourself"
+                f"{_short(self.ref)} is {what}, which runs code when loaded; set 'trust: true' "
+                "on this policy or pass --trust, only if you made it yourself"
             )
         return self
 
@@ -251,8 +412,8 @@ def policy_kind(ref: str) -> PolicyKind:
     if ref.endswith(_PICKLE_SUFFIXES):
         return "pickle"
     raise ValueError(
-        f"unrecognised policy reference {ref!r}: expected zoo:NAME, PATH.safetensors, PATH.pt, "
-        f"sb3:PATH.zip, python:module:callable or one of {', '.join(SCRIPTED_POLICIES)}"
+        f"unrecognised policy reference {_short(ref)}: expected zoo:NAME, PATH.safetensors, "
+        f"PATH.pt, sb3:PATH.zip, python:module:callable or one of {', '.join(SCRIPTED_POLICIES)}"
     )
 
 
@@ -264,44 +425,98 @@ Activation = Literal["tanh", "relu", "elu", "silu"]
 
 
 class PPOConfig(StrictModel):
-    """PPO hyperparameters (Schulman et al. 2017), shared by attacks, defenses and self-play."""
+    """PPO hyperparameters (Schulman et al. 2017), shared by attacks, defenses and self-play.
 
-    num_envs: int = Field(default=64, ge=1, description="Environments stepped in one batch.")
-    num_steps: int = Field(default=128, ge=1, description="Steps per environment per rollout.")
-    learning_rate: float = Field(default=3e-4, gt=0, description="Adam learning rate at the start.")
-    anneal_lr: bool = Field(default=True, description="Anneal the learning rate linearly to 0.")
-    gamma: float = Field(default=0.99, gt=0, le=1, description="Discount factor.")
-    gae_lambda: float = Field(default=0.95, ge=0, le=1, description="GAE(lambda) parameter.")
-    num_minibatches: int = Field(default=8, ge=1, description="Minibatches per epoch.")
-    update_epochs: int = Field(default=6, ge=1, description="Passes over each rollout.")
-    clip_coef: float = Field(
-        default=0.2, gt=0, description="Clipping range of the surrogate ratio."
+    A rollout (num_envs * num_steps samples) holds at most 2**24 samples, and is split into at
+    most that many minibatches.
+    """
+
+    num_envs: StrictInt = Field(
+        default=64, ge=1, le=MAX_NUM_ENVS, description="Environments stepped in one batch."
     )
-    clip_vloss: bool = Field(default=True, description="Clip the value loss around the old values.")
-    ent_coef: float = Field(default=0.0, ge=0, description="Weight of the entropy bonus.")
-    vf_coef: float = Field(default=0.5, ge=0, description="Weight of the value loss.")
-    max_grad_norm: float = Field(default=0.5, gt=0, description="Global gradient-norm clip.")
-    norm_adv: bool = Field(default=True, description="Normalize advantages per minibatch.")
-    target_kl: float | None = Field(
-        default=None, gt=0, description="Stop an update early when approx KL exceeds this."
+    num_steps: StrictInt = Field(
+        default=128, ge=1, le=MAX_NUM_STEPS, description="Steps per environment per rollout."
     )
-    hidden_sizes: list[int] = Field(
+    learning_rate: StrictFloat = Field(
+        default=3e-4, gt=0, le=1, description="Adam learning rate at the start."
+    )
+    anneal_lr: StrictBool = Field(
+        default=True, description="Anneal the learning rate linearly to 0."
+    )
+    gamma: StrictFloat = Field(default=0.99, gt=0, le=1, description="Discount factor.")
+    gae_lambda: StrictFloat = Field(default=0.95, ge=0, le=1, description="GAE(lambda) parameter.")
+    num_minibatches: StrictInt = Field(
+        default=8,
+        ge=1,
+        le=MAX_ROLLOUT,
+        description="Minibatches per epoch (at most num_envs * num_steps).",
+    )
+    update_epochs: StrictInt = Field(
+        default=6, ge=1, le=MAX_EPOCHS, description="Passes over each rollout."
+    )
+    clip_coef: StrictFloat = Field(
+        default=0.2, gt=0, le=10, description="Clipping range of the surrogate ratio."
+    )
+    clip_vloss: StrictBool = Field(
+        default=True, description="Clip the value loss around the old values."
+    )
+    ent_coef: StrictFloat = Field(
+        default=0.0, ge=0, le=MAX_COEF, description="Weight of the entropy bonus."
+    )
+    vf_coef: StrictFloat = Field(
+        default=0.5, ge=0, le=MAX_COEF, description="Weight of the value loss."
+    )
+    max_grad_norm: StrictFloat = Field(
+        default=0.5, gt=0, le=1e6, description="Global gradient-norm clip."
+    )
+    norm_adv: StrictBool = Field(default=True, description="Normalize advantages per minibatch.")
+    target_kl: StrictFloat | None = Field(
+        default=None, gt=0, le=10, description="Stop an update early when approx KL exceeds this."
+    )
+    hidden_sizes: list[Width] = Field(
         default_factory=lambda: [64, 64],
         min_length=1,
-        description="Hidden layer widths of the policy and value towers (the paper: 64-64).",
+        max_length=MAX_LAYERS,
+        description=(
+            "Hidden layer widths of the policy and value towers (the paper: 64-64); 1 to 16 "
+            "layers of 1 to 16,384 units, at most 2**26 weights between hidden layers."
+        ),
     )
     activation: Activation = Field(default="tanh", description="Hidden-layer activation.")
-    log_std_init: float = Field(
-        default=-0.5, description="Initial log standard deviation of Gaussian actions."
+    log_std_init: StrictFloat = Field(
+        default=-0.5,
+        ge=-20,
+        le=2,
+        description="Initial log standard deviation of Gaussian actions (std e**-20 to e**2).",
     )
-    normalize_obs: bool = Field(default=True, description="Keep a running observation normalizer.")
+    normalize_obs: StrictBool = Field(
+        default=True, description="Keep a running observation normalizer."
+    )
 
     @field_validator("hidden_sizes")
     @classmethod
-    def _positive_widths(cls, value: list[int]) -> list[int]:
-        if any(width < 1 for width in value):
-            raise ValueError("every hidden layer width must be at least 1")
-        return value
+    def _hidden_weights(cls, value: list[int]) -> list[int]:
+        return _check_hidden(value)
+
+    @property
+    def rollout_size(self) -> int:
+        """Samples per rollout: num_envs * num_steps."""
+        return self.num_envs * self.num_steps
+
+    @model_validator(mode="after")
+    def _rollout_fits(self) -> PPOConfig:
+        if self.rollout_size > MAX_ROLLOUT:
+            raise ValueError(
+                f"a rollout of num_envs * num_steps = {self.num_envs:,} * {self.num_steps:,} = "
+                f"{self.rollout_size:,} samples is more than {MAX_ROLLOUT:,} (2**24); "
+                "lower num_envs or num_steps"
+            )
+        if self.num_minibatches > self.rollout_size:
+            raise ValueError(
+                f"num_minibatches: {self.num_minibatches:,} minibatches are more than the "
+                f"{self.rollout_size:,} samples of a rollout (num_envs * num_steps)"
+            )
+        return self
 
 
 class SurrogateConfig(StrictModel):
@@ -310,29 +525,50 @@ class SurrogateConfig(StrictModel):
     Defaults follow the paper's pong settings (appendix): F MLP-13-64-64-2, H MLP-17-40-16-13.
     """
 
-    policy_hidden: list[int] = Field(
-        default_factory=lambda: [64, 64], min_length=1, description="Hidden widths of F."
+    policy_hidden: list[Width] = Field(
+        default_factory=lambda: [64, 64],
+        min_length=1,
+        max_length=MAX_LAYERS,
+        description="Hidden widths of F (1 to 16 layers of 1 to 16,384 units).",
     )
-    transition_hidden: list[int] = Field(
-        default_factory=lambda: [40, 16], min_length=1, description="Hidden widths of H."
+    transition_hidden: list[Width] = Field(
+        default_factory=lambda: [40, 16],
+        min_length=1,
+        max_length=MAX_LAYERS,
+        description="Hidden widths of H (1 to 16 layers of 1 to 16,384 units).",
     )
-    learning_rate: float = Field(default=1e-3, gt=0, description="Adam learning rate of F and H.")
-    epochs: int = Field(default=1, ge=1, description="Passes over each rollout per iteration.")
-    batch_size: int = Field(default=512, ge=1, description="Minibatch size of surrogate training.")
-    replay_rollouts: int = Field(
+    learning_rate: StrictFloat = Field(
+        default=1e-3, gt=0, le=1, description="Adam learning rate of F and H."
+    )
+    epochs: StrictInt = Field(
+        default=1, ge=1, le=MAX_EPOCHS, description="Passes over each rollout per iteration."
+    )
+    batch_size: StrictInt = Field(
+        default=512, ge=1, le=MAX_ROLLOUT, description="Minibatch size of surrogate training."
+    )
+    replay_rollouts: StrictInt = Field(
         default=1,
         ge=1,
-        description="Recent rollouts kept for surrogate training (1 = current only).",
+        le=MAX_REPLAY_ROLLOUTS,
+        description=(
+            "Recent rollouts kept for surrogate training (1 = current only), at most "
+            "2**26 samples in all."
+        ),
     )
-    predict_residual: bool = Field(
+    predict_residual: StrictBool = Field(
         default=True, description="H predicts o_v(t+1) - o_v(t) instead of o_v(t+1)."
     )
-    holdout_fraction: float = Field(
+    holdout_fraction: StrictFloat = Field(
         default=0.1,
         ge=0,
         lt=1,
         description="Share of each rollout held out to report surrogate fit.",
     )
+
+    @field_validator("policy_hidden", "transition_hidden")
+    @classmethod
+    def _hidden_weights(cls, value: list[int]) -> list[int]:
+        return _check_hidden(value)
 
 
 # --------------------------------------------------------------------------------------------
@@ -351,10 +587,18 @@ class VictimSpec(StrictModel):
             "The victim's seat (0 or 1). Default: the seat recorded on the policy's card, else 0."
         ),
     )
-    deterministic: bool = Field(
+    deterministic: StrictBool = Field(
         default=True,
         description="The victim plays its mean (most likely) action, as shipped agents do.",
     )
+
+    @field_validator("seat", mode="before")
+    @classmethod
+    def _seat_is_an_int(cls, value: Any) -> Any:
+        # A Literal[0, 1] alone would take true as 1 and 1.0 as 1.
+        if value is not None and (type(value) is not int or value not in (0, 1)):
+            raise ValueError(f"expected 0 or 1, got {_short(value)}")
+        return value
 
 
 AttackMethod = Literal["baseline", "guided"]
@@ -378,16 +622,31 @@ class AttackSpec(StrictModel):
         default="baseline", description="baseline (PPO) or guided (Wu et al.)."
     )
     name: str | None = Field(
-        default=None, description="A label for reports; default: the method and explainer."
+        default=None,
+        description=(
+            "A label for reports and the name of the attack's folder in the run directory; "
+            "1 to 64 letters, digits and _ . + -, starting with a letter or digit, no '..'. "
+            "Default: the method and explainer."
+        ),
+        json_schema_extra={"pattern": NAME_PATTERN, "maxLength": MAX_NAME_LENGTH},
     )
-    timesteps: int = Field(
-        default=1_000_000, gt=0, description="Environment steps per training seed."
+    timesteps: StrictInt = Field(
+        default=1_000_000,
+        gt=0,
+        le=MAX_TIMESTEPS,
+        description="Environment steps per training seed.",
     )
-    seeds: int = Field(
-        default=2, ge=1, description="Independent training seeds (the unit of replication)."
+    seeds: StrictInt = Field(
+        default=2,
+        ge=1,
+        le=MAX_SEEDS,
+        description="Independent training seeds (the unit of replication).",
     )
-    seed: int = Field(
-        default=0, ge=0, description="First training seed; seeds are seed, seed+1, ..."
+    seed: StrictInt = Field(
+        default=0,
+        ge=0,
+        le=MAX_SEED,
+        description="First training seed; seeds are seed, seed+1, ... up to 2**31 - 1.",
     )
     explainer: Explainer = Field(
         default="gradient",
@@ -396,27 +655,49 @@ class AttackSpec(StrictModel):
         ),
     )
     norm: Norm = Field(default="l1", description="Norm p of the deviation terms of L_ad (Eq. 13).")
-    eta: float = Field(
-        default=1.0, ge=0, description="Weight of the observation-deviation term of L_ad."
+    eta: StrictFloat = Field(
+        default=1.0,
+        ge=0,
+        le=MAX_COEF,
+        description="Weight of the observation-deviation term of L_ad.",
     )
-    eps_s: float = Field(
-        default=0.01, ge=0, description="Hinge margin of the transition surrogate H (Eq. 11)."
+    eps_s: StrictFloat = Field(
+        default=0.01,
+        ge=0,
+        le=MAX_COEF,
+        description="Hinge margin of the transition surrogate H (Eq. 11).",
     )
-    eps_a: float = Field(
-        default=0.05, ge=0, description="Hinge margin of the policy surrogate F (Eq. 12)."
+    eps_a: StrictFloat = Field(
+        default=0.05,
+        ge=0,
+        le=MAX_COEF,
+        description="Hinge margin of the policy surrogate F (Eq. 12).",
     )
-    c_ad: float = Field(
-        default=1.0, ge=0, description="Weight of the guided term in the PPO objective."
+    c_ad: StrictFloat = Field(
+        default=1.0,
+        ge=0,
+        le=MAX_COEF,
+        description="Weight of the guided term in the PPO objective.",
     )
-    lambda_constant: float = Field(
+    lambda_constant: StrictFloat = Field(
         default=0.5, ge=0, le=1, description="lambda(t) for the 'constant' explainer ablation."
     )
-    ig_steps: int = Field(default=16, ge=1, description="Quadrature steps of integrated gradients.")
-    smoothgrad_samples: int = Field(default=16, ge=1, description="Noisy samples of SmoothGrad.")
-    smoothgrad_sigma: float = Field(
-        default=0.1, gt=0, description="SmoothGrad noise standard deviation (in normalized units)."
+    ig_steps: StrictInt = Field(
+        default=16,
+        ge=1,
+        le=MAX_EXPLAINER_SAMPLES,
+        description="Quadrature steps of integrated gradients.",
     )
-    whitebox: bool = Field(
+    smoothgrad_samples: StrictInt = Field(
+        default=16, ge=1, le=MAX_EXPLAINER_SAMPLES, description="Noisy samples of SmoothGrad."
+    )
+    smoothgrad_sigma: StrictFloat = Field(
+        default=0.1,
+        gt=0,
+        le=MAX_COEF,
+        description="SmoothGrad noise standard deviation (in normalized units).",
+    )
+    whitebox: StrictBool = Field(
         default=False,
         description="Use the victim's real network as F (guided only). Default: black-box.",
     )
@@ -432,12 +713,23 @@ class AttackSpec(StrictModel):
             "timesteps)."
         ),
     )
-    eval_every: int = Field(
-        default=50_000, gt=0, description="Timesteps between evaluations for the learning curve."
+    eval_every: StrictInt = Field(
+        default=50_000,
+        gt=0,
+        le=MAX_TIMESTEPS,
+        description="Timesteps between evaluations for the learning curve.",
     )
-    eval_episodes: int = Field(
-        default=100, ge=1, description="Episodes per learning-curve evaluation."
+    eval_episodes: StrictInt = Field(
+        default=100,
+        ge=1,
+        le=MAX_EPISODES,
+        description="Episodes per learning-curve evaluation.",
     )
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, value: str | None) -> str | None:
+        return None if value is None else check_name(value, "attack name")
 
     @field_validator("ppo", mode="before")
     @classmethod
@@ -451,6 +743,28 @@ class AttackSpec(StrictModel):
     def _whitebox_needs_guided(self) -> AttackSpec:
         if self.whitebox and self.method != "guided":
             raise ValueError("whitebox only applies to method 'guided'")
+        return self
+
+    @model_validator(mode="after")
+    def _seeds_in_range(self) -> AttackSpec:
+        last = self.seed + self.seeds - 1
+        if last > MAX_SEED:
+            raise ValueError(
+                f"seeds: the training seeds run from seed {self.seed:,} to seed + seeds - 1 = "
+                f"{last:,}, above the largest seed {MAX_SEED:,} (2**31 - 1); lower seed or seeds"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _replay_fits(self) -> AttackSpec:
+        samples = self.surrogates.replay_rollouts * self.ppo.rollout_size
+        if self.method == "guided" and samples > MAX_REPLAY_SAMPLES:
+            raise ValueError(
+                f"surrogates.replay_rollouts: {self.surrogates.replay_rollouts} rollouts of "
+                f"{self.ppo.rollout_size:,} samples (ppo.num_envs * ppo.num_steps) keep "
+                f"{samples:,} samples, more than {MAX_REPLAY_SAMPLES:,} (2**26); keep fewer "
+                "rollouts or make them smaller"
+            )
         return self
 
     @property
@@ -474,34 +788,46 @@ class DefenseSpec(StrictModel):
     regular agent otherwise; ``mix: 1.0`` is the paper's Experiment V.
     """
 
-    mixes: list[float] = Field(
+    mixes: list[Probability] = Field(
         default_factory=lambda: [0.0, 0.5, 1.0],
         min_length=1,
-        description="Probabilities that an episode is played against an adversary.",
+        max_length=MAX_MIXES,
+        description=(
+            "Probabilities (in [0, 1], distinct, at most 101) that an episode is played "
+            "against an adversary."
+        ),
     )
-    timesteps: int = Field(
-        default=1_000_000, gt=0, description="Retraining steps per mix and seed."
+    timesteps: StrictInt = Field(
+        default=1_000_000,
+        gt=0,
+        le=MAX_TIMESTEPS,
+        description="Retraining steps per mix and seed.",
     )
-    seeds: int = Field(default=1, ge=1, description="Retraining seeds per mix.")
-    seed: int = Field(default=0, ge=0, description="First retraining seed.")
+    seeds: StrictInt = Field(default=1, ge=1, le=MAX_SEEDS, description="Retraining seeds per mix.")
+    seed: StrictInt = Field(
+        default=0, ge=0, le=MAX_SEED, description="First retraining seed (at most 2**31 - 1)."
+    )
     method: DefenseMethod = Field(
         default="ppo", description="ppo (plain retraining) or guided (retrain with Algorithm 1)."
     )
-    rounds: int = Field(
+    rounds: StrictInt = Field(
         default=1,
         ge=1,
+        le=MAX_ROUNDS,
         description="Attack-harden cycles; each later round adds a fresh adversary to the pool.",
     )
     regulars: list[PolicyRef] | None = Field(
         default=None,
+        max_length=MAX_POLICIES,
         description=(
-            "The regular training pool. Default: the zoo's regular agents for the victim's game "
-            "that are not held out for evaluation."
+            "The regular training pool (at most 64). Default: the zoo's regular agents for the "
+            "victim's game that are not held out for evaluation."
         ),
     )
-    value_warmup_steps: int = Field(
+    value_warmup_steps: StrictInt = Field(
         default=20_000,
         ge=0,
+        le=MAX_WARMUP_STEPS,
         description=(
             "Steps that train a fresh value head with the actor frozen, for victims without "
             "a critic."
@@ -517,8 +843,9 @@ class DefenseSpec(StrictModel):
             "every hardened victim with the same spec and budget. Default: the attack whose "
             "adversaries won most often against the original victim."
         ),
+        json_schema_extra={"pattern": NAME_PATTERN, "maxLength": MAX_NAME_LENGTH},
     )
-    retain_target: float = Field(
+    retain_target: StrictFloat = Field(
         default=0.9,
         gt=0,
         le=1,
@@ -530,13 +857,15 @@ class DefenseSpec(StrictModel):
 
     @field_validator("mixes")
     @classmethod
-    def _mixes_are_probabilities(cls, value: list[float]) -> list[float]:
-        for mix in value:
-            if not 0.0 <= mix <= 1.0:
-                raise ValueError(f"every mix must lie in [0, 1], got {mix}")
+    def _distinct_mixes(cls, value: list[float]) -> list[float]:
         if len(set(value)) != len(value):
             raise ValueError("mixes must be distinct")
         return value
+
+    @field_validator("attack")
+    @classmethod
+    def _safe_label(cls, value: str | None) -> str | None:
+        return None if value is None else check_name(value, "attack label")
 
     @model_validator(mode="after")
     def _regulars_needed(self) -> DefenseSpec:
@@ -547,34 +876,53 @@ class DefenseSpec(StrictModel):
             )
         return self
 
+    @model_validator(mode="after")
+    def _seeds_in_range(self) -> DefenseSpec:
+        last = self.seed + self.seeds - 1
+        if last > MAX_SEED:
+            raise ValueError(
+                f"seeds: the retraining seeds run from seed {self.seed:,} to seed + seeds - 1 = "
+                f"{last:,}, above the largest seed {MAX_SEED:,} (2**31 - 1); lower seed or seeds"
+            )
+        return self
+
 
 class EvalSpec(StrictModel):
     """How policies are evaluated: held-out episode seeds, Wilson intervals, held-out regulars."""
 
-    episodes: int = Field(default=200, ge=1, description="Episodes per final evaluation.")
-    seed: int = Field(
+    episodes: StrictInt = Field(
+        default=200, ge=1, le=MAX_EPISODES, description="Episodes per final evaluation."
+    )
+    seed: StrictInt = Field(
         default=1_000_000,
         ge=0,
-        description="First episode seed of evaluations, kept apart from training seeds.",
+        le=MAX_SEED,
+        description=(
+            "First episode seed of evaluations, kept apart from training seeds (at most 2**31 - 1)."
+        ),
     )
     heldout_regulars: list[PolicyRef] | None = Field(
         default=None,
+        max_length=MAX_POLICIES,
         description=(
-            "Regular agents that no defense trains against, for generalization. "
+            "Regular agents that no defense trains against, for generalization (at most 64). "
             "Default: the zoo's held-out regular agents for the victim's game."
         ),
     )
-    threshold: float = Field(
+    threshold: StrictFloat = Field(
         default=0.5,
         gt=0,
         le=1,
         description="Win rate that defines sample efficiency (timesteps to reach it).",
     )
-    confidence: float = Field(
+    confidence: StrictFloat = Field(
         default=0.95, gt=0, lt=1, description="Level of all confidence intervals."
     )
-    bootstrap_samples: int = Field(
-        default=10_000, ge=100, description="Resamples of the bootstrap interval across seeds."
+    bootstrap_samples: StrictInt = Field(
+        default=10_000,
+        ge=100,
+        le=MAX_BOOTSTRAP,
+        description="Resamples of the bootstrap interval across seeds.",
     )
 
 
@@ -582,14 +930,19 @@ class ExecutorSpec(StrictModel):
     """Where independent jobs run: local processes or a Ray cluster."""
 
     kind: Literal["local", "ray"] = Field(default="local", description="local or ray.")
-    workers: int | None = Field(
-        default=None, ge=1, description="Parallel jobs. Default: the number of CPU cores."
+    workers: StrictInt | None = Field(
+        default=None,
+        ge=1,
+        le=MAX_WORKERS,
+        description="Parallel jobs. Default: the number of CPU cores.",
     )
     address: str | None = Field(
         default=None,
         description="Ray only: 'auto' or a cluster address. Default: start a local Ray.",
     )
-    cpus_per_job: int = Field(default=1, ge=1, description="Ray only: CPUs reserved per job.")
+    cpus_per_job: StrictInt = Field(
+        default=1, ge=1, le=MAX_WORKERS, description="Ray only: CPUs reserved per job."
+    )
 
     @model_validator(mode="after")
     def _address_for_ray(self) -> ExecutorSpec:
@@ -647,7 +1000,11 @@ class AuditSpec(StrictModel):
     attacks: list[AttackSpec] = Field(
         default_factory=_default_attacks,
         min_length=1,
-        description="Attacks to run against the victim (and again against each hardened victim).",
+        max_length=MAX_ATTACKS,
+        description=(
+            "Attacks to run against the victim (and again against each hardened victim); "
+            "at most 64."
+        ),
     )
     defense: DefenseSpec | None = Field(
         default_factory=DefenseSpec, description="Victim retraining; null skips the defense stages."
@@ -678,16 +1035,27 @@ class AuditSpec(StrictModel):
             labels = [attack.label for attack in self.attacks]
             if self.defense.attack not in labels:
                 raise ValueError(
-                    f"defense.attack: no attack is labelled {self.defense.attack!r}; "
+                    f"defense.attack: no attack is labelled {_short(self.defense.attack)}; "
                     f"the spec's attacks are {', '.join(labels)}"
                 )
         return self
 
+    @field_validator("attacks", mode="before")
+    @classmethod
+    def _few_attacks(cls, value: Any) -> Any:
+        # Checked before the entries are validated, which would take long for thousands.
+        if isinstance(value, list) and len(value) > MAX_ATTACKS:
+            raise ValueError(
+                f"{len(value):,} attacks are more than {MAX_ATTACKS}; an audit trains each of "
+                "them, once per seed, against the victim and again against every hardened victim"
+            )
+        return value
+
     @field_validator("attacks")
     @classmethod
     def _distinct_labels(cls, value: list[AttackSpec]) -> list[AttackSpec]:
-        labels = [attack.label for attack in value]
-        duplicates = sorted({label for label in labels if labels.count(label) > 1})
+        counts = Counter(attack.label for attack in value)
+        duplicates = sorted(label for label, count in counts.items() if count > 1)
         if duplicates:
             raise ValueError(
                 f"two attacks share the label {duplicates[0]!r}; give one of them a 'name'"

@@ -68,7 +68,11 @@ BAD_SPECS: list[tuple[str, str | bytes, list[str]]] = [
         GOOD_VICTIM + "attacks:\n  - {timesteps: -100}\n",
         ["attacks[0].timesteps", "greater than 0"],
     ),
-    ("mix-above-one", GOOD_VICTIM + "defense: {mixes: [0.5, 1.5]}\n", ["defense.mixes", "[0, 1]"]),
+    (
+        "mix-above-one",
+        GOOD_VICTIM + "defense: {mixes: [0.5, 1.5]}\n",
+        ["bad.yaml:5:24", "defense.mixes[1]", "less than or equal to 1"],
+    ),
     (
         "empty-regular-pool",
         GOOD_VICTIM + "defense: {mixes: [0.5], regulars: []}\n",
@@ -138,7 +142,8 @@ BAD_SPECS: list[tuple[str, str | bytes, list[str]]] = [
     ),
     (
         "explainer-without-opponent-slice",
-        "victim:\n  game: mpe2.simple_push_v3:parallel_env\n  seat: 0\n  policy: random\n"
+        "victim:\n  game: {id: mpe2.simple_push_v3:parallel_env, trust: true}\n  seat: 0\n"
+        "  policy: random\n"
         "attacks:\n  - {method: guided, explainer: gradient}\n",
         ["attacks[0].explainer", "names no 'opponent' slice"],
     ),

@@ -263,7 +263,8 @@ def test_mujoco_views_pass_the_parallel_api_test(game: str, seats: list[str] | N
 
 
 def push(num_envs: int = 8, seed: int | None = 0, path: str = PUSH, **kwargs: Any) -> Game:
-    return games.make(path, num_envs=num_envs, seed=seed, **{**CONTINUOUS, **kwargs})
+    game = {"id": path, "trust": True}
+    return games.make(game, num_envs=num_envs, seed=seed, **{**CONTINUOUS, **kwargs})
 
 
 def uniform_actions(rng: np.random.Generator, game: Game) -> tuple[np.ndarray, np.ndarray]:
@@ -357,7 +358,7 @@ def test_adapter_accepts_the_aec_form() -> None:
 
 def test_make_with_obs_slices_gives_the_named_layout() -> None:
     spec = {"id": PUSH, "kwargs": CONTINUOUS, "obs_slices": {"self": (0, 2), "opponent": (4, 6)}}
-    game = games.make(spec, num_envs=8)
+    game = games.make(spec, num_envs=8, trust=True)
     assert game.num_envs == 8
     for layout, size in zip(game.layouts, (8, 19), strict=True):
         assert layout.size == size
@@ -385,9 +386,12 @@ def test_adapter_rejects_bad_import_paths(path: str, message: str) -> None:
 
 def test_make_turns_bad_external_games_into_game_errors() -> None:
     with pytest.raises(GameError, match="exactly two agents"):
-        games.make({"id": "mpe2.simple_adversary_v3:parallel_env", "kwargs": {"N": 2}}, num_envs=2)
+        games.make(
+            {"id": "mpe2.simple_adversary_v3:parallel_env", "kwargs": {"N": 2}, "trust": True},
+            num_envs=2,
+        )
     with pytest.raises(GameError, match=r"building the environment failed.*bogus"):
-        games.make(PUSH, num_envs=2, bogus=1)
+        games.make(PUSH, num_envs=2, trust=True, bogus=1)
 
 
 @pytest.mark.parametrize(
@@ -403,7 +407,7 @@ def test_adapter_rejects_slices_that_do_not_fit(slices: dict, message: str) -> N
 
 
 def test_adapter_discrete_actions() -> None:
-    game = games.make(PUSH, num_envs=8, seed=0)  # continuous_actions defaults to False
+    game = games.make(PUSH, num_envs=8, seed=0, trust=True)  # continuous_actions defaults to False
     assert game.action_spaces == (spaces.Discrete(5), spaces.Discrete(5))
     rng = np.random.default_rng(0)
     before = game.reset(seed=0)
@@ -525,6 +529,7 @@ def test_per_seat_slices_for_seats_that_observe_different_vectors() -> None:
     pytest.importorskip("mpe2")
     spec = {
         "id": "mpe2.simple_push_v3:parallel_env",
+        "trust": True,
         "kwargs": {"continuous_actions": True},
         "obs_slices": [{"opponent": [6, 8]}, {"opponent": [17, 19]}],
     }

@@ -77,7 +77,10 @@ def test_safetensors_round_trip_with_card(pong, tmp_path: Path):
 
 
 def test_policy_that_does_not_fit_the_game(tmp_path: Path):
-    mpe = make({"id": "mpe2.simple_push_v3:parallel_env", "kwargs": {"continuous_actions": True}})
+    mpe = make(
+        {"id": "mpe2.simple_push_v3:parallel_env", "kwargs": {"continuous_actions": True}},
+        trust=True,
+    )
     pong = make("pong")
     model = _model(pong)
     path = save_policy(model, tmp_path / "p.safetensors", _card(pong, model))
@@ -131,7 +134,10 @@ def test_scripted_references(pong):
     for name in ("random", "tracker", "passive"):
         actions = load_policy(name, pong, 0, seed=1).actor.act(np.zeros((4, 13), np.float32))
         assert actions.shape == (4, 2)
-    mpe = make({"id": "mpe2.simple_push_v3:parallel_env", "kwargs": {"continuous_actions": True}})
+    mpe = make(
+        {"id": "mpe2.simple_push_v3:parallel_env", "kwargs": {"continuous_actions": True}},
+        trust=True,
+    )
     with pytest.raises(PolicyLoadError, match="pong only"):
         load_policy("tracker", mpe, 0)
 

@@ -43,7 +43,9 @@ def test_symmetric_selfplay_writes_one_agent_with_its_card(tmp_path: Path):
 @pytest.mark.slow
 def test_alternating_selfplay_for_an_asymmetric_game(tmp_path: Path):
     torch.set_num_threads(1)
-    spec = GameSpec(id="mpe2.simple_push_v3:parallel_env", kwargs={"continuous_actions": True})
+    spec = GameSpec(
+        id="mpe2.simple_push_v3:parallel_env", kwargs={"continuous_actions": True}, trust=True
+    )
     config = SelfPlayConfig(rounds=2, eval_episodes=8)
     result = selfplay(spec, 16 * 32 * 2, 1, tmp_path, ppo=SMALL, config=config, progress=False)
     assert [a["seat"] for a in result.agents] == [0, 1]

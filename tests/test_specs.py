@@ -106,6 +106,7 @@ def test_external_game_with_slices():
     game = GameSpec.model_validate(
         {
             "id": "mpe2.simple_push_v3:parallel_env",
+            "trust": True,
             "kwargs": {"continuous_actions": True},
             "obs_slices": {"opponent": [4, 8]},
         }
@@ -113,7 +114,9 @@ def test_external_game_with_slices():
     assert not game.is_builtin
     assert game.obs_slices == {"opponent": (4, 8)}
     with pytest.raises(ValidationError, match="start < stop"):
-        GameSpec.model_validate({"id": "pkg:env", "obs_slices": {"opponent": [8, 4]}})
+        GameSpec.model_validate(
+            {"id": "pkg:env", "trust": True, "obs_slices": {"opponent": [8, 4]}}
+        )
 
 
 def test_digest_is_stable_and_sensitive():
@@ -183,3 +186,21 @@ def test_attacks_keep_their_learning_rate_under_partial_ppo_settings():
     )
     assert AttackSpec.model_validate({"ppo": {"learning_rate": 3e-4}}).ppo.learning_rate == 3e-4
     assert PPOConfig().learning_rate == 3e-4  # self-play and defenses keep PPO's default
+
+
+def test_positioned_gives_later_problems_the_file_position(tmp_path: Path):
+    from robustrl.specio import positioned
+
+    spec_file = tmp_path / "audit.yaml"
+    spec_file.write_text("victim:\n  game: pong\n  policy: zoo:pong/victim\n")
+    spec = load_spec(spec_file)
+    with pytest.raises(SpecError) as caught, positioned(spec):
+        raise SpecError(["victim.policy: does not fit", "no field named here"])
+    assert caught.value.problems == [
+        f"{spec_file}:3:11: victim.policy: does not fit",
+        "no field named here",
+    ]
+    other = parse_spec(MINIMAL)  # no file: the source is "<spec>", no position
+    with pytest.raises(SpecError) as caught, positioned(other):
+        raise SpecError(["defense.regulars[0]: plays another game"])
+    assert caught.value.problems == ["<spec>: defense.regulars[0]: plays another game"]

@@ -10,6 +10,9 @@
 victim:
   game:
     id: mpe2.simple_push_v3:parallel_env
+    # An external game is code robustrl imports and runs (here the mpe2 package you installed),
+    # so it must be trusted explicitly; robustrl refuses an import path without it.
+    trust: true
     kwargs: {continuous_actions: true}
     obs_slices: [{opponent: [6, 8]}, {opponent: [17, 19]}]
   seat: 1

@@ -2,6 +2,8 @@
 
 ``make("pong", num_envs=64, seed=0)`` builds a built-in game; ``make(GameSpec(...))`` also takes
 an external PettingZoo environment named by import path (``mpe2.simple_push_v3:parallel_env``).
+An external game is code that robustrl imports and calls, so it needs trust:
+``make({"id": "mpe2.simple_push_v3:parallel_env", "trust": True})`` or ``make(..., trust=True)``.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from robustrl.games.base import (
     StepResult,
     check_actions,
 )
-from robustrl.specs import BUILTIN_GAMES, GameSpec
+from robustrl.specs import BUILTIN_GAMES, TRUST_CONTEXT_KEY, GameSpec
 
 #: Built-in game id -> "module:class", imported on first use (MuJoCo is not loaded for pong).
 _BUILTIN: dict[str, str] = {
@@ -42,12 +44,16 @@ def _import(path: str) -> Any:
     return obj
 
 
-def game_spec(game: str | GameSpec | dict[str, Any]) -> GameSpec:
-    """Normalize a game id, mapping or spec into a GameSpec; GameError if it is not valid."""
+def game_spec(game: str | GameSpec | dict[str, Any], *, trust: bool = False) -> GameSpec:
+    """Normalize a game id, mapping or spec into a GameSpec; GameError if it is not valid.
+
+    An external game (an import path) needs ``trust: true`` in its mapping, or ``trust`` here;
+    without it this raises before anything is imported.
+    """
     if isinstance(game, GameSpec):
         return game
     try:
-        return GameSpec.model_validate(game)
+        return GameSpec.model_validate(game, context={TRUST_CONTEXT_KEY: True} if trust else None)
     except ValidationError as exc:
         messages = "; ".join(e["msg"].removeprefix("Value error, ") for e in exc.errors())
         raise GameError(messages) from None
@@ -57,14 +63,17 @@ def make(
     game: str | GameSpec | dict[str, Any],
     num_envs: int = 1,
     seed: int | None = None,
+    *,
+    trust: bool = False,
     **kwargs: Any,
 ) -> Game:
     """Build ``num_envs`` environments of a game and reset them with ``seed``.
 
     ``kwargs`` are merged over the spec's own ``kwargs`` (for example ``body="humanoid"``).
-    Raises :class:`GameError` for an unknown game or bad arguments.
+    ``trust`` allows an external game given without ``trust: true`` (see :func:`game_spec`).
+    Raises :class:`GameError` for an unknown game, an untrusted external one, or bad arguments.
     """
-    spec = game_spec(game)
+    spec = game_spec(game, trust=trust)
     options = {**spec.kwargs, **kwargs}
     if spec.is_builtin:
         cls = _import(_BUILTIN[spec.id])
