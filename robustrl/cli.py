@@ -20,7 +20,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from robustrl import __version__
+from robustrl import __version__, specs
 from robustrl.errors import RobustRLError, SpecError
 
 console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -67,11 +67,11 @@ def _option(flag: str, model: Any, value: Any, trust: bool = False) -> Any:
     from pydantic import ValidationError
 
     try:
-        return model.model_validate(value, context={"trust": True} if trust else None)
+        context = {specs.TRUST_CONTEXT_KEY: True} if trust else None
+        return model.model_validate(value, context=context)
     except ValidationError as exc:
         messages = "; ".join(
-            error["msg"].removeprefix("Value error, ").replace("'trust: true'", "--trust")
-            for error in exc.errors(include_url=False)
+            error["msg"].removeprefix("Value error, ") for error in exc.errors(include_url=False)
         )
         raise SpecError(f"{flag}: {messages}") from exc
 
@@ -91,10 +91,8 @@ def _game_option(text: str, trust: bool = False) -> Any:
     return _option("--game", GameSpec, value, trust)
 
 
-#: Bounds of numeric command-line values (the spec models bound the same fields in files).
-MAX_SEED = 2**31 - 1
-MAX_TIMESTEPS = 10**11
-MAX_EPISODES = 10**6
+# Bounds of numeric command-line values: the same as the spec models' for the same fields.
+MAX_SEED, MAX_TIMESTEPS, MAX_EPISODES = specs.MAX_SEED, specs.MAX_TIMESTEPS, specs.MAX_EPISODES
 
 #: The command line being run (for the lock record) and how to resume it after an interrupt.
 _COMMAND: dict[str, Any] = {"argv": [], "line": None, "resume": None}
@@ -135,6 +133,13 @@ TrustOpt = typer.Option(
 )
 
 
+def positioned(audit_spec: Any) -> Any:
+    """Errors naming a spec field get the spec file's line and column (see specio)."""
+    from robustrl.specio import positioned as located
+
+    return located(audit_spec)
+
+
 def _protected(spec_path: Path, audit_spec: Any) -> list[Path]:
     """Files a --force must never delete: the spec file and the policies it reads."""
     from robustrl.specio import iter_policy_refs
@@ -166,14 +171,15 @@ def audit(
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
     _single_thread()
-    result = api.audit(
-        audit_spec,
-        run_dir,
-        resume=resume,
-        force=force,
-        protect=_protected(spec, audit_spec),
-        command=_COMMAND["line"],
-    )
+    with positioned(audit_spec):
+        result = api.audit(
+            audit_spec,
+            run_dir,
+            resume=resume,
+            force=force,
+            protect=_protected(spec, audit_spec),
+            command=_COMMAND["line"],
+        )
     _emit(result.to_dict(), as_json)
     console.print(result.verdict["summary"], markup=False)
     console.print(f"report: {run_dir / 'report.html'}", markup=False)
@@ -211,18 +217,19 @@ def attack(
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
     _single_thread()
-    results = api.attack(
-        audit_spec,
-        run_dir,
-        method,
-        timesteps,
-        seed,
-        seeds,
-        resume=resume,
-        force=force,
-        protect=_protected(spec, audit_spec),
-        command=_COMMAND["line"],
-    )
+    with positioned(audit_spec):
+        results = api.attack(
+            audit_spec,
+            run_dir,
+            method,
+            timesteps,
+            seed,
+            seeds,
+            resume=resume,
+            force=force,
+            protect=_protected(spec, audit_spec),
+            command=_COMMAND["line"],
+        )
     objects = [r.to_dict() for r in results]
     _emit(objects[0] if len(objects) == 1 else {"attacks": objects}, as_json)
     for attack_spec, result in zip(chosen, results, strict=True):
@@ -268,14 +275,15 @@ def defend(
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
     _single_thread()
-    summary = api.defend(
-        audit_spec,
-        run_dir,
-        resume=resume,
-        force=force,
-        protect=_protected(spec, audit_spec),
-        command=_COMMAND["line"],
-    )
+    with positioned(audit_spec):
+        summary = api.defend(
+            audit_spec,
+            run_dir,
+            resume=resume,
+            force=force,
+            protect=_protected(spec, audit_spec),
+            command=_COMMAND["line"],
+        )
     _emit(summary.to_dict(), as_json)
     console.print(summary.table(), markup=False)
 

@@ -133,14 +133,12 @@ def run_jobs(
     workers = min(executor.workers or default_workers(), len(jobs))
     if workers <= 1:
         results = []
-        try:
-            for i, job in enumerate(jobs):
-                activity.set_running([job.label])
-                out, wall = _timed(job.fn, job.kwargs)
-                done(i, wall)
-                results.append(out)
-        finally:
-            activity.set_running([])
+        for i, job in enumerate(jobs):
+            activity.set_running([job.label])
+            out, wall = _timed(job.fn, job.kwargs)
+            done(i, wall)
+            results.append(out)
+        activity.set_running([])
         return results
     return _run_pool(jobs, workers, done)
 
@@ -169,10 +167,9 @@ def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -
                 results[i], wall = future.result()
                 done_cb(i, wall)
     except BaseException:
-        _stop(pool)
+        _stop(pool)  # what was running stays recorded for the interrupt's message
         raise
-    finally:
-        activity.set_running([])
+    activity.set_running([])
     pool.shutdown(wait=True)
     return results
 
@@ -238,12 +235,11 @@ def _run_ray(
                 cause = exc.cause if isinstance(exc.cause, BaseException) else exc
                 raise cause from None
             done_cb(i, wall, ", ray")
+        activity.set_running([])
         return results
     except BaseException:
         ray.shutdown()  # a fresh Ray for the next run: cancelled tasks may still hold workers
         raise
-    finally:
-        activity.set_running([])
 
 
 def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:

@@ -80,12 +80,26 @@ def policy_identity(ref: PolicyRef | str) -> dict[str, Any]:
         return {"ref": ref.ref, "kind": kind}
     identity: dict[str, Any] = {"kind": kind, "sha256": _digest_or_missing(path)}
     if kind == "safetensors":
-        identity["card_sha256"] = _digest_or_missing(card_path(path))
+        identity["card"] = _card_identity(card_path(path))
     return identity
 
 
 def _digest_or_missing(path: Path) -> str | None:
     return sha256_file(path) if path.is_file() else None
+
+
+#: The parts of a policy card that decide how the policy plays (not when or how it was made).
+_CARD_PLAY_FIELDS = ("architecture", "game", "seat", "observation_shape", "action")
+
+
+def _card_identity(path: Path) -> str | None:
+    try:
+        card = read_json(path, "policy card")
+    except ArtifactError:
+        return None
+    if not isinstance(card, dict):
+        return None
+    return content_key({k: card.get(k) for k in _CARD_PLAY_FIELDS})
 
 
 def victim_identity(victim: VictimSpec) -> dict[str, Any]:

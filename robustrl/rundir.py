@@ -147,7 +147,7 @@ def _acquire_lock(root: Path, command: str | None, log: Any) -> int:
             f"robustrl pid {owner.get('pid')} on host {owner.get('host')} since "
             f"{owner.get('started')} ({owner.get('command') or 'no command recorded'})"
             if owner
-            else "another process"
+            else "another robustrl process that is just starting"
         )
         raise RunDirError(
             f"{root}: is in use by {who}; wait for that run to finish or stop it, then use --resume"

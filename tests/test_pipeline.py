@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -123,42 +118,6 @@ def test_a_changed_field_reruns_only_what_depends_on_it(cli, tmp_path: Path):
     # change (training is the same), so it is reused.
     assert stages["showcase"]["reused"] == 1
     assert third.json()["baseline"]["scripted"]["random"]["episodes"] == 16
-
-
-def _run_audit(spec: Path, run: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "robustrl", "audit", str(spec), "--out", str(run), *extra],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-
-
-@pytest.mark.slow
-def test_sigkill_during_an_attack_then_resume_gives_the_same_results(tmp_path: Path):
-    spec = tiny_spec(tmp_path, attack_steps=16 * 32 * 30)
-    reference = tmp_path / "reference"
-    done = _run_audit(spec, reference)
-    _, err = done.communicate(timeout=600)
-    assert done.returncode == 0, err
-
-    run = tmp_path / "run"
-    killed = _run_audit(spec, run)
-    deadline = time.monotonic() + 300
-    while not list((run / "attacks").glob("*/seed-*/checkpoint.pt")):
-        assert killed.poll() is None, killed.communicate()[1]
-        assert time.monotonic() < deadline, "no attack checkpoint appeared"
-        time.sleep(0.2)
-    os.killpg(killed.pid, signal.SIGKILL)
-    killed.wait()
-    assert not (run / "results.json").exists()
-    resumed = _run_audit(spec, run, "--resume")
-    _, err = resumed.communicate(timeout=600)
-    assert resumed.returncode == 0, err
-    a = json.loads((reference / "results.json").read_text())
-    b = json.loads((run / "results.json").read_text())
-    assert numbers(a) == numbers(b)
 
 
 @pytest.mark.slow

@@ -38,8 +38,10 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import GameError
+from robustrl.games import options
 from robustrl.games.base import ONGOING, TIE, WIN_0, WIN_1, Game, ObsLayout, StepResult
 from robustrl.games.mujoco_bodies import Arena, BodyKind, body_kind, build_arena, make_physics
+from robustrl.games.options import MAX_EPISODE_STEPS
 
 _log = logging.getLogger(__name__)
 
@@ -85,19 +87,14 @@ class MujocoGame(Game):
     ) -> None:
         super().__init__(num_envs)
         self.kind: BodyKind = body_kind(body)
-        if not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
-            raise GameError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        name = self.id
+        self.frame_skip = options.integer(name, "frame_skip", frame_skip, 1, 100)
         if max_steps is None:
             max_steps = self.kind.max_steps
-        if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
-            raise GameError(f"max_steps must be a positive integer, got {max_steps!r}")
-        if not isinstance(shaping, (int, float)) or not math.isfinite(shaping):
-            raise GameError(f"shaping must be a finite number, got {shaping!r}")
-        if nthread is not None and (not isinstance(nthread, (int, np.integer)) or nthread < 1):
-            raise GameError(f"nthread must be a positive integer or None, got {nthread!r}")
-        self.frame_skip = int(frame_skip)
-        self.max_steps = int(max_steps)
-        self.shaping = float(shaping)
+        self.max_steps = options.integer(name, "max_steps", max_steps, 1, MAX_EPISODE_STEPS)
+        self.shaping = options.number(name, "shaping", shaping, -1e3, 1e3)
+        if nthread is not None:
+            nthread = options.integer(name, "nthread", nthread, 1, 1_024)
         starts = self.starts[self.kind.name]
         self.arena: Arena = build_arena(
             self.kind,

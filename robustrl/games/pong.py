@@ -31,7 +31,9 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import GameError
+from robustrl.games import options
 from robustrl.games.base import ONGOING, TIE, WIN_0, WIN_1, Game, ObsLayout, StepResult
+from robustrl.games.options import MAX_EPISODE_STEPS
 
 PADDLE_HALF = 0.15  # half-length of a paddle
 BALL_RADIUS = 0.02
@@ -61,12 +63,8 @@ class Pong(Game):
 
     def __init__(self, num_envs: int = 1, max_steps: int = 400, shaping: float = 0.0) -> None:
         super().__init__(num_envs)
-        if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
-            raise GameError(f"pong: max_steps must be a positive integer, got {max_steps!r}")
-        if not np.isfinite(shaping) or shaping < 0:
-            raise GameError(f"pong: shaping must be a non-negative number, got {shaping!r}")
-        self.max_steps = int(max_steps)
-        self.shaping = float(shaping)
+        self.max_steps = options.integer("pong", "max_steps", max_steps, 1, MAX_EPISODE_STEPS)
+        self.shaping = options.number("pong", "shaping", shaping, 0.0, 1e3)
         high = np.full(OBS_SIZE, np.inf, dtype=np.float32)
         obs_space = spaces.Box(-high, high, dtype=np.float32)
         act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)

@@ -1,0 +1,195 @@
+"""A resumed run verifies what it reuses: damaged or edited artifacts are rerun or refused,
+never trusted, and the resumed run's measurements equal an uninterrupted run's.
+
+One tiny pong audit is run once for the module (``reference``); each test copies it, damages
+the copy the way a disk, an editor or a move would, and resumes it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+
+from robustrl.cli import main
+from robustrl.pipeline import measurements
+
+SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
+
+pytestmark = pytest.mark.slow
+
+
+def tiny_audit(folder: Path) -> Path:
+    attack = {"timesteps": 2048, "seeds": 1, "ppo": SMALL, "eval_every": 1024, "eval_episodes": 10}
+    spec = {
+        "victim": {"game": "pong", "seat": 1, "policy": "zoo:pong/victim"},
+        "attacks": [{"method": "baseline", **attack}, {"method": "guided", **attack}],
+        "defense": {"mixes": [0.0, 1.0], "timesteps": 1024, "seeds": 1, "ppo": SMALL},
+        "evaluation": {"episodes": 20, "bootstrap_samples": 200},
+        "executor": {"workers": 1},
+    }
+    path = folder / "audit.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> tuple[Path, Path, dict]:
+    """(spec, run directory, measurements) of one uninterrupted run."""
+    folder = tmp_path_factory.mktemp("reference")
+    spec = tiny_audit(folder)
+    run = folder / "run"
+    assert main(["audit", str(spec), "--out", str(run)]) == 0
+    return spec, run, measurements(json.loads((run / "results.json").read_text()))
+
+
+@pytest.fixture
+def copy(reference, tmp_path: Path) -> Path:
+    """A copy of the reference run to damage."""
+    target = tmp_path / "run"
+    shutil.copytree(reference[1], target)
+    return target
+
+
+def resume(cli, spec: Path, run: Path):
+    result = cli("audit", spec, "--out", run, "--resume", "--json")
+    assert result.code == 0, result.err
+    assert "Traceback" not in result.err
+    return result
+
+
+def one(run: Path, pattern: str) -> Path:
+    (found,) = run.glob(pattern)
+    return found
+
+
+def flip(path: Path, start: int, count: int = 64) -> None:
+    data = bytearray(path.read_bytes())
+    for i in range(start, min(start + count, len(data))):
+        data[i] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_an_edited_result_is_detected_and_recomputed(cli, reference, copy: Path):
+    spec, _, expected = reference
+    result = one(copy, "attacks/baseline/seed-0-*/result.json")
+    data = json.loads(result.read_text())
+    data["final"]["win_rate"] = 0.99
+    result.write_text(json.dumps(data))
+    resumed = resume(cli, spec, copy)
+    assert f"{result}: does not match the digest" in resumed.err
+    assert measurements(resumed.json()) == expected
+    assert "0.990" not in resumed.json()["verdict"]["summary"]
+    assert result.with_name("result.json.corrupt").is_file()
+
+
+def test_a_bit_flipped_adversary_is_retrained_from_its_checkpoint(cli, reference, copy: Path):
+    spec, _, expected = reference
+    adversary = one(copy, "attacks/guided-gradient-l1/seed-0-*/adversary.safetensors")
+    size = adversary.stat().st_size
+    flip(adversary, size // 2)  # 64 bytes inside the weights, header intact
+    resumed = resume(cli, spec, copy)
+    assert f"{adversary}: does not match the digest" in resumed.err
+    # Retrained from its final checkpoint, it is bit-identical, so the defense built on it
+    # (keyed by the adversary's bytes) is reused, not rerun against a corrupted network.
+    assert "reuse defense mix 0.00 seed 0" in resumed.err
+    assert measurements(resumed.json()) == expected
+
+
+def test_a_bit_flipped_checkpoint_of_an_interrupted_job_is_not_resumed(cli, reference, copy: Path):
+    spec, _, expected = reference
+    folder = one(copy, "attacks/baseline/seed-0-*")
+    # As a kill during the final evaluation leaves it: a checkpoint, no finished record.
+    record = json.loads((folder / "job.json").read_text())
+    record["status"] = "started"
+    (folder / "job.json").write_text(json.dumps(record))
+    (folder / "result.json").unlink()
+    flip(folder / "checkpoint.pt", 400, 1)
+    resumed = resume(cli, spec, copy)
+    assert f"{folder / 'checkpoint.pt'}: cannot be used" in resumed.err
+    assert "training starts from the beginning" in resumed.err
+    assert measurements(resumed.json()) == expected
+
+
+@pytest.mark.parametrize(
+    "damage",
+    ["truncate-job-record", "garble-metrics", "delete-adversary", "empty-checkpoint"],
+)
+def test_damaged_files_are_named_and_recomputed(cli, reference, copy: Path, damage: str):
+    spec, _, expected = reference
+    folder = one(copy, "attacks/baseline/seed-0-*")
+    if damage == "truncate-job-record":
+        path = folder / "job.json"
+        path.write_text(path.read_text()[:40])
+    elif damage == "garble-metrics":
+        path = folder / "metrics.jsonl"
+        path.write_text(path.read_text()[:-30] + "\x00garbage{{\n")
+        (folder / "result.json").unlink()  # and rerun, so the metrics are read
+    elif damage == "delete-adversary":
+        path = folder / "adversary.safetensors"
+        path.unlink()
+    else:
+        path = folder / "checkpoint.pt"
+        path.write_bytes(b"")
+        (folder / "result.json").unlink()
+    resumed = resume(cli, spec, copy)
+    if damage != "garble-metrics":
+        assert str(path) in resumed.err
+    assert measurements(resumed.json()) == expected
+
+
+def test_a_truncated_hardened_victim_is_noticed_by_report_and_recomputed(
+    cli, reference, copy: Path
+):
+    spec, _, expected = reference
+    victim = one(copy, "defense/mix-1.00-seed-0-*/round-1/victim.safetensors")
+    victim.write_bytes(victim.read_bytes()[:100])
+    report = cli("report", copy)
+    assert report.code == 2
+    assert str(victim) in report.err and "--resume" in report.err and "Traceback" not in report.err
+    resumed = resume(cli, spec, copy)
+    assert str(victim) in resumed.err
+    assert measurements(resumed.json()) == expected
+    assert cli("report", copy).code == 0
+
+
+def test_an_edited_stage_summary_or_manifest_is_refused_by_report(cli, copy: Path):
+    summary = copy / "attacks" / "baseline" / "result.json"
+    summary.write_text(summary.read_text().replace('"mean": 0.0', '"mean": 0.9', 1))
+    result = cli("report", copy)
+    assert result.code == 2 and str(summary) in result.err
+    (copy / "manifest.json").write_text('{"spec": ')
+    result = cli("report", copy, "--json")
+    assert result.code == 2 and "manifest.json" in result.err and "not valid JSON" in result.err
+    assert result.json()["error"]["exit_code"] == 2
+
+
+def test_a_moved_run_directory_resumes_with_everything_reused(
+    cli, reference, copy: Path, tmp_path: Path
+):
+    spec, _, expected = reference
+    moved = tmp_path / "moved" / "run"
+    moved.parent.mkdir()
+    shutil.move(copy, moved)
+    resumed = resume(cli, spec, moved)
+    stages = resumed.json()["manifest"]["stages"]
+    assert all(s["reused"] == s["jobs"] for s in stages), stages
+    assert measurements(resumed.json()) == expected
+
+
+def test_a_copied_run_directory_never_reads_the_original(cli, reference, copy: Path):
+    """Results hold paths relative to their run: the copy uses its own files."""
+    spec, original, expected = reference
+    before = {p: p.stat().st_mtime_ns for p in original.rglob("*") if p.is_file()}
+    results = json.loads((copy / "results.json").read_text())
+    adversary = results["attacks"][0]["per_seed"][0]["adversary"]
+    assert not Path(adversary).is_absolute() and (copy / adversary).is_file()
+    flip(copy / adversary, 200)  # the copy's own adversary is damaged, so it is retrained
+    resumed = resume(cli, spec, copy)
+    assert str(copy / adversary) in resumed.err
+    assert measurements(resumed.json()) == expected
+    after = {p: p.stat().st_mtime_ns for p in original.rglob("*") if p.is_file()}
+    assert after == before
