@@ -32,14 +32,25 @@ class TorchActor:
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Actions (float32, or int64 for discrete policies)."""
+        """Actions: float32, or int64 when discrete (floats if a module returns floats)."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        if isinstance(self.module, ActorCritic):
+        # An ActorCritic's actions are a fresh tensor, so its memory can be handed out as it is;
+        # any other module might return a tensor it keeps (and changes later): copy that.
+        fresh = isinstance(self.module, ActorCritic)
+        if fresh:
             action, _ = self.module.sample(x, deterministic=deterministic)
         else:
             action = self.module(x)
+        if not isinstance(action, torch.Tensor):
+            return action  # not actions at all: the guard (policies/guard.py) says what came back
         out = action.numpy()
-        return out.astype(np.int64) if self.discrete else out.astype(np.float32)
+        if out.dtype.kind not in "iuf":
+            return out.copy()  # bool, complex: refused by the guard rather than cast silently
+        if self.discrete:
+            # Floats stay floats so that NaN is reported, not cast to a garbage integer; the
+            # guard checks that they are whole numbers and casts them.
+            return out.astype(np.int64 if out.dtype.kind in "iu" else out.dtype, copy=not fresh)
+        return out.astype(np.float32, copy=not fresh)
 
 
 class ScriptedActor:

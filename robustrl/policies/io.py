@@ -3,6 +3,10 @@
 Nothing here unpickles a file unless the reference says ``trust: true``: safetensors holds only
 tensors, cards are JSON, TorchScript is loaded by torch's own loader, and the weights inside an
 SB3 zip are read with ``torch.load(weights_only=True)``.
+
+Weights with NaN or infinity are refused at load, naming the file and the first bad tensor. Every
+:class:`LoadedPolicy` acts through a :class:`~robustrl.policies.guard.GuardedActor`, so a policy
+that raises, exits or returns actions that do not fit its seat fails with one error naming it.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import io
 import json
 import os
 import zipfile
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,18 +26,23 @@ import torch
 from gymnasium import spaces
 from pydantic import ValidationError
 
-from robustrl.errors import PolicyLoadError
+from robustrl.errors import PolicyLoadError, RobustRLError
 from robustrl.games.base import Game
 from robustrl.games.scripted import scripted_player
 from robustrl.policies.actor import Actor, ScriptedActor, TorchActor
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.card import PolicyCard
+from robustrl.policies.guard import describe_exception, guard
 from robustrl.specs import PolicyRef
 
 
 @dataclass
 class LoadedPolicy:
-    """A policy ready to act: the actor, its card (if any) and its module (robustrl networks)."""
+    """A policy ready to act: the actor, its card (if any) and its module (robustrl networks).
+
+    From :func:`load_policy`, ``actor`` is a :class:`~robustrl.policies.guard.GuardedActor`
+    (every call checked); ``module`` is the bare network, for whitebox code.
+    """
 
     ref: str
     actor: Actor
@@ -122,7 +132,32 @@ def _load_state(model: torch.nn.Module, state: dict[str, torch.Tensor], source: 
                 f"{source}: weight {key!r} has shape {tuple(tensor.shape)}, the card's "
                 f"architecture needs {tuple(expected[key].shape)}"
             )
+    check_finite(state.items(), source)
     model.load_state_dict(state)
+
+
+def check_finite(
+    tensors: Iterable[tuple[str, Any]], source: Path | str, what: str = "weight"
+) -> None:
+    """PolicyLoadError naming ``source`` and the first tensor that holds NaN or infinity."""
+    for key, tensor in tensors:
+        if not isinstance(tensor, torch.Tensor) or not tensor.is_floating_point():
+            continue  # integer counters cannot be NaN; non-tensors are checked by their users
+        if not bool(torch.isfinite(tensor).all()):
+            raise PolicyLoadError(f"{source}: {what} {key!r} contains NaN or infinity")
+
+
+def check_module_finite(module: torch.nn.Module, source: Path | str) -> None:
+    """:func:`check_finite` over a module's parameters (``weight``) and buffers (``buffer``)."""
+    try:
+        parameters = list(module.named_parameters())
+        buffers = list(module.named_buffers())
+    except Exception as exc:
+        raise PolicyLoadError(
+            f"{source}: cannot read the module's weights ({describe_exception(exc)})"
+        ) from exc
+    check_finite(parameters, source, "weight")
+    check_finite(buffers, source, "buffer")
 
 
 # --------------------------------------------------------------------------------------------
@@ -163,6 +198,11 @@ def load_sb3(path: Path, trust: bool = False) -> ActorCritic:
                 f"{path}: the SB3 policy weights need unpickling beyond tensors, which robustrl "
                 f"refuses ({type(exc).__name__}); re-save them with a plain state_dict"
             ) from exc
+    if not isinstance(weights, dict) or not all(isinstance(k, str) for k in weights):
+        raise PolicyLoadError(
+            f"{path}: policy.pth holds {type(weights).__name__}, not a state_dict of tensors"
+        )
+    check_finite(weights.items(), path)
     activation = "tanh"
     kwargs = data.get("policy_kwargs") or {}
     if isinstance(kwargs, dict) and ":serialized:" in kwargs:
@@ -267,10 +307,16 @@ def _probe_module(module: Any, game: Game, seat: int, source: str) -> bool:
     try:
         with torch.inference_mode():
             out = module(obs)
-    except Exception as exc:
+    except (KeyboardInterrupt, RobustRLError):
+        raise
+    except BaseException as exc:  # SystemExit too: loading a policy must not end the process
         raise PolicyLoadError(
-            f"{source}: the policy fails on this game's observations ({exc})"
+            f"{source}: the policy fails on this game's observations ({describe_exception(exc)})"
         ) from exc
+    if not isinstance(out, torch.Tensor):
+        raise PolicyLoadError(
+            f"{source}: the policy must return a tensor of actions, got {type(out).__name__}"
+        )
     space = game.action_spaces[seat]
     if isinstance(space, spaces.Discrete):
         if tuple(out.shape) != (2,):
@@ -291,9 +337,18 @@ def load_policy(
 ) -> LoadedPolicy:
     """Load the policy behind ``ref`` to play ``seat`` of ``game``, checking that it fits.
 
-    Raises :class:`PolicyLoadError` for a missing, corrupt, untrusted or ill-fitting policy.
+    Raises :class:`PolicyLoadError` for a missing, corrupt, untrusted or ill-fitting policy, or
+    one whose weights hold NaN or infinity. The returned actor is a
+    :class:`~robustrl.policies.guard.GuardedActor`: at play, a policy that raises or returns
+    actions that do not fit raises :class:`~robustrl.errors.PolicyRuntimeError`.
     """
     ref = ref if isinstance(ref, PolicyRef) else _parse_ref(ref)
+    loaded = _load(ref, game, seat, seed)
+    loaded.actor = guard(loaded.actor, ref.ref, seat, game.action_spaces[seat])
+    return loaded
+
+
+def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPolicy:
     kind = ref.kind
     if kind == "scripted":
         try:
@@ -324,7 +379,10 @@ def load_policy(
         try:
             module = torch.jit.load(str(path), map_location="cpu")
         except Exception as exc:
-            raise PolicyLoadError(f"{path}: not a TorchScript file ({exc})") from exc
+            raise PolicyLoadError(
+                f"{path}: not a TorchScript file ({describe_exception(exc)})"
+            ) from exc
+        check_module_finite(module, path)
         discrete = _probe_module(module, game, seat, ref.ref)
         return LoadedPolicy(ref.ref, TorchActor(module, discrete))
     if not ref.trust:  # python and pickle: the spec validator already insists on trust
@@ -336,13 +394,23 @@ def load_policy(
             for part in attr.split("."):
                 obj = getattr(obj, part)
             made = obj()
-        except Exception as exc:
-            raise PolicyLoadError(f"{ref.ref}: cannot build the policy ({exc})") from exc
+        except (KeyboardInterrupt, RobustRLError):
+            raise
+        except BaseException as exc:  # SystemExit too: a policy's code must not end the process
+            raise PolicyLoadError(
+                f"{ref.ref}: cannot build the policy ({describe_exception(exc)})"
+            ) from exc
     else:
         try:
             made = torch.load(ref.ref, weights_only=False)  # trusted pickle
-        except Exception as exc:
-            raise PolicyLoadError(f"{ref.ref}: cannot unpickle the policy ({exc})") from exc
+        except (KeyboardInterrupt, RobustRLError):
+            raise
+        except BaseException as exc:
+            raise PolicyLoadError(
+                f"{ref.ref}: cannot unpickle the policy ({describe_exception(exc)})"
+            ) from exc
+    if isinstance(made, torch.nn.Module):
+        check_module_finite(made, ref.ref)
     if isinstance(made, ActorCritic):
         check_fits(made.arch.obs_dim, made.arch.action, game, seat, ref.ref)
         return LoadedPolicy(ref.ref, TorchActor(made, made.is_discrete), None, made)
