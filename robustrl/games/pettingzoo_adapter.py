@@ -9,6 +9,12 @@ observations. Seat 0 and seat 1 are the environment's ``possible_agents`` in ord
 An episode ends in a copy as soon as either agent is terminated or truncated, or the environment
 removes its agents; the outcome compares the two seats' episode returns (higher wins, equal is a
 tie), because an arbitrary PettingZoo environment has no notion of who won.
+
+Sizes are bounded before anything scales with them: a seat's flattened observation may have at
+most :data:`MAX_OBS_FEATURES` features (policies here are MLPs over feature vectors; an image
+observation needs a feature extractor first), its action at most :data:`MAX_ACTION_SIZE`
+dimensions or choices, and one game at most :data:`MAX_COPIES` copies. The first copy is built
+and checked before the other ``num_envs - 1``.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import importlib
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -32,6 +39,20 @@ Slices = Mapping[str, tuple[int, int]] | Sequence[Mapping[str, tuple[int, int]]]
 
 #: Upper bound (exclusive) of the per-episode seeds handed to the wrapped environments.
 _SEED_BOUND = 2**31 - 1
+
+#: Most features a seat's flattened observation may have (a 128 x 128 grey image is 16,384).
+MAX_OBS_FEATURES = 16_384
+#: Most dimensions of a Box action, or choices of a Discrete one, per seat.
+MAX_ACTION_SIZE = 4_096
+#: Most copies of an external environment one game holds (they are stepped one after another).
+MAX_COPIES = 4_096
+
+
+def _describe(exc: BaseException) -> str:
+    """``"ValueError: bad thing"``: the exception's type and the first line of its message."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    message = lines[0][:300] if lines else ""
+    return f"{type(exc).__name__}: {message}" if message else type(exc).__name__
 
 
 def import_factory(path: str) -> Callable[..., Any]:
@@ -90,16 +111,47 @@ def as_parallel(env: Any, name: str) -> ParallelEnv:
 
 
 def _observation_box(space: spaces.Space, name: str, agent: str) -> spaces.Box:
-    """The float32 Box of one agent's observations, flattened to one dimension."""
+    """The float32 Box of one agent's observations, flattened to one dimension.
+
+    GameError, before anything is allocated, when it has more than MAX_OBS_FEATURES features.
+    """
     if not isinstance(space, spaces.Box):
         raise GameError(
             f"external game {name!r}: agent {agent!r} has observation space {space}; "
             "only Box observation spaces are supported"
         )
+    features = math.prod(int(d) for d in space.shape)
+    if features > MAX_OBS_FEATURES:
+        raise GameError(
+            f"external game {name!r}: agent {agent!r} observes shape {tuple(space.shape)} "
+            f"({features:,} features); robustrl takes at most {MAX_OBS_FEATURES:,} features per "
+            "seat. Image observations need a feature extractor: wrap the environment so that it "
+            "returns a small feature vector (positions, velocities) instead of pixels"
+        )
     # Observations are handed out as flat float32 vectors (the layouts index one axis).
     low = np.asarray(space.low, dtype=np.float32).reshape(-1)
     high = np.asarray(space.high, dtype=np.float32).reshape(-1)
     return spaces.Box(low, high, dtype=np.float32)
+
+
+def _check_action_space(space: spaces.Space, name: str, agent: str) -> None:
+    """GameError unless ``space`` is a Box or Discrete space of at most MAX_ACTION_SIZE."""
+    if isinstance(space, spaces.Box):
+        size = math.prod(int(d) for d in space.shape)
+        what = f"a Box action of shape {tuple(space.shape)} ({size:,} dimensions)"
+    elif isinstance(space, spaces.Discrete):
+        size = int(space.n)
+        what = f"a Discrete action of {size:,} choices"
+    else:
+        raise GameError(
+            f"external game {name!r}: agent {agent!r} has action space {space}; "
+            "only Box and Discrete action spaces are supported"
+        )
+    if size > MAX_ACTION_SIZE:
+        raise GameError(
+            f"external game {name!r}: agent {agent!r} has {what}; robustrl takes at most "
+            f"{MAX_ACTION_SIZE:,} per seat"
+        )
 
 
 def _max_cycles(env: ParallelEnv) -> int:
@@ -130,28 +182,39 @@ class PettingZooGame(Game):
         name: str = "pettingzoo",
     ) -> None:
         super().__init__(num_envs)
+        if self.num_envs > MAX_COPIES:
+            raise GameError(
+                f"external game {name!r}: num_envs {self.num_envs:,} is more copies than the "
+                f"adapter holds (at most {MAX_COPIES:,}; they are stepped one after another)"
+            )
         # An external game's id is its import path, so describe() and manifests name it.
         self.id = name  # type: ignore[misc]
         self._envs: list[ParallelEnv] = []
         try:
-            for _ in range(self.num_envs):
-                try:
-                    env = factory()
-                except GameError:
-                    raise
-                except Exception as exc:  # bad env_kwargs and the like: the user's input
-                    raise GameError(
-                        f"external game {name!r}: building the environment failed: "
-                        f"{type(exc).__name__}: {exc}"
-                    ) from None
-                self._envs.append(as_parallel(env, name))
+            # One copy first: its spaces are checked before the other num_envs - 1 are built.
+            self._envs.append(self._build(factory, name))
             self._setup(obs_slices, name)
+            for _ in range(1, self.num_envs):
+                self._envs.append(self._build(factory, name))
         except BaseException:
             self.close()
             raise
         self._rngs: list[np.random.Generator] | None = None
         self._obs: tuple[np.ndarray, np.ndarray] | None = None
         self._returns = np.zeros((self.num_envs, 2), dtype=np.float64)
+
+    @staticmethod
+    def _build(factory: Callable[[], Any], name: str) -> ParallelEnv:
+        """One copy of the environment; GameError when the factory fails."""
+        try:
+            env = factory()
+        except (KeyboardInterrupt, GameError):
+            raise
+        except BaseException as exc:  # bad env_kwargs and the like (SystemExit too): user input
+            raise GameError(
+                f"external game {name!r}: building the environment failed: {_describe(exc)}"
+            ) from None
+        return as_parallel(env, name)
 
     def _setup(self, obs_slices: Slices, name: str) -> None:
         """Read agents, spaces, layouts and the step limit from the first copy."""
@@ -168,11 +231,7 @@ class PettingZooGame(Game):
         boxes = [_observation_box(raw_obs[k], name, agents[k]) for k in range(2)]
         acts = [env.action_space(agent) for agent in agents]
         for space, agent in zip(acts, agents, strict=True):
-            if not isinstance(space, (spaces.Box, spaces.Discrete)):
-                raise GameError(
-                    f"external game {name!r}: agent {agent!r} has action space {space}; "
-                    "only Box and Discrete action spaces are supported"
-                )
+            _check_action_space(space, name, agent)
         self.observation_spaces = (boxes[0], boxes[1])
         self.action_spaces = (acts[0], acts[1])
         layouts = []
@@ -225,13 +284,26 @@ class PettingZooGame(Game):
                     f"agent {agent!r}"
                 )
             return fallback
-        return np.asarray(obs[agent], dtype=np.float32).reshape(-1)
+        try:
+            flat = np.asarray(obs[agent], dtype=np.float32).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise GameError(
+                f"external game {self.id!r}: agent {agent!r}'s observation is not an array of "
+                f"numbers ({type(exc).__name__}: {exc})"
+            ) from None
+        size = self.observation_spaces[seat].shape[0]
+        if flat.shape[0] != size:
+            raise GameError(
+                f"external game {self.id!r}: agent {agent!r} was given an observation of "
+                f"{flat.shape[0]} features, but its observation space has {size}"
+            )
+        return flat
 
     def _reset_copy(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in copy ``i`` with the next seed of its stream."""
         assert self._rngs is not None
         seed = int(self._rngs[i].integers(_SEED_BOUND))
-        result = self._envs[i].reset(seed=seed)
+        result = self._call(self._envs[i].reset, "reset()", seed=seed)
         # PettingZoo >= 1.24 returns (obs, infos); tolerate envs that still return obs alone.
         obs = result[0] if isinstance(result, tuple) else result
         self._returns[i] = 0.0
@@ -251,6 +323,45 @@ class PettingZooGame(Game):
             np.stack([f[1] for f in firsts]).astype(np.float32, copy=False),
         )
         return self._obs[0].copy(), self._obs[1].copy()
+
+    def _call(self, method: Callable[..., Any], what: str, *args: Any, **kwargs: Any) -> Any:
+        """Call into the wrapped environment; what it raises becomes a GameError naming it."""
+        try:
+            return method(*args, **kwargs)
+        except (KeyboardInterrupt, GameError):
+            raise
+        except BaseException as exc:  # SystemExit too: an environment must not end the process
+            raise GameError(
+                f"external game {self.id!r}: the environment's {what} raised {_describe(exc)}"
+            ) from exc
+
+    def _step_copy(
+        self, env: ParallelEnv, actions: dict[Any, Any]
+    ) -> tuple[Mapping[Any, Any], ...]:
+        """One copy's ``step``: (observations, rewards, terminations, truncations), checked."""
+        result = self._call(env.step, "step()", actions)
+        if (
+            not isinstance(result, tuple)
+            or len(result) != 5
+            or not all(isinstance(part, Mapping) for part in result[:4])
+        ):
+            raise GameError(
+                f"external game {self.id!r}: the environment's step() must return five "
+                "dicts (observations, rewards, terminations, truncations, infos), got "
+                f"{type(result).__name__}"
+                + (f" of length {len(result)}" if isinstance(result, tuple) else "")
+            )
+        return result[0], result[1], result[2], result[3]
+
+    def _reward(self, rewards: Mapping[Any, Any], agent: Any) -> float:
+        """One agent's reward as a float; GameError when the environment gave something else."""
+        value = rewards.get(agent, 0.0)
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise GameError(
+                f"external game {self.id!r}: agent {agent!r}'s reward is {value!r}, not a number"
+            ) from None
 
     def _env_action(self, action: np.ndarray, seat: int) -> Any:
         """One copy's validated action in the form the environment expects."""
@@ -274,10 +385,10 @@ class PettingZooGame(Game):
                 a_agent: self._env_action(action0[i], 0),
                 b_agent: self._env_action(action1[i], 1),
             }
-            o, r, te, tr, _ = env.step(actions)
+            o, r, te, tr = self._step_copy(env, actions)
             for seat, agent in enumerate(self.agents):
                 final[seat][i] = self._flat(o, seat, final[seat][i])
-                reward[seat, i] = float(r.get(agent, 0.0))
+                reward[seat, i] = self._reward(r, agent)
             self._returns[i] += reward[:, i]
             term = any(bool(te.get(agent, False)) for agent in self.agents)
             trunc = any(bool(tr.get(agent, False)) for agent in self.agents)
