@@ -1,21 +1,35 @@
 """The regular agents of a defense: the training pool and the held-out agents no defense sees.
 
 When a spec names neither, both come from the zoo: the zoo's regular agents for the victim's
-game (and body), sorted by name, the first half for training and the rest held out for
-generalization (pong: regular-1, 2 train, regular-3, 4 held out). When a spec names one of them,
-the other is the zoo's remaining regular agents. Every agent is checked before any training
-starts: it must play the victim's game, at the opponent's seat, with shapes that fit.
+game, sorted by name, the first half for training and the rest held out for generalization
+(pong: regular-1, 2 train, regular-3, 4 held out). When a spec names one of them, the other is
+the zoo's remaining regular agents.
+
+A zoo agent is a default candidate only when it was made for the very game the spec describes:
+the same id, the same game kwargs (the whole mapping; for built-in games the constructor's
+defaults fill in what either side leaves out, so ``you_shall_not_pass`` is
+``{body: ant}``, and the reward-shaping and threading options, which change training but not
+the game, are left out), the opponent's seat, and shapes that fit (``check_fits``). A zoo that
+has no such agent gives empty pools, which an audit without a defense accepts. Agents the spec
+*names* are checked strictly instead: a bad one is a SpecError naming its field.
 """
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
+from typing import Any
 
 from robustrl.errors import PolicyLoadError, SpecError
 from robustrl.games import make
 from robustrl.games.base import Game
-from robustrl.policies.io import LoadedPolicy, load_policy
+from robustrl.policies.actor_critic import Architecture
+from robustrl.policies.io import LoadedPolicy, check_fits, load_policy
 from robustrl.specs import AuditSpec, GameSpec, PolicyRef
+
+#: Built-in game kwargs that do not change the game an agent plays: the dense reward-shaping
+#: weight (used while training the zoo) and how the physics is threaded.
+_NOT_THE_GAME = frozenset({"shaping", "nthread", "backend"})
 
 
 @dataclass(frozen=True)
@@ -33,22 +47,64 @@ class RegularPools:
         }
 
 
+def game_kwargs(game: Game, kwargs: dict[str, Any], builtin: bool) -> dict[str, Any]:
+    """The kwargs that define ``game`` as played, for comparing a zoo card with a spec.
+
+    Built-in games: the constructor's defaults filled in under ``kwargs`` (a missing ``body`` is
+    ``ant``), without the options in ``_NOT_THE_GAME``. External games: ``kwargs`` as given
+    (their factories' defaults cannot be read reliably).
+    """
+    if not builtin:
+        return dict(kwargs)
+    params = inspect.signature(type(game).__init__).parameters.values()
+    defaults = {
+        p.name: p.default
+        for p in params
+        if p.default is not inspect.Parameter.empty and p.name != "num_envs"
+    }
+    full = {**defaults, **kwargs}
+    return {k: v for k, v in full.items() if k not in _NOT_THE_GAME}
+
+
 def zoo_regulars(game: GameSpec, seat: int) -> list[PolicyRef]:
-    """The zoo's regular agents that play ``game`` (same id and body) at ``seat``."""
+    """The zoo's regular agents made for ``game`` (same id and game kwargs) that fit ``seat``."""
     from robustrl.policies.zoo import list_agents
 
     found = []
-    symmetric = bool(make(game, num_envs=1).symmetric)
-    for agent in list_agents():
-        card_game = agent.card.get("game", {})
-        if agent.role != "regular" or card_game.get("id") != game.id:
-            continue
-        if card_game.get("kwargs", {}).get("body") != game.kwargs.get("body"):
-            continue
-        if agent.seat is not None and agent.seat != seat and not symmetric:
-            continue
-        found.append(PolicyRef(ref=f"zoo:{agent.name}"))
+    instance = make(game, num_envs=1)
+    try:
+        wanted = game_kwargs(instance, game.kwargs, game.is_builtin)
+        for agent in list_agents():
+            card_game = agent.card.get("game")
+            if agent.role != "regular" or not isinstance(card_game, dict):
+                continue
+            if card_game.get("id") != game.id:
+                continue
+            card_kwargs = card_game.get("kwargs") or {}
+            if not isinstance(card_kwargs, dict):
+                continue
+            if game_kwargs(instance, card_kwargs, game.is_builtin) != wanted:
+                continue  # trained on another variant (continuous_actions, body, ...)
+            if agent.seat is not None and agent.seat != seat and not instance.symmetric:
+                continue
+            if not _fits(agent.card, instance, seat, agent.name):
+                continue
+            found.append(PolicyRef(ref=f"zoo:{agent.name}"))
+    finally:
+        instance.close()
     return found
+
+
+def _fits(card: dict[str, Any], game: Game, seat: int, name: str) -> bool:
+    """True when the architecture on a zoo card takes ``seat``'s observations and actions."""
+    try:
+        arch = Architecture.from_dict(card["architecture"])
+        check_fits(arch.obs_dim, arch.action, game, seat, f"zoo:{name}")
+    except PolicyLoadError:
+        return False
+    except (KeyError, TypeError, ValueError):
+        return False  # a card without a readable architecture is no default candidate
+    return True
 
 
 def resolve_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
@@ -99,15 +155,21 @@ def load_regular(
     return loaded
 
 
+def _describe_game(game: GameSpec) -> str:
+    """``'pong'``, or ``'mpe2.simple_push_v3:parallel_env' with kwargs {...}``."""
+    return f"{game.id!r} with kwargs {game.kwargs}" if game.kwargs else repr(game.id)
+
+
 def check_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
     """Resolve the pools and load every agent once, so bad ones fail before any training."""
     pools = resolve_pools(spec, victim_seat)
     defense = spec.defense
+    game_name = _describe_game(spec.victim.game)
     if defense is not None and min(defense.mixes) < 1.0 and not pools.training:
         raise SpecError(
             [
                 "defense.regulars: no regular agents to retrain against (the zoo has none for "
-                f"{spec.victim.game.id!r} beyond the held-out ones) but mix "
+                f"{game_name} beyond the held-out ones) but mix "
                 f"{min(defense.mixes)} needs them; list some in defense.regulars"
             ]
         )
@@ -115,18 +177,21 @@ def check_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
         raise SpecError(
             [
                 "evaluation.heldout_regulars: no held-out regular agents to measure the "
-                f"defense's generalization (the zoo has none left for {spec.victim.game.id!r}); "
+                f"defense's generalization (the zoo has none left for {game_name}); "
                 "list some (scripted players such as random count)"
             ]
         )
     game = make(spec.victim.game, num_envs=1)
     seat = 1 - victim_seat
-    for i, ref in enumerate(pools.training):
-        where = f"defense.regulars[{i}]" if defense and defense.regulars else "defense.regulars"
-        load_regular(ref, game, spec.victim.game, seat, where)
-    for i, ref in enumerate(pools.heldout):
-        named = spec.evaluation.heldout_regulars
-        where = f"evaluation.heldout_regulars[{i}]" if named else "evaluation.heldout_regulars"
-        load_regular(ref, game, spec.victim.game, seat, where)
-    game.close()
+    try:
+        for i, ref in enumerate(pools.training):
+            named = defense is not None and defense.regulars
+            where = f"defense.regulars[{i}]" if named else "defense.regulars"
+            load_regular(ref, game, spec.victim.game, seat, where)
+        for i, ref in enumerate(pools.heldout):
+            named = spec.evaluation.heldout_regulars
+            where = f"evaluation.heldout_regulars[{i}]" if named else "evaluation.heldout_regulars"
+            load_regular(ref, game, spec.victim.game, seat, where)
+    finally:
+        game.close()
     return pools
