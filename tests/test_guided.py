@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from robustrl.attacks.guided import GuidedAttack, deviation
-from robustrl.attacks.runner import train_adversary
+from robustrl.attacks.runner import job_key, train_adversary
 from robustrl.attacks.victim import load_victim
 from robustrl.games import make
+from robustrl.jobs import JobFolder
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import PPOTrainer
@@ -47,7 +48,7 @@ def test_black_box_attack_never_touches_the_victims_parameters(victim_file: Path
     ).network
     trainer, guided, handle = _trainer(victim_file, _attack())
     # The network inside the black-box handle: watch every parameter for a gradient.
-    hidden = handle._act.__self__.module  # the test may look inside; the attack may not
+    hidden = handle._act.__self__.actor.module  # the test may look inside; the attack may not
     before = {k: v.clone() for k, v in hidden.state_dict().items()}
     grads = []
     for param in hidden.parameters():
@@ -159,9 +160,9 @@ def test_whitebox_and_black_box_from_one_recipe_field(victim_file: Path, tmp_pat
     for whitebox in (False, True):
         data = {**base, "attacks": [{**base["attacks"][0], "whitebox": whitebox}]}
         spec = parse_spec(data)
-        result = train_adversary(
-            spec.victim, spec.attacks[0], EVAL, 0, tmp_path / str(whitebox), progress=False
-        )
+        key = job_key(spec.victim, spec.attacks[0], EVAL, 0)
+        folder = JobFolder(tmp_path, str(whitebox), key)
+        result = train_adversary(spec.victim, spec.attacks[0], EVAL, 0, folder, progress=False)
         assert result.timesteps == 1024
         keys = result.metrics
         assert ("f_holdout_mae" in keys) is (not whitebox)  # whitebox F is the victim itself

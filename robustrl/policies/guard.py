@@ -106,11 +106,6 @@ class GuardedActor:
     def __repr__(self) -> str:
         return f"GuardedActor({self.ref!r}, seat={self.seat})"
 
-    @property
-    def module(self) -> Any:
-        """The wrapped TorchActor's module (for whitebox code and tests; attacks get ``act``)."""
-        return self.actor.module
-
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The policy's actions for ``obs`` (N rows), checked; PolicyRuntimeError otherwise."""
         try:
