@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from robustrl.specs import SCHEMA_MODELS
+from robustrl.storage import write_text
 
 SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -23,14 +24,10 @@ def schema_documents() -> dict[str, str]:
 def write_schemas(out: str | Path) -> list[Path]:
     """Write every schema under ``out`` (created if needed); returns the paths written."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     written = []
     for name, text in schema_documents().items():
-        target = out / name
-        tmp = target.with_suffix(target.suffix + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(target)
-        written.append(target)
+        write_text(out / name, text)  # atomic; storage errors name the file
+        written.append(out / name)
     return written
 
 

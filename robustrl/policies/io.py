@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib
 import io
 import json
-import os
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.guard import describe_exception, guard
 from robustrl.specs import PolicyRef
+from robustrl.storage import ensure_dir, write_bytes
 
 
 @dataclass
@@ -55,15 +55,6 @@ class LoadedPolicy:
         return self.card.seat if self.card else None
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-
-
 def card_path(weights: Path) -> Path:
     """The card that belongs to a ``.safetensors`` file: same name, ``.json``."""
     return weights.with_suffix(".json")
@@ -76,11 +67,11 @@ def save_policy(model: ActorCritic, path: str | Path, card: PolicyCard) -> Path:
     path = Path(path)
     if path.suffix != ".safetensors":
         path = path.with_suffix(".safetensors")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    ensure_dir(path.parent)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    _atomic_write(path, save(state))
+    write_bytes(path, save(state))
     card = card.model_copy(update={"architecture": model.arch.to_dict()})
-    _atomic_write(card_path(path), (card.model_dump_json(indent=2) + "\n").encode())
+    write_bytes(card_path(path), (card.model_dump_json(indent=2) + "\n").encode())
     return path
 
 
@@ -434,5 +425,5 @@ def export_torchscript(model: ActorCritic, path: str | Path) -> Path:
     scripted = torch.jit.trace(model.eval(), torch.zeros(1, model.arch.obs_dim))
     buffer = io.BytesIO()
     torch.jit.save(scripted, buffer)
-    _atomic_write(path, buffer.getvalue())
+    write_bytes(path, buffer.getvalue())
     return path
