@@ -77,6 +77,7 @@ def attack(
     from robustrl import pipeline
 
     chosen = select_attacks(spec, method, timesteps, seed, seeds)
+    pipeline.attack_preflight(spec, chosen)  # bad input is refused before anything is written
     with _run_dir(spec, out, resume, force, protect, command) as run:
         return pipeline.attack(spec, chosen, run.root, progress=progress)
 
@@ -101,8 +102,11 @@ def defend(
     from robustrl.defenses.summary import DefenseResult
 
     spec = pipeline.defense_overrides(spec, mixes=mixes, timesteps=timesteps, seeds=seeds)
+    if spec.defense is None:
+        raise SpecError("defense: the spec has no defense section (defense: null)")
+    checked = pipeline.preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, out, resume, force, protect, command) as run:
-        summary = pipeline.defend(spec, run.root, progress=progress)
+        summary = pipeline.defend(spec, run.root, progress=progress, checked=checked)
     return DefenseResult(**summary)
 
 
@@ -172,5 +176,7 @@ def audit(
     from robustrl import pipeline
 
     target = Path(out) if out is not None else default_run_dir(None, spec)
+    checked = pipeline.preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, target, resume, force, protect, command) as run:
-        return AuditResult.from_dict(pipeline.audit(spec, run.root, progress=progress))
+        results = pipeline.audit(spec, run.root, progress=progress, checked=checked)
+    return AuditResult.from_dict(results)

@@ -388,8 +388,12 @@ def defense_overrides(spec: AuditSpec, **values: Any) -> AuditSpec:
         raise SpecError(problems) from exc
 
 
-def preflight(spec: AuditSpec) -> tuple[int, RegularPools]:
-    """Everything that can be checked before any job runs: the victim, the pools, the budgets."""
+Checked = tuple[int, RegularPools]
+
+
+def preflight(spec: AuditSpec) -> Checked:
+    """Everything that can be checked before anything is written: the victim (its seat), the
+    regular pools and the rollout budgets. Returns the seat and the pools."""
     seat = victim_seat(spec.victim)
     pools = check_pools(spec, seat)
     check_budgets(spec, seat)
@@ -453,6 +457,7 @@ def defend(
     out: str | Path,
     progress: bool = True,
     log: Callable[[str], None] = _log,
+    checked: Checked | None = None,
 ) -> dict[str, Any]:
     """Attack (the chosen attack only, when named), harden on the mix grid, re-attack, evaluate.
 
@@ -462,13 +467,19 @@ def defend(
     if spec.defense is None:
         raise RobustRLError("the spec has no defense section (defense: null)")
     ctx = RunContext(spec, Path(out), progress, log)
-    seat, pools = preflight(spec)
+    seat, pools = checked or preflight(spec)
     baseline = run_baseline(ctx, seat, pools)
     wanted = [a for a in spec.attacks if a.label == spec.defense.attack] or list(spec.attacks)
     attack, chosen = defended_attack(spec, run_attacks(ctx, wanted))
     summary = run_defense(ctx, seat, pools, attack, chosen, baseline)
     write_manifest(ctx, seat)
     return summary
+
+
+def attack_preflight(spec: AuditSpec, attacks: list[AttackSpec]) -> None:
+    """What ``robustrl attack`` checks before anything is written: the victim, the budgets."""
+    seat = victim_seat(spec.victim)
+    check_budgets(spec.model_copy(update={"attacks": attacks, "defense": None}), seat)
 
 
 def attack(
@@ -478,11 +489,9 @@ def attack(
     progress: bool = True,
     log: Callable[[str], None] = _log,
 ) -> list[AttackResult]:
-    """Only the attacks: every seed of ``attacks`` against the spec's victim, into ``out``."""
-    ctx = RunContext(spec, Path(out), progress, log)
-    victim_seat(spec.victim)
-    check_budgets(spec.model_copy(update={"attacks": attacks, "defense": None}), 0)
-    return run_attacks(ctx, attacks)
+    """Only the attacks: every seed of ``attacks`` against the spec's victim, into ``out``
+    (checked with :func:`attack_preflight` first)."""
+    return run_attacks(RunContext(spec, Path(out), progress, log), attacks)
 
 
 MANIFEST_FORMAT = "robustrl-manifest/1"
@@ -722,6 +731,7 @@ def audit(
     out: str | Path,
     progress: bool = True,
     log: Callable[[str], None] = _log,
+    checked: Checked | None = None,
 ) -> dict[str, Any]:
     """The whole audit into ``out`` (an opened run directory); returns ``results.json``'s content.
 
@@ -729,7 +739,7 @@ def audit(
     """
     ctx = RunContext(spec, Path(out), progress, log)
     start = time.perf_counter()
-    seat, pools = preflight(spec)
+    seat, pools = checked or preflight(spec)
     baseline = run_baseline(ctx, seat, pools)
     attack_results = run_attacks(ctx)
     if spec.defense is not None:

@@ -130,3 +130,18 @@ def test_game_arguments_are_bounded_and_named_with_their_position(
     assert result.code == 2, result.err
     assert f"{spec}:2:" in result.err and "victim.game" in result.err
     assert fragment in result.err and "Traceback" not in result.err
+
+
+def test_a_victim_that_does_not_fit_its_game_is_named_with_its_position(
+    cli, tmp_path: Path, victim_file: Path
+):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(f"victim:\n  game: sumo\n  policy: {victim_file}\n")
+    for command in ("validate", "audit"):
+        result = cli(command, spec, "--out", tmp_path / "run") if command == "audit" else cli(
+            command, spec
+        )
+        assert result.code == 2, result.err
+        assert f"{spec}:3:11: victim.policy:" in result.err, result.err
+        assert "13-dim observations" in result.err and "Traceback" not in result.err
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
