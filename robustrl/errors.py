@@ -130,7 +130,3 @@ def _free_space(path: Path) -> int | None:
             continue
         return stat.f_bavail * stat.f_frsize
     return None
-
-
-class NotAvailableError(RobustRLError):
-    """A command or feature whose machinery is not part of this version yet."""

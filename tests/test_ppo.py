@@ -258,7 +258,53 @@ def test_frozen_actor_trains_only_the_critic():
     critic = trainer.policy.critic[0].weight.clone()
     trainer.train()
     state = trainer.policy.state_dict()
-    for key, value in actor.items():
-        if not key.startswith("normalizer."):  # observation statistics still update
-            torch.testing.assert_close(state[key], value)
+    assert any(key.startswith("normalizer.") for key in actor)
+    for key, value in actor.items():  # the normalizer too: new statistics would change actions
+        assert torch.equal(state[key], value), key
     assert not torch.equal(trainer.policy.critic[0].weight, critic)
+
+
+def test_minibatch_loss_is_the_ppo_objective_plus_extension_terms():
+    class Constant(Extension):
+        name = "const"
+
+        def loss(self, trainer, batch):
+            assert "head" in batch  # the actor's output of the PPO loss' forward pass
+            return torch.tensor(0.25), {"value": 0.25}
+
+    trainer = _trainer(0, timesteps=64 * 32, extensions=[Constant()])
+    trainer._restart_streams()
+    trainer.collect()
+    # Perturb the policy so the ratio differs from 1 and some samples are clipped.
+    with torch.no_grad():
+        trainer.policy.log_std.add_(0.3)
+    trainer.config = cfg = trainer.config.model_copy(update={"ent_coef": 0.01})
+    idx = torch.arange(0, trainer.batch_size, 3)
+    batch = {name: trainer.buffer.flat(name)[idx] for name in trainer.buffer.fields}
+    mb = trainer.minibatch_loss(batch)
+    with torch.no_grad():  # the equations by hand
+        newlogp, entropy, newvalue = trainer.policy.evaluate(batch["obs"], batch["actions"])
+        ratio = (newlogp - batch["logprobs"]).exp()
+        adv = batch["advantages"]
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        pg = -torch.min(ratio * adv, ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef) * adv).mean()
+        old, target, eps = batch["values"], batch["returns"], cfg.clip_coef
+        v_clipped = old + (newvalue - old).clamp(-eps, eps)
+        v = 0.5 * torch.max((newvalue - target).square(), (v_clipped - target).square()).mean()
+    expected = pg - cfg.ent_coef * entropy.mean() + cfg.vf_coef * v + 0.25
+    torch.testing.assert_close(mb.loss.detach(), expected)
+    assert mb.logs == pytest.approx(
+        {
+            "const/value": 0.25,
+            "pg_loss": float(pg),
+            "v_loss": float(v),
+            "entropy": float(entropy.mean()),
+        }
+    )
+    assert list(mb.logs) == ["const/value", "pg_loss", "v_loss", "entropy"]
+    assert 0.0 < mb.clipfrac < 1.0
+    assert mb.clipfrac == pytest.approx(float(((ratio - 1).abs() > cfg.clip_coef).float().mean()))
+    assert mb.approx_kl == pytest.approx(float(((ratio - 1) - ratio.log()).mean()), rel=1e-5)
+    trainer.frozen_actor = True  # the value warm-up: the value term alone (plus extensions)
+    frozen = trainer.minibatch_loss(dict(batch))
+    torch.testing.assert_close(frozen.loss.detach(), cfg.vf_coef * v + 0.25)

@@ -24,13 +24,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-ExplainerName = Literal["gradient", "integrated_gradients", "smoothgrad", "random", "constant"]
 EXPLAINERS: tuple[str, ...] = (
     "gradient",
     "integrated_gradients",

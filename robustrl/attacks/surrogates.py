@@ -99,10 +99,6 @@ class PolicySurrogate(nn.Module):
         out = self.net(self.normalizer(obs))
         return out if self.output_norm is None else _denormalize(self.output_norm, out)
 
-    def input_std(self) -> Tensor:
-        """The input normalizer's per-feature std (p,), e.g. to scale SmoothGrad's noise."""
-        return torch.sqrt(self.normalizer.var + self.normalizer.epsilon).float()
-
     def probs(self, obs: Tensor) -> Tensor:
         """Action probabilities (B, n); Discrete victims only."""
         if not self.is_discrete:

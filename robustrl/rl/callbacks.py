@@ -14,6 +14,10 @@ class PeriodicEvaluation(Extension):
 
     ``evaluate(policy) -> MatchResult`` must use its own game and held-out seeds, so evaluating
     never disturbs training. The curve is checkpointed with the run.
+
+    :param evaluate: plays the learner (``trainer.policy``) and returns the match's result.
+    :param every: timesteps between two evaluations; the first comes once ``every`` timesteps
+        are done, and the last iteration is always evaluated.
     """
 
     name = "evaluation"

@@ -1,4 +1,9 @@
-"""Generalized advantage estimation (Schulman et al. 2016) with correct truncation handling."""
+"""Generalized advantage estimation (Schulman et al. 2016), truncated episodes bootstrapped.
+
+Schulman et al. 2016, "High-Dimensional Continuous Control Using Generalized Advantage
+Estimation"; a time limit is not a terminal state and is bootstrapped from the value of the
+last observation (Pardo et al. 2018, "Time Limits in Reinforcement Learning").
+"""
 
 from __future__ import annotations
 
@@ -15,13 +20,27 @@ def compute_gae(
     gamma: float,
     gae_lambda: float,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Advantages and returns for a rollout of shape (T, N).
+    """GAE(lambda) advantages and lambda-returns for a rollout of shape (T, N).
 
     At step t the one-step target is ``r_t`` when the episode terminated there, ``r_t + gamma *
     V(final_obs_t)`` when it was truncated (the game went on; we bootstrap from its true last
     observation, not from the next episode's first one), and ``r_t + gamma * V_{t+1}`` otherwise,
-    where ``V_T`` is ``last_values``. The advantage recursion stops at every episode end.
+    where ``V_T`` is ``last_values``; ``delta_t`` is that target minus ``V_t``. The advantage is
+    ``A_t = delta_t + gamma * lambda * A_{t+1}``, and the recursion stops at every episode end.
+    An episode both terminated and truncated at a step counts as terminated (no bootstrap).
     CleanRL treats truncation as termination; that biases values near time limits.
+
+    :param rewards: r_t, float (T, N).
+    :param values: V(s_t) of the policy that played, (T, N).
+    :param terminated: episode ended in a terminal state at step t, bool (T, N).
+    :param truncated: episode cut by the time limit at step t, bool (T, N).
+    :param final_values: V of the true last observation where ``truncated``, 0 elsewhere.
+    :param last_values: V of the observation after the rollout's last step, (N,).
+    :param gamma: the discount factor.
+    :param gae_lambda: lambda of GAE(lambda): 0 gives the one-step TD errors, 1 the discounted
+        returns (bootstrapped where the rollout or an episode is cut) minus the values.
+    :return: ``(advantages, returns)``, both (T, N), with ``returns = advantages + values`` (the
+        critic's regression target).
     """
     steps = rewards.shape[0]
     advantages = torch.zeros_like(rewards)

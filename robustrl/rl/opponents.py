@@ -79,8 +79,10 @@ class PoolMember:
 class OpponentPool:
     """Opponents for the other seat; environment i plays ``members[assignment[i]]``.
 
-    Assignments are drawn when an episode starts, so an episode is played against one opponent
-    from start to end (the defense mixes adversarial and regular episodes this way).
+    Assignments are drawn when an episode starts (:meth:`episodes_ended`), so an episode is
+    played against one opponent from start to end (the defense mixes adversarial and regular
+    episodes this way); only :meth:`set_members` and :meth:`reseed` redraw every environment at
+    once, and the trainer reseeds only where it also resets the game.
     """
 
     def __init__(self, members: Sequence[PoolMember], num_envs: int, seed: int = 0) -> None:
@@ -91,7 +93,10 @@ class OpponentPool:
         self.set_members(members)
 
     def set_members(self, members: Sequence[PoolMember]) -> None:
-        """Replace the pool (self-play grows it); every environment draws a new opponent."""
+        """Replace the pool (self-play grows it); every environment draws a new opponent now.
+
+        Episodes in progress go on against their new opponent.
+        """
         if not members:
             raise ValueError("an opponent pool needs at least one member")
         weights = np.array([m.weight for m in members], dtype=np.float64)

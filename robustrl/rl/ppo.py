@@ -3,8 +3,10 @@
 One iteration: a rollout of ``num_steps`` steps in ``num_envs`` environments against an
 :class:`~robustrl.rl.opponents.OpponentPool`, GAE(lambda) with bootstrapping on truncation
 (:func:`~robustrl.rl.gae.compute_gae`), then ``update_epochs`` passes of ``num_minibatches``
-minibatches of the clipped surrogate, the clipped value loss and the entropy bonus, with
-advantage normalization, global gradient clipping and a linearly annealed learning rate.
+minibatches of the clipped surrogate, the value loss and the entropy bonus
+(:meth:`PPOTrainer.minibatch_loss`), with global gradient clipping. Value clipping, advantage
+normalization, the linearly annealed learning rate and the ``target_kl`` early stop are
+switched by :class:`~robustrl.specs.PPOConfig`.
 
 Everything else plugs in through :class:`Extension`: extra per-step rollout data, extra loss
 terms (the guided attack adds ``c_ad * lambda * L_ad``), per-iteration logging and evaluation.
@@ -44,12 +46,20 @@ METRICS = "metrics.jsonl"
 
 
 class Extension:
-    """A plug-in of the trainer; every method is optional and does nothing by default."""
+    """A plug-in of the trainer; every method is optional and does nothing by default.
+
+    Every hook receives the running :class:`PPOTrainer` as ``trainer`` (its ``buffer``,
+    ``policy``, ``iteration``, ``global_step``, ...). ``name`` prefixes the extension's loss logs
+    (``<name>/<key>``) and keys its state in the checkpoint, so it must be unique in a trainer.
+    """
 
     name = "extension"
 
     def on_rollout_start(self, trainer: PPOTrainer) -> None:
-        """Called before each rollout."""
+        """Called before each rollout, outside inference mode: allocate buffer fields here.
+
+        :param trainer: the trainer; ``trainer.buffer.allocate`` adds a field of its own.
+        """
 
     def on_step(
         self,
@@ -59,31 +69,71 @@ class Extension:
         opp_actions: np.ndarray,
         result: StepResult,
     ) -> None:
-        """Called after each step with the opponent's observations and actions of that step."""
+        """Called after each step of the rollout (in inference mode).
+
+        :param trainer: the trainer; ``trainer.buffer.store(name, t, ...)`` fills a field.
+        :param t: the step's index in the rollout, ``0 <= t < num_steps``.
+        :param opp_obs: the opponent seat's observations (N, ...) that it acted on at step ``t``.
+        :param opp_actions: the opponent's actions (N, ...) of step ``t``.
+        :param result: the game's result of step ``t`` (rewards, episode ends, next observations).
+        """
 
     def on_rollout_end(self, trainer: PPOTrainer) -> dict[str, float]:
-        """Called after the rollout and GAE, before the update; returns metrics to log."""
+        """Called after the rollout and GAE, before the update; returns metrics to log.
+
+        :param trainer: the trainer; its buffer holds the whole rollout, ``advantages`` and
+            ``returns`` included.
+        :return: metrics merged into the iteration's metrics (after the update's diagnostics).
+        """
         return {}
 
     def loss(
         self, trainer: PPOTrainer, batch: dict[str, torch.Tensor]
     ) -> tuple[torch.Tensor, dict[str, float]] | None:
-        """An extra term to minimize on a minibatch (flattened rollout fields), or None."""
+        """An extra term to minimize on a minibatch, or None; called once per minibatch.
+
+        :param trainer: the trainer.
+        :param batch: every buffer field, flattened over (T, N) and indexed by the minibatch,
+            plus ``batch["head"]``, the actor's raw output (mean action or logits) of the PPO
+            loss' own forward pass, through which a term can reach the actor's parameters.
+        :return: ``(term, logs)``: a scalar tensor added to the PPO loss, and floats logged
+            as ``<name>/<key>`` (averaged over the update's minibatches); or None.
+        """
         return None
 
     def on_iteration(self, trainer: PPOTrainer, metrics: dict[str, Any]) -> None:
-        """Called after each update with the iteration's metrics (may add to them)."""
+        """Called after each update, before the metrics are logged and checkpointed.
+
+        :param trainer: the trainer; ``trainer.iteration`` already counts this iteration.
+        :param metrics: the iteration's metrics; keys added here are logged with them.
+        """
 
     def state_dict(self) -> dict[str, Any]:
-        """State to checkpoint (tensors, numbers, lists and dicts only)."""
+        """State to checkpoint (tensors, numbers, strings, lists and dicts only).
+
+        :return: what :meth:`load_state_dict` receives on resume; the checkpoint is read back
+            with ``torch.load(weights_only=True)``, which refuses any other object.
+        """
         return {}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore what :meth:`state_dict` returned."""
+        """Restore what :meth:`state_dict` returned.
+
+        :param state: the saved state; ``{}`` when the checkpoint has none for this ``name``.
+        """
 
 
 class RolloutBuffer:
-    """Rollout fields of shape (T, N, ...) by name; extensions may add their own fields."""
+    """Rollout fields of shape (T, N, ...) by name; extensions may add their own fields.
+
+    The trainer's own fields: ``obs``, ``actions``, ``logprobs`` and ``values`` (of the policy
+    that played), ``rewards``, ``terminated``, ``truncated``, ``final_values`` (V of the true
+    last observation of an episode truncated at that step, else 0), and ``advantages`` and
+    ``returns`` (GAE(lambda), Schulman et al. 2016, filled after the rollout).
+
+    :param steps: T, the steps per environment of a rollout (``num_steps``).
+    :param num_envs: N, the environments stepped together.
+    """
 
     def __init__(self, steps: int, num_envs: int) -> None:
         self.steps, self.num_envs = steps, num_envs
@@ -92,18 +142,31 @@ class RolloutBuffer:
     def allocate(
         self, name: str, shape: Sequence[int] = (), dtype: torch.dtype = torch.float32
     ) -> None:
-        """Create (or keep) a field of per-step shape ``shape``."""
+        """Create a zero field of per-step shape ``shape``, or keep (uncleared) one that fits.
+
+        :param name: the field's name (a key of :attr:`fields` and of the update's minibatches).
+        :param shape: the shape of one step of one environment; ``()`` for a scalar per step.
+        :param dtype: the field's dtype.
+        """
         full = (self.steps, self.num_envs, *shape)
         existing = self.fields.get(name)
         if existing is None or existing.shape != full or existing.dtype != dtype:
             self.fields[name] = torch.zeros(full, dtype=dtype)
 
     def store(self, name: str, t: int, value: np.ndarray | torch.Tensor) -> None:
-        """Write step ``t`` of a field."""
+        """Write step ``t`` of a field.
+
+        :param name: an allocated field.
+        :param t: the step, ``0 <= t < steps``.
+        :param value: the values of the N environments at that step, shape (N, ...).
+        """
         self.fields[name][t] = torch.as_tensor(value)
 
     def flat(self, name: str) -> torch.Tensor:
-        """A field with its (T, N) dimensions merged."""
+        """A field with its (T, N) dimensions merged into T * N rows (a view, step-major).
+
+        :param name: an allocated field.
+        """
         tensor = self.fields[name]
         return tensor.reshape(self.steps * self.num_envs, *tensor.shape[2:])
 
@@ -136,6 +199,20 @@ class TrainResult:
     last_metrics: dict[str, Any]
 
 
+@dataclass
+class MinibatchLoss:
+    """The loss of one minibatch and what the update logs of it."""
+
+    loss: torch.Tensor
+    """The scalar to minimize: PPO's loss plus every extension's term."""
+    approx_kl: float
+    """Schulman's k3 estimate of KL(pi_old || pi_new), ``E[(r - 1) - log r]``."""
+    clipfrac: float
+    """Share of samples whose ratio lies outside ``[1 - clip_coef, 1 + clip_coef]``."""
+    logs: dict[str, float]
+    """``<extension>/<key>`` logs, then ``pg_loss``, ``v_loss`` and ``entropy``."""
+
+
 def _derive_seed(seed: int, iteration: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, iteration, stream]).generate_state(1)[0])
 
@@ -143,8 +220,50 @@ def _derive_seed(seed: int, iteration: int, stream: int) -> int:
 class PPOTrainer:
     """Trains ``policy`` at ``seat`` of ``game`` against ``opponents`` for ``total_timesteps``.
 
-    ``run_dir`` (optional) receives ``metrics.jsonl`` and ``checkpoint.pt``; with ``resume`` a
-    run continues from the checkpoint found there.
+    Proximal Policy Optimization with the clipped surrogate objective (Schulman et al. 2017,
+    "Proximal Policy Optimization Algorithms", arXiv:1707.06347), in the form of CleanRL's
+    ``ppo_continuous_action.py`` (Huang et al. 2022, "The 37 Implementation Details of Proximal
+    Policy Optimization"), with GAE(lambda) advantages (Schulman et al. 2016, "High-Dimensional
+    Continuous Control Using Generalized Advantage Estimation") bootstrapped at time limits
+    (Pardo et al. 2018, "Time Limits in Reinforcement Learning"). Constructing a trainer sets
+    torch to one thread, process-wide (``torch.set_num_threads(1)``).
+
+    :param game: the batched two-player game; its ``num_envs`` must equal ``config.num_envs``.
+    :param seat: the seat the learner plays (0 or 1); the opponents play the other one.
+    :param policy: the actor-critic to train, in place; it must have a critic
+        (``policy.with_fresh_critic()`` adds one).
+    :param opponents: the pool the other seat's player is drawn from, per episode.
+    :param config: the PPO hyperparameters, each field documented in
+        :class:`~robustrl.specs.PPOConfig`; ``num_envs`` is N and ``num_steps`` is T of
+        Algorithm 1 of Schulman et al. 2017, ``update_epochs`` its K, and its minibatch size M
+        is ``N * T // num_minibatches``. ``clip_coef`` is the epsilon of the clipped surrogate
+        L^CLIP (Eq. 7) and, with ``clip_vloss``, the range the value loss clips the new values
+        to around the old ones (OpenAI Baselines' ``ppo2``; Engstrom et al. 2020,
+        "Implementation Matters in Deep Policy Gradients"). ``vf_coef`` and ``ent_coef`` are
+        c1 and c2 of the combined objective (Eq. 9). ``gamma`` and ``gae_lambda`` are the
+        discount and the lambda of GAE(lambda) (Schulman et al. 2016). ``learning_rate`` is
+        Adam's step size (Kingma and Ba 2015); with ``anneal_lr`` iteration i (from 0) uses
+        ``learning_rate * (1 - i / num_iterations)``. ``max_grad_norm`` clips the global
+        gradient norm (Pascanu et al. 2013); ``norm_adv`` normalizes the advantages per
+        minibatch; ``target_kl`` ends an update at the first minibatch whose approximate KL
+        exceeds it.
+    :param total_timesteps: samples (steps x environments) to train for, rounded up to whole
+        iterations of ``num_envs * num_steps`` (``self.total_timesteps`` is the rounded value).
+    :param seed: the root of every random stream: at each checkpoint boundary the game is
+        reset, the opponent draws are reseeded and ``torch.manual_seed`` is called with seeds
+        derived from ``(seed, iteration)``. The policy's initial weights are not drawn here.
+    :param run_dir: where ``metrics.jsonl`` (one JSON line per iteration) and ``checkpoint.pt``
+        are written; None writes nothing.
+    :param extensions: plug-ins that add rollout fields, loss terms, metrics or evaluations
+        (:class:`Extension`), called in this order.
+    :param checkpoint_every: iterations between checkpoints (and stream restarts); the last
+        iteration is always checkpointed. Values below 1 count as 1.
+    :param resume: continue from the checkpoint in ``run_dir`` when one verifies and belongs to
+        this run (same seed, seat, iteration count, batch size and config); otherwise start
+        from the beginning.
+    :param frozen_actor: train only the critic (a value warm-up): the optimizer gets only the
+        ``critic.`` parameters, the loss is the value term (plus any extension term), and the
+        observation normalizer is not updated.
     """
 
     def __init__(
@@ -290,7 +409,12 @@ class PPOTrainer:
     # -- rollout ---------------------------------------------------------------------------
 
     def collect(self) -> None:
-        """Play one rollout and fill the buffer (rewards already include truncation bootstraps)."""
+        """Play one rollout and fill the buffer, ``advantages`` and ``returns`` included.
+
+        ``rewards`` are the game's rewards as they are; the bootstrap of an episode truncated at
+        step t is V(its true last observation), stored in ``final_values[t]`` and added by
+        :func:`~robustrl.rl.gae.compute_gae` as ``gamma * final_values[t]``.
+        """
         # Outside inference mode: fields an extension allocates here take part in its loss.
         for ext in self.extensions:
             ext.on_rollout_start(self)
@@ -360,62 +484,43 @@ class PPOTrainer:
     # -- update ----------------------------------------------------------------------------
 
     def update(self) -> dict[str, float]:
-        """The PPO update on the current buffer; returns its diagnostics."""
+        """The PPO update on the current buffer (as CleanRL's); returns its diagnostics.
+
+        ``update_epochs`` passes over the rollout, each in a fresh random order
+        (``torch.randperm``), cut into minibatches of ``batch_size // num_minibatches`` samples
+        (the last one may be smaller); one Adam step on :meth:`minibatch_loss` per minibatch,
+        after clipping the global gradient norm to ``max_grad_norm``. With ``target_kl`` the
+        update stops after the first minibatch whose approximate KL exceeds it.
+
+        The diagnostics: the learning rate, the mean over minibatches of ``pg_loss``,
+        ``v_loss``, ``entropy``, ``clipfrac`` and every extension log (as ``<name>/<key>``),
+        the ``approx_kl`` of the last minibatch, and the ``explained_variance`` of the
+        rollout's returns by its values, ``1 - Var[R - V] / Var[R]`` (NaN when ``Var[R] = 0``).
+        """
         cfg, policy = self.config, self.policy
         frac = 1.0 - self.iteration / self.num_iterations
         lr = cfg.learning_rate * frac if cfg.anneal_lr else cfg.learning_rate
         for group in self.optimizer.param_groups:
             group["lr"] = lr
-        names = list(self.buffer.fields)
-        flat = {name: self.buffer.flat(name) for name in names}
-        minibatch = max(1, self.batch_size // cfg.num_minibatches)
+        flat = {name: self.buffer.flat(name) for name in self.buffer.fields}
+        minibatch_size = max(1, self.batch_size // cfg.num_minibatches)
         logs: dict[str, list[float]] = {}
         clipfracs, approx_kl = [], 0.0
         stop = False
         for _epoch in range(cfg.update_epochs):
             order = torch.randperm(self.batch_size)
-            for start in range(0, self.batch_size, minibatch):
-                idx = order[start : start + minibatch]
+            for start in range(0, self.batch_size, minibatch_size):
+                idx = order[start : start + minibatch_size]
                 batch = {name: tensor[idx] for name, tensor in flat.items()}
-                newlogp, entropy, newvalue, head = policy.evaluate_with_head(
-                    batch["obs"], batch["actions"]
-                )
-                batch["head"] = head  # the actor's output, for extensions' loss terms
-                logratio = newlogp - batch["logprobs"]
-                ratio = logratio.exp()
-                with torch.no_grad():
-                    approx_kl = float(((ratio - 1) - logratio).mean())  # Schulman's k3 estimator
-                    clipfracs.append(float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean()))
-                adv = normalize(batch["advantages"]) if cfg.norm_adv else batch["advantages"]
-                pg_loss = clipped_surrogate(adv, ratio, cfg.clip_coef)
-                v_loss = value_loss(
-                    newvalue,
-                    batch["values"],
-                    batch["returns"],
-                    cfg.clip_coef if cfg.clip_vloss else None,
-                )
-                entropy_loss = entropy.mean()
-                if self.frozen_actor:
-                    loss = v_loss * cfg.vf_coef
-                else:
-                    loss = pg_loss - cfg.ent_coef * entropy_loss + cfg.vf_coef * v_loss
-                for ext in self.extensions:
-                    extra = ext.loss(self, batch)
-                    if extra is not None:
-                        term, term_logs = extra
-                        loss = loss + term
-                        for key, value in term_logs.items():
-                            logs.setdefault(f"{ext.name}/{key}", []).append(value)
+                mb = self.minibatch_loss(batch)
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                mb.loss.backward()
                 torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
-                for key, value in (
-                    ("pg_loss", pg_loss),
-                    ("v_loss", v_loss),
-                    ("entropy", entropy_loss),
-                ):
-                    logs.setdefault(key, []).append(float(value.detach()))
+                approx_kl = mb.approx_kl
+                clipfracs.append(mb.clipfrac)
+                for key, value in mb.logs.items():
+                    logs.setdefault(key, []).append(value)
                 if cfg.target_kl is not None and approx_kl > cfg.target_kl:
                     stop = True
                     break
@@ -435,6 +540,52 @@ class PPOTrainer:
         if policy.arch.normalize_obs and not self.frozen_actor:
             policy.normalizer.update(flat["obs"])
         return out
+
+    def minibatch_loss(self, batch: dict[str, torch.Tensor]) -> MinibatchLoss:
+        """PPO's loss on one minibatch (Schulman et al. 2017, Eq. 9), plus the extensions' terms.
+
+        :param batch: every buffer field, flattened and indexed by the minibatch; this adds
+            ``batch["head"]``, the actor's raw output, for the extensions.
+        :return: the loss to minimize, ``-L^CLIP + c1 L^VF - c2 S`` (the value term alone for
+            a frozen actor) plus every extension's term, with the minibatch's diagnostics.
+        """
+        cfg = self.config
+        newlogprob, entropy, newvalue, head = self.policy.evaluate_with_head(
+            batch["obs"], batch["actions"]
+        )
+        batch["head"] = head  # the actor's output, for extensions' loss terms
+        logratio = newlogprob - batch["logprobs"]
+        ratio = logratio.exp()  # r_t(theta) = pi_theta(a_t | s_t) / pi_old(a_t | s_t)
+        with torch.no_grad():
+            approx_kl = float(((ratio - 1) - logratio).mean())  # Schulman's k3 estimator
+            clipfrac = float(((ratio - 1.0).abs() > cfg.clip_coef).float().mean())
+        adv = normalize(batch["advantages"]) if cfg.norm_adv else batch["advantages"]
+        pg_loss = clipped_surrogate(adv, ratio, cfg.clip_coef)  # -L^CLIP (Eq. 7)
+        # L^VF; with clip_vloss, clipped around the rollout's values (OpenAI Baselines' ppo2)
+        v_loss = value_loss(
+            newvalue,
+            batch["values"],
+            batch["returns"],
+            cfg.clip_coef if cfg.clip_vloss else None,
+        )
+        entropy_loss = entropy.mean()  # the entropy bonus S
+        if self.frozen_actor:  # a value warm-up: only the critic learns
+            loss = v_loss * cfg.vf_coef
+        else:
+            loss = pg_loss - cfg.ent_coef * entropy_loss + cfg.vf_coef * v_loss  # -(Eq. 9)
+        logs: dict[str, float] = {}
+        for ext in self.extensions:
+            extra = ext.loss(self, batch)
+            if extra is not None:
+                term, term_logs = extra
+                loss = loss + term
+                logs.update({f"{ext.name}/{key}": value for key, value in term_logs.items()})
+        logs.update(
+            pg_loss=float(pg_loss.detach()),
+            v_loss=float(v_loss.detach()),
+            entropy=float(entropy_loss.detach()),
+        )
+        return MinibatchLoss(loss, approx_kl, clipfrac, logs)
 
     # -- the loop --------------------------------------------------------------------------
 
