@@ -403,3 +403,15 @@ def test_render_with_egl_in_a_subprocess():
     if proc.returncode != 0 or proc.stdout.strip() == "none":
         pytest.skip("no EGL here")
     assert proc.stdout.strip() == "(360, 480, 3) (48, 64, 3) uint8 1"
+
+
+@pytest.mark.parametrize("backend", AVAILABLE_BACKENDS)
+@pytest.mark.parametrize("body", ["ant", "humanoid"])
+@pytest.mark.parametrize("cls", [YouShallNotPass, Sumo], ids=["ysnp", "sumo"])
+def test_mujoco_games_pass_check_game_on_every_backend(cls, body, backend):
+    # Short episodes (max_steps=30) so that every backend crosses timeouts and automatic resets.
+    from robustrl.games.testing import check_game
+
+    game = cls(num_envs=3, body=body, backend=backend, max_steps=30, shaping=0.5, nthread=2)
+    assert game.backend == backend
+    check_game(game, seed=1)

@@ -228,3 +228,16 @@ def test_render_and_scripted_lookup():
         scripted_player("genius", game, 0)
     with pytest.raises(GameError):
         game.render(5)
+
+
+@pytest.mark.parametrize(
+    ("num_envs", "kwargs"),
+    [(1, {}), (5, {"max_steps": 30, "shaping": 0.1})],
+    ids=["one-env", "short-shaped"],
+)
+def test_pong_passes_check_game(num_envs, kwargs):
+    # The protocol as a whole (check_game): spaces and layout, seeded resets, StepResult shapes and
+    # dtypes, outcomes, final_obs, automatic reset, truncation at max_steps, replay, bad actions.
+    from robustrl.games.testing import check_game
+
+    check_game(Pong(num_envs=num_envs, **kwargs), seed=3)

@@ -545,3 +545,24 @@ def test_per_seat_slices_for_seats_that_observe_different_vectors() -> None:
         GameSpec.model_validate({**spec, "obs_slices": [{"opponent": [6, 8]}] * 3})
     with pytest.raises(GameError, match="seat 0"):  # one mapping for both seats does not fit
         games.make({**spec, "obs_slices": {"opponent": [17, 19]}}, num_envs=1)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        {"id": PUSH_AEC, "kwargs": CONTINUOUS},
+        {"id": PUSH, "obs_slices": [{"opponent": [6, 8]}, {"opponent": [17, 19]}]},
+    ],
+    ids=["aec-continuous", "parallel-discrete-slices"],
+)
+def test_adapter_passes_check_game(spec: dict[str, Any]) -> None:
+    from robustrl.games.testing import check_game
+
+    check_game(games.make({**spec, "trust": True}, num_envs=3, seed=0), seed=2)
+
+
+def test_countdown_game_passes_check_game() -> None:
+    # The small Game the view tests are built on is itself a conforming Game.
+    from robustrl.games.testing import check_game
+
+    check_game(CountdownGame(num_envs=4))
