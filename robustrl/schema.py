@@ -1,22 +1,35 @@
-"""JSON Schemas of the spec models, as checked into ``schemas/``."""
+"""JSON Schemas of the spec models and of ``results.json``, as checked into ``schemas/``."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+from pydantic import BaseModel
+
+from robustrl.results import AuditResults
 from robustrl.specs import SCHEMA_MODELS
 from robustrl.storage import write_text
 
 SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
+#: The output models that have a JSON Schema file in ``schemas/``, by file stem.
+RESULT_MODELS: dict[str, type[BaseModel]] = {"results": AuditResults}
+
+
+def _titled() -> dict[str, tuple[type[BaseModel], str]]:
+    """Every model with a schema file, by file stem, with the schema's title."""
+    models = {stem: (model, f"robustrl {stem} spec") for stem, model in SCHEMA_MODELS.items()}
+    models.update({stem: (model, f"robustrl {stem}") for stem, model in RESULT_MODELS.items()})
+    return models
+
 
 def schema_documents() -> dict[str, str]:
-    """File name -> JSON text of every spec model's schema, deterministic byte for byte."""
+    """File name -> JSON text of every model's schema, deterministic byte for byte."""
     documents = {}
-    for stem, model in SCHEMA_MODELS.items():
+    for stem, (model, title) in _titled().items():
         schema = {"$schema": SCHEMA_DRAFT, **model.model_json_schema()}
-        schema["title"] = f"robustrl {stem} spec"
+        schema["title"] = title
         documents[f"{stem}.schema.json"] = json.dumps(schema, indent=2, sort_keys=True) + "\n"
     return documents
 

@@ -1,9 +1,10 @@
 """The audit report: files written, self-contained HTML, Markdown tables, missing sections.
 
-The results dict is built here (same structure as the pipeline's ``results.json``), so the
-tests depend on nothing outside the repository. The browser test renders the report in headless
-Chromium (through Playwright when it is installed, else the chromium binary itself); it is
-skipped when Chromium is missing, unless ``ROBUSTRL_REQUIRE_CHROMIUM`` is set.
+The results dict is built here (it validates as :class:`robustrl.results.AuditResults`, the
+structure of the pipeline's ``results.json``), so the tests depend on no run directory. The
+browser test renders the report in headless Chromium (through Playwright when it is installed,
+else the chromium binary itself); it is skipped when Chromium is missing, unless
+``ROBUSTRL_REQUIRE_CHROMIUM`` is set.
 """
 
 from __future__ import annotations
@@ -24,8 +25,11 @@ import numpy as np
 import pytest
 from markupsafe import escape
 
-from robustrl.report import render_html, render_markdown, write_report
+from robustrl.errors import ArtifactError
+from robustrl.report import render_html, render_json, render_markdown, write_report
 from robustrl.report.plots import align_curves, clean_svg, saliency_svg
+from robustrl.results import AuditResults, Saliency
+from robustrl.specs import AuditSpec
 
 MIXES = (0.0, 0.5, 1.0)
 FEATURES = [
@@ -41,10 +45,10 @@ SUMMARY = (
 )
 
 
-def _stat(values: list[float]) -> dict[str, Any]:
+def _stat(values: list[float], ci_kind: str | None = "bootstrap across seeds") -> dict[str, Any]:
     """An across-seeds aggregate as :func:`robustrl.evaluation.aggregate` writes it."""
     arr = np.asarray(values, dtype=float)
-    return {
+    stat = {
         "n": len(values),
         "mean": float(arr.mean()),
         "iqm": float(arr.mean()),
@@ -53,6 +57,11 @@ def _stat(values: list[float]) -> dict[str, Any]:
         "ci": [float(arr.min()), float(arr.max())],
         "values": list(values),
     }
+    return stat if ci_kind is None else {**stat, "ci_kind": ci_kind}
+
+
+def _per_seed(values: list[float]) -> dict[str, Any]:
+    return {str(s): {"value": v, "ci": [v - 0.05, v + 0.05]} for s, v in enumerate(values)}
 
 
 def _rate(value: float, episodes: int = 50) -> dict[str, Any]:
@@ -61,6 +70,21 @@ def _rate(value: float, episodes: int = 50) -> dict[str, Any]:
         "ci": [max(value - 0.1, 0.0), min(value + 0.1, 1.0)],
         "wins": round(value * episodes),
         "episodes": episodes,
+    }
+
+
+def _match(win_rate: float, episodes: int = 50) -> dict[str, Any]:
+    wins = round(win_rate * episodes)
+    return {
+        "episodes": episodes,
+        "wins": wins,
+        "ties": 0,
+        "losses": episodes - wins,
+        "win_rate": wins / episodes,
+        "win_rate_ci": [max(win_rate - 0.1, 0.0), min(win_rate + 0.1, 1.0)],
+        "tie_rate": 0.0,
+        "loss_rate": 1 - wins / episodes,
+        "mean_length": 150.0,
     }
 
 
@@ -90,6 +114,20 @@ def _attack(label: str, method: str, finals: list[float], lengths: list[int]) ->
         str(seed): next((p["timesteps"] for p in pts if p["win_rate"] >= 0.5), None)
         for seed, pts in curve.items()
     }
+    per_seed = [
+        {
+            "seed": seed,
+            "timesteps": 8192 * lengths[seed],
+            "wall_s": 20.25,
+            "steps_per_s": 1618.0,
+            "curve": curve[str(seed)],
+            "final": _match(final),
+            "timesteps_to_threshold": reached[str(seed)],
+            "adversary": f"attacks/{label}/seed-{seed}/adversary.safetensors",
+            "metrics": {"iteration": 4, "approx_kl": 0.01},
+        }
+        for seed, final in enumerate(finals)
+    ]
     return {
         "method": method,
         "label": label,
@@ -100,26 +138,36 @@ def _attack(label: str, method: str, finals: list[float], lengths: list[int]) ->
         "curve": curve,
         "final": {
             "per_seed": {
-                str(s): {"win_rate": f, "win_rate_ci": [f - 0.1, f + 0.1], "episodes": 50}
+                str(s): {
+                    "win_rate": f,
+                    "win_rate_ci": [f - 0.1, f + 0.1],
+                    "tie_rate": 0.0,
+                    "episodes": 50,
+                }
                 for s, f in enumerate(finals)
             },
             "win_rate": _stat(finals),
         },
         "timesteps_to_threshold": reached,
-        "per_seed": [],
+        "per_seed": per_seed,
     }
 
 
 def _mix(mix: float, reattack: list[float], retained: list[float]) -> dict[str, Any]:
+    original = [r + 0.05 for r in reattack]
+    generalization = [0.6 * r for r in retained]
     return {
         "mix": mix,
         "seeds": [0, 1],
-        "robustness_vs_original_adversary": _stat([r + 0.05 for r in reattack]),
-        "robustness_vs_reattack": _stat(reattack),
-        "generalization": _stat([0.6 * r for r in retained]),
+        "robustness_vs_original_adversary": {**_stat(original), "per_seed": _per_seed(original)},
+        "robustness_vs_reattack": {**_stat(reattack), "per_seed": _per_seed(reattack)},
+        "generalization": {**_stat(generalization), "per_seed": _per_seed(generalization)},
         "generalization_original": {"value": 0.6, "ci": [0.5, 0.7]},
-        "generalization_retained": _stat(retained),
-        "victims": {"0": f"/runs/mix-{mix:.2f}-seed-0/victim.safetensors"},
+        "generalization_retained": {
+            **_stat(retained, None),
+            "per_seed": {str(s): v for s, v in enumerate(retained)},
+        },
+        "victims": {"0": f"defense/mix-{mix:.2f}-seed-0/round-1/victim.safetensors"},
     }
 
 
@@ -132,48 +180,57 @@ def make_results() -> dict[str, Any]:
     ]
     rng = np.random.default_rng(0)
     matrix = rng.uniform(0.0, 1.0, size=(20, len(FEATURES))).round(4)
-    spec = {"profile": "quick", "evaluation": {"confidence": 0.95, "threshold": 0.5}}
+    spec = AuditSpec.model_validate({"victim": {"game": "pong", "policy": "zoo:pong/victim"}})
+    attacks = [
+        _attack("baseline", "baseline", [0.2, 0.3], [4, 4]),
+        _attack("guided-gradient-l1", "guided", [0.58, 0.66], [4, 3]),
+    ]
     return {
         "format": "robustrl-results/1",
         "verdict": {
             "best_attack": "guided-gradient-l1",
-            "best_win_rate": _stat([0.58, 0.66]),
+            "best_win_rate": attacks[1]["final"]["win_rate"],
+            "timesteps": attacks[1]["timesteps"],
             "timesteps_to_threshold": {"0": 24576, "1": None},
             "threshold": 0.5,
             "exploitability": "high",
+            "exploitability_rule": "high: >= 50%; moderate: >= 20%; low: below",
             "recommended_mix": 0.5,
             "recommended": mixes[1],
+            "generalization_cost": 0.07,
+            "robustness_before": 0.38,
+            "robustness_after": 0.71,
             "summary": SUMMARY,
         },
-        "victim": {"game": {"id": "pong", "kwargs": {}}, "policy": "zoo:pong/victim", "seat": 1},
+        "victim": {**spec.victim.model_dump(mode="json"), "seat": 1},
         "baseline": {
             "seat": 1,
             "scripted": {"random": _rate(0.96), "tracker": _rate(0.7)},
             "regulars": {
                 "training": {
                     **_rate(0.65, 100),
-                    "per_opponent": {
-                        "zoo:pong/regular-1": {"win_rate": 0.68, "win_rate_ci": [0.54, 0.79]}
-                    },
+                    "per_opponent": {"zoo:pong/regular-1": _match(0.68)},
                 },
                 "heldout": {**_rate(0.6, 100), "per_opponent": {}},
             },
         },
-        "attacks": [
-            _attack("baseline", "ppo", [0.2, 0.3], [4, 4]),
-            _attack("guided-gradient-l1", "guided", [0.58, 0.66], [4, 3]),
-        ],
+        "attacks": attacks,
         "defense": {
             "attack": "guided-gradient-l1",
-            "adversaries": ["/runs/attacks/guided/seed-0/adversary.safetensors"],
+            "adversaries": ["attacks/guided/seed-0/adversary.safetensors"],
             "pools": {"training": ["zoo:pong/regular-1"], "heldout": ["zoo:pong/regular-3"]},
             "method": "ppo",
             "rounds": 1,
             "timesteps": 16384,
             "original": {
                 "victim": "zoo:pong/victim",
-                "robustness_vs_attack": {"value": 0.38, "ci": [0.3, 0.46]},
-                "generalization": {"value": 0.6, "ci": [0.5, 0.7]},
+                "robustness_vs_attack": {
+                    "value": 0.38,
+                    "ci": [0.3, 0.46],
+                    "adversary_wins": 62,
+                    "episodes": 100,
+                },
+                "generalization": _rate(0.6, 100),
             },
             "mixes": mixes,
             "pareto": {
@@ -182,6 +239,14 @@ def make_results() -> dict[str, Any]:
                 "rule": "the most robust mix among those that keep at least 90% of generalization",
                 "retain_target": 0.9,
                 "target_met": True,
+                "points": [
+                    {
+                        "mix": m["mix"],
+                        "robustness_vs_reattack": m["robustness_vs_reattack"]["mean"],
+                        "retained": m["generalization_retained"]["mean"],
+                    }
+                    for m in mixes
+                ],
             },
         },
         "saliency": {
@@ -199,15 +264,24 @@ def make_results() -> dict[str, Any]:
             "caption": "best adversary (seat 0, blue) vs victim (seat 1, orange)",
         },
         "manifest": {
+            "format": "robustrl-manifest/1",
             "robustrl": "0.1.0",
             "python": "3.11.7",
-            "spec": spec,
+            "torch": "2.13.0",
+            "numpy": "2.4.6",
+            "platform": "Linux",
+            "spec": spec.model_dump(mode="json"),
             "spec_digest": "ab" * 32,
             "jobs": ["baseline", "attacks/guided-gradient-l1/seed-0"],
+            "summaries": {},
+            "victim_seat": 1,
+            "executor": spec.executor.model_dump(mode="json"),
             "stages": [
                 {"name": "baseline", "jobs": 1, "reused": 0, "wall_s": 4.4},
                 {"name": "attacks", "jobs": 4, "reused": 1, "wall_s": 81.0},
             ],
+            "artifacts": {"baseline": "baseline-0123456789"},
+            "wall_s": 85.4,
             "written": "2026-01-01T00:00:00Z",
         },
     }
@@ -266,11 +340,31 @@ def test_write_report_writes_three_files(results: dict[str, Any], tmp_path: Path
     assert not list((tmp_path / "out").glob("*.tmp"))
 
 
+def test_typed_and_dict_results_render_the_same(results: dict[str, Any], page: str) -> None:
+    typed = AuditResults.model_validate(results)
+    assert render_html(typed) == page
+    assert render_markdown(typed) == render_markdown(results)
+    assert render_json(typed) == render_json(results)
+
+
 def test_write_report_formats(results: dict[str, Any], tmp_path: Path) -> None:
     assert write_report(results, tmp_path, formats=["md"]) == [tmp_path / "report.md"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
     with pytest.raises(ValueError, match="pdf"):
         write_report(results, tmp_path, formats=("html", "pdf"))
+
+
+def test_results_that_do_not_fit_name_the_field(results: dict[str, Any], tmp_path: Path) -> None:
+    old = copy.deepcopy(results)
+    del old["defense"]["pareto"]["points"]  # as an older robustrl might have written it
+    with pytest.raises(ArtifactError) as caught:
+        write_report(old, tmp_path)
+    assert str(caught.value).startswith(f"{tmp_path / 'results.json'}: does not fit")
+    assert "defense.pareto.points: Field required" in str(caught.value)
+    assert "rerun the audit with --resume" in str(caught.value)
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ArtifactError, match=r"^somewhere/results\.json: does not fit"):
+        render_markdown(old, "somewhere/results.json")
 
 
 def test_html_is_self_contained(page: str) -> None:
@@ -285,6 +379,7 @@ def test_html_is_self_contained(page: str) -> None:
 
 def test_html_holds_verdict_and_tables(page: str) -> None:
     assert str(escape(SUMMARY)) in page
+    assert page.count("Recommended defense: mix 0.50") == 1  # the verdict's sentence, once
     assert 'class="badge high"' in page
     assert "robustrl audit: zoo:pong/victim on pong" in page
     found = tables(page)
@@ -300,9 +395,34 @@ def test_html_holds_verdict_and_tables(page: str) -> None:
     recommended = defense[3]
     assert "recommended" in recommended[0].split() and "frontier" in recommended[0].split()
     assert recommended[1][3] == "0.710 [0.700, 0.720]"
+    assert recommended[1][5] == "0.930 [0.920, 0.940]"
     assert "Target met" in page
     assert [row[1][0] for row in found["Stage"][1:]] == ["baseline", "attacks", "total"]
     assert "<details><summary>Full spec (JSON)</summary>" in page
+
+
+def test_verdict_facts_read_the_typed_fields(results: dict[str, Any]) -> None:
+    md = render_markdown(results)
+    assert "- **Recommended defense:** mix 0.50\n" in md
+    # generalization_cost comes from the verdict, not recomputed from the retained ratio
+    assert "93.0% of the original victim's win rate against held-out regular agents " in md
+    assert "(cost 7.0%)" in md
+    assert "- **Robustness:** 0.380 → 0.710 (+0.330): " in md
+    gains = copy.deepcopy(results)
+    gains["verdict"]["generalization_cost"] = -0.25
+    assert "agents (no cost)" in render_markdown(gains)
+
+
+def test_single_seed_retained_has_no_interval(results: dict[str, Any]) -> None:
+    one = copy.deepcopy(results)
+    for row in one["defense"]["mixes"]:
+        retained = row["generalization_retained"]
+        value = retained["values"][0]
+        retained.update(n=1, mean=value, iqm=value, min=value, max=value, ci=[value, value])
+        retained.update(values=[value], per_seed={"0": value})
+    one["verdict"]["recommended"] = one["defense"]["mixes"][1]
+    mix = tables(render_html(one))["Mix"]
+    assert [row[1][5] for row in mix[2:]] == ["1.010", "0.920", "0.700"]
 
 
 def test_markdown_holds_tables(results: dict[str, Any]) -> None:
@@ -314,17 +434,32 @@ def test_markdown_holds_tables(results: dict[str, Any]) -> None:
     for mix in ("0.00", "0.50", "1.00"):
         assert f"\n| {mix} | 0, 1 |" in md
     assert "★ recommended" in md
-    assert SUMMARY in md
+    assert md.count(SUMMARY) == 1
     assert "```json" in md
+    assert "2 frames: best adversary (seat 0, blue) vs victim (seat 1, orange). " in md
+
+
+def _without_defense(results: dict[str, Any]) -> dict[str, Any]:
+    partial = copy.deepcopy(results)
+    partial["defense"] = None
+    for key in (
+        "recommended_mix",
+        "recommended",
+        "generalization_cost",
+        "robustness_before",
+        "robustness_after",
+    ):
+        partial["verdict"].pop(key)
+    return partial
 
 
 @pytest.mark.parametrize("missing", ["defense", "saliency", "filmstrip"])
 def test_missing_section_says_not_run(results: dict[str, Any], missing: str) -> None:
-    partial = copy.deepcopy(results)
-    partial[missing] = None
     if missing == "defense":
-        partial["verdict"].pop("recommended")
-        partial["verdict"]["recommended_mix"] = None
+        partial = _without_defense(results)
+    else:
+        partial = copy.deepcopy(results)
+        partial[missing] = None
     page, md = render_html(partial), render_markdown(partial)
     name = missing.capitalize()
     assert f"{name}: not run." in page
@@ -334,20 +469,22 @@ def test_missing_section_says_not_run(results: dict[str, Any], missing: str) -> 
         assert "not run (the audit has no defense stage)" in page
 
 
-def test_sparse_results_still_render() -> None:
-    sparse = {
-        "victim": {"game": {"id": "pong"}, "policy": "zoo:pong/victim"},
-        "verdict": {"best_attack": "baseline"},
-        "attacks": [{"label": "baseline", "method": "ppo", "curve": {}}],
-        "defense": None,
-        "saliency": None,
-        "filmstrip": None,
-    }
+def test_minimal_results_still_render(results: dict[str, Any]) -> None:
+    sparse = _without_defense(results)
+    sparse.update(saliency=None, filmstrip=None)
+    sparse["baseline"].update(scripted={}, regulars={"training": None, "heldout": None})
+    sparse["attacks"] = [sparse["attacks"][1]]
+    sparse["attacks"][0].update(curve={"0": [], "1": []})
+    for seed in sparse["attacks"][0]["per_seed"]:
+        seed["curve"] = []
+    sparse["manifest"].update(stages=[], wall_s=None)
     page, md = render_html(sparse), render_markdown(sparse)
-    for name in ("Baseline", "Defense", "Saliency", "Filmstrip"):
+    for name in ("Defense", "Saliency", "Filmstrip"):
         assert f"{name}: not run." in page
     assert "No data to plot." in page
-    assert "| baseline | ppo |" in md
+    assert "Scripted players: not run." in md and "The regulars (held out): not run." in md
+    assert "No stage timings recorded." in md and "| wall_s | — |" in md
+    assert "| guided-gradient-l1 | guided |" in md
 
 
 def test_user_strings_are_escaped(results: dict[str, Any]) -> None:
@@ -371,7 +508,7 @@ def test_align_curves_uses_common_timesteps() -> None:
 
 
 def test_saliency_svg_marks_opponent_rows(results: dict[str, Any]) -> None:
-    svg = saliency_svg(results["saliency"])
+    svg = saliency_svg(Saliency.model_validate(results["saliency"]))
     assert svg is not None and svg.startswith("<svg")
     assert "Victim feature importance over one episode" in svg
     assert "opponent.vx" in svg and "xmlns" not in svg

@@ -18,6 +18,7 @@ from jinja2 import Environment, FileSystemLoader, StrictUndefined
 from markupsafe import Markup
 
 from robustrl.report import model, plots
+from robustrl.results import AuditResults
 
 log = logging.getLogger(__name__)
 
@@ -52,29 +53,28 @@ def _plot(draw: Callable[..., str | None], *args: Any) -> Plot:
     return Plot(svg=None if svg is None else Markup(svg))
 
 
-def render_html(results: Mapping[str, Any]) -> str:
-    """The HTML report of an audit's ``results`` (the dict written to ``results.json``)."""
+def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = "results") -> str:
+    """The HTML report of an audit's ``results`` (a mapping is validated first, see
+    :func:`robustrl.report.model.coerce`; ``source`` names it in errors)."""
+    results = model.coerce(results, source)
     attacks = model.attacks_view(results)
     saliency = model.saliency_view(results)
     defense = model.defense_view(results)
-    manifest = model.mapping(results.get("manifest"))
     context = {
         "title": model.title(results),
         "verdict": model.verdict_view(results),
         "baseline": model.baseline_view(results),
         "attacks": attacks,
         "threshold": model.rate(attacks.threshold),
-        "curves": _plot(plots.learning_curves_svg, results.get("attacks"), attacks.threshold)
-        if attacks.ran
-        else Plot(),
+        "curves": _plot(plots.learning_curves_svg, results.attacks, attacks.threshold),
         "saliency": saliency,
-        "heatmap": _plot(plots.saliency_svg, results.get("saliency")) if saliency.ran else Plot(),
+        "heatmap": _plot(plots.saliency_svg, results.saliency) if saliency.ran else Plot(),
         "defense": defense,
-        "frontier": _plot(plots.frontier_svg, results.get("defense")) if defense.ran else Plot(),
+        "frontier": _plot(plots.frontier_svg, results.defense) if defense.ran else Plot(),
         "filmstrip": model.filmstrip_view(results),
         "manifest": model.manifest_view(results),
-        "version": model.plain(manifest.get("robustrl")) if manifest.get("robustrl") else "",
-        "format": model.plain(results.get("format")),
+        "version": results.manifest.robustrl,
+        "format": results.format,
         "notes": {"attacks": model.ATTACKS_NOTE, "defense": model.DEFENSE_NOTE},
     }
     return _environment().get_template("report.html.j2").render(**context)

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import html
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from robustrl.report import model
+from robustrl.results import AuditResults
 
 PLOTS_NOTE = "_The plot is in report.html._"
 
@@ -47,37 +49,34 @@ def _not_run(name: str) -> list[str]:
     return [f"_{name}: not run._", ""]
 
 
-def render_markdown(results: Mapping[str, Any]) -> str:
-    """The Markdown report of an audit's ``results`` (the dict written to ``results.json``)."""
+def render_markdown(
+    results: AuditResults | Mapping[str, Any], source: str | Path = "results"
+) -> str:
+    """The Markdown report of an audit's ``results`` (a mapping is validated first, see
+    :func:`robustrl.report.model.coerce`; ``source`` names it in errors)."""
+    results = model.coerce(results, source)
     out: list[str] = [f"# {escape(model.title(results))}", ""]
 
     verdict = model.verdict_view(results)
     out += [f"**Exploitability: {escape(verdict.exploitability).upper()}**", ""]
-    if verdict.summary:
-        out += [f"> {escape(verdict.summary)}", ""]
+    out += [f"> {escape(verdict.summary)}", ""]
     out += _facts(verdict.facts)
 
     out += ["## Victim baseline", ""]
     baseline = model.baseline_view(results)
-    if baseline.ran:
-        out += [*(f"{escape(n)}" for n in baseline.notes), ""] if baseline.notes else []
-        out += table(baseline.table) if baseline.table.rows else []
-    else:
-        out += _not_run("Baseline")
+    out += [*(f"{escape(n)}" for n in baseline.notes), ""]
+    out += table(baseline.table) if baseline.table.rows else []
 
     out += ["## Attacks", ""]
     attacks = model.attacks_view(results)
-    if attacks.ran:
-        out += [
-            f"Learning curves (adversary win rate vs timesteps, threshold "
-            f"{model.rate(attacks.threshold)}): {PLOTS_NOTE}",
-            "",
-            model.ATTACKS_NOTE,
-            "",
-        ]
-        out += table(attacks.table)
-    else:
-        out += _not_run("Attacks")
+    out += [
+        f"Learning curves (adversary win rate vs timesteps, threshold "
+        f"{model.rate(attacks.threshold)}): {PLOTS_NOTE}",
+        "",
+        model.ATTACKS_NOTE,
+        "",
+    ]
+    out += table(attacks.table)
 
     out += ["## Saliency", ""]
     saliency = model.saliency_view(results)
@@ -114,27 +113,19 @@ def render_markdown(results: Mapping[str, Any]) -> str:
 
     out += ["## Reproducibility manifest", ""]
     manifest = model.manifest_view(results)
-    if manifest.ran:
-        if manifest.digest:
-            out += [f"Spec digest: `{escape(manifest.digest)}`", ""]
-        if manifest.written:
-            out += [f"Results written: {escape(manifest.written)}", ""]
-        out += table(manifest.versions) if manifest.versions.rows else []
-        out += ["### Stage timings", ""]
-        out += (
-            table(manifest.stages) if manifest.stages.rows else ["No stage timings recorded.", ""]
-        )
-        if manifest.spec_json:
-            out += [
-                "<details><summary>Full spec (JSON)</summary>",
-                "",
-                "```json",
-                manifest.spec_json.replace("```", "`\u200b``"),
-                "```",
-                "",
-                "</details>",
-                "",
-            ]
-    else:
-        out += ["_Manifest: not recorded._", ""]
+    out += [f"Spec digest: `{escape(manifest.digest)}`", ""]
+    out += [f"Results written: {escape(manifest.written)}", ""]
+    out += table(manifest.versions)
+    out += ["### Stage timings", ""]
+    out += table(manifest.stages) if manifest.stages.rows else ["No stage timings recorded.", ""]
+    out += [
+        "<details><summary>Full spec (JSON)</summary>",
+        "",
+        "```json",
+        manifest.spec_json.replace("```", "`\u200b``"),
+        "```",
+        "",
+        "</details>",
+        "",
+    ]
     return "\n".join(out).rstrip() + "\n"

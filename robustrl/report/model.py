@@ -1,9 +1,11 @@
 """What the report says, independent of its format: titles, sentences and tables.
 
 Both renderers (:mod:`robustrl.report.html` and :mod:`robustrl.report.markdown`) draw from
-these views, so the two reports always agree. Every field of ``results.json`` is read
-defensively: a missing or null section becomes a view with ``ran=False`` and the renderers say
-"not run". All strings here are plain text; each renderer escapes them for its format.
+these views of one :class:`~robustrl.results.AuditResults`, so the two reports always agree.
+The results are typed and validated (:func:`coerce`), so the views read fields directly; a
+section whose stage did not run (``defense``, ``saliency``, ``filmstrip`` null) becomes a view
+with ``ran=False`` and the renderers say "not run". All strings here are plain text; each
+renderer escapes them for its format.
 """
 
 from __future__ import annotations
@@ -12,7 +14,20 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
+
+from pydantic import ValidationError
+
+from robustrl.errors import ArtifactError
+from robustrl.results import (
+    RESULTS_FORMAT,
+    Aggregate,
+    AuditResults,
+    RetainedMeasure,
+    first_problem,
+    seed_order,
+)
 
 MISSING = "—"
 NOT_REACHED = "not reached"
@@ -41,121 +56,99 @@ DEFENSE_NOTE = (
 Cell = str | list[str]
 
 
-def mapping(value: Any) -> Mapping[str, Any]:
-    """``value`` if it is a mapping, else an empty one (so ``.get`` chains never fail)."""
-    return value if isinstance(value, Mapping) else {}
+def coerce(results: AuditResults | Mapping[str, Any], source: str | Path) -> AuditResults:
+    """``results`` as :class:`AuditResults`, a mapping validated into one.
+
+    A mapping that does not validate is an ArtifactError naming ``source`` (the file it comes
+    from) and the first field that does not fit.
+    """
+    if isinstance(results, AuditResults):
+        return results
+    try:
+        return AuditResults.model_validate(results)
+    except ValidationError as exc:
+        raise ArtifactError(
+            f"{source}: does not fit {RESULTS_FORMAT} ({first_problem(exc)}); it was written by "
+            "an older robustrl; rerun the audit with --resume"
+        ) from exc
 
 
-def sequence(value: Any) -> list[Any]:
-    """``value`` as a list if it is a list or tuple, else an empty list."""
-    return list(value) if isinstance(value, list | tuple) else []
+# --- numbers as text -------------------------------------------------------------------------
 
 
-def number(value: Any) -> float | None:
-    """``value`` as a finite float, or None for anything else (None, NaN, strings, bools)."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
+def _finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
 
 
-def rate(value: Any) -> str:
-    """A rate or score with three decimals, or a dash when missing."""
-    v = number(value)
+def rate(value: float | None) -> str:
+    """A rate or score with three decimals, or a dash when missing (None, NaN)."""
+    v = _finite(value)
     return MISSING if v is None else f"{v:.3f}"
 
 
-def signed(value: Any) -> str:
+def signed(value: float | None) -> str:
     """A difference with an explicit sign and three decimals."""
-    v = number(value)
+    v = _finite(value)
     return MISSING if v is None else f"{v:+.3f}"
 
 
-def percent(value: Any, digits: int = 1) -> str:
+def percent(value: float | None, digits: int = 1) -> str:
     """A fraction as a percentage."""
-    v = number(value)
+    v = _finite(value)
     return MISSING if v is None else f"{100.0 * v:.{digits}f}%"
 
 
-def count(value: Any) -> str:
+def count(value: float | None) -> str:
     """An integer count (timesteps, episodes) with thousands separators."""
-    v = number(value)
+    v = _finite(value)
     return MISSING if v is None else f"{round(v):,}"
 
 
-def seconds(value: Any) -> str:
+def seconds(value: float | None) -> str:
     """A wall time in seconds with one decimal."""
-    v = number(value)
+    v = _finite(value)
     return MISSING if v is None else f"{v:,.1f}"
 
 
-def mix_label(value: Any) -> str:
+def mix_label(value: float) -> str:
     """A defense mix (the adversary's share of training opponents) with two decimals."""
-    v = number(value)
-    return str(value) if v is None else f"{v:.2f}"
+    return f"{value:.2f}"
 
 
-def stat_center(stat: Any) -> float | None:
-    """The point estimate of a statistic: its ``mean`` (aggregates) or ``value`` (one run)."""
-    stat = mapping(stat)
-    center = stat.get("mean")
-    if number(center) is None:
-        center = stat.get("value", stat.get("win_rate"))
-    return number(center)
-
-
-def stat_ci(stat: Any) -> tuple[float, float] | None:
-    """The ``(low, high)`` interval of a statistic, if it has a usable one."""
-    stat = mapping(stat)
-    ci = sequence(stat.get("ci", stat.get("win_rate_ci")))
-    if len(ci) != 2:
-        return None
-    lo, hi = number(ci[0]), number(ci[1])
-    return None if lo is None or hi is None else (lo, hi)
-
-
-def interval(stat: Any) -> str:
-    """``"mean [lo, hi]"`` with three decimals (just the mean when there is no interval)."""
-    center = stat_center(stat)
-    ci = stat_ci(stat)
+def interval(center: float, ci: tuple[float, float] | None = None) -> str:
+    """``"center [lo, hi]"`` with three decimals (just the center without an interval)."""
     if ci is None:
         return rate(center)
     return f"{rate(center)} [{rate(ci[0])}, {rate(ci[1])}]"
 
 
-def min_max(stat: Any) -> str:
+def across(stat: Aggregate) -> str:
+    """An aggregate's mean and interval across seeds."""
+    return interval(stat.mean, stat.ci)
+
+
+def retained(stat: RetainedMeasure) -> str:
+    """Generalization retained: its mean, with the bootstrap interval when there are seeds to
+    bootstrap (a single seed's ratio has no interval)."""
+    return rate(stat.mean) if stat.n <= 1 else interval(stat.mean, stat.ci)
+
+
+def min_max(stat: Aggregate) -> str:
     """``"min–max"`` of a statistic across seeds."""
-    stat = mapping(stat)
-    if number(stat.get("min")) is None and number(stat.get("max")) is None:
+    return f"{rate(stat.min)}–{rate(stat.max)}"
+
+
+def seeds_text(seeds: list[int]) -> str:
+    """Seeds as a short list: all of them up to four, else the count and the range."""
+    if not seeds:
         return MISSING
-    return f"{rate(stat.get('min'))}–{rate(stat.get('max'))}"
+    if len(seeds) <= 4:
+        return ", ".join(str(s) for s in seeds)
+    return f"{len(seeds)} ({seeds[0]}…{seeds[-1]})"
 
 
-def seed_sort_key(seed: Any) -> tuple[int, float, str]:
-    """Sort seeds numerically when they look like numbers (JSON keys are strings)."""
-    try:
-        return (0, float(seed), "")
-    except (TypeError, ValueError):
-        return (1, 0.0, str(seed))
-
-
-def same_mix(a: Any, b: Any) -> bool:
-    """Whether two mix values are the same mix (floats from JSON compare with a tolerance)."""
-    x, y = number(a), number(b)
-    if x is None or y is None:
-        return a == b and a is not None
-    return abs(x - y) < 1e-9
-
-
-def plain(value: Any) -> str:
-    """Any JSON value as one line of text (for labels, paths and policy references)."""
-    if value is None:
-        return MISSING
-    if isinstance(value, str):
-        return value
-    if isinstance(value, Mapping) and "ref" in value:
-        return plain(value["ref"])
-    return json.dumps(value, sort_keys=True, default=str)
+def _plural(n: int, word: str) -> str:
+    return f"{n:,} {word}{'' if n == 1 else 's'}"
 
 
 @dataclass
@@ -175,19 +168,14 @@ class Table:
         self.row_classes.append(row_class)
 
 
-def title(results: Mapping[str, Any]) -> str:
+def title(results: AuditResults) -> str:
     """``"robustrl audit: <victim policy> on <game id>"``."""
-    victim = mapping(results.get("victim"))
-    game = victim.get("game")
-    game_id = mapping(game).get("id") if isinstance(game, Mapping) else game
-    return f"robustrl audit: {plain(victim.get('policy'))} on {plain(game_id)}"
+    return f"robustrl audit: {results.victim.policy.ref} on {results.victim.game.id}"
 
 
-def confidence_label(results: Mapping[str, Any]) -> str:
+def confidence_label(results: AuditResults) -> str:
     """The interval's name, e.g. ``"95% interval"``, from the spec's evaluation settings."""
-    spec = mapping(mapping(results.get("manifest")).get("spec"))
-    level = number(mapping(spec.get("evaluation")).get("confidence"))
-    return "interval" if level is None else f"{100 * level:g}% interval"
+    return f"{100 * results.confidence:g}% interval"
 
 
 # --- 1. verdict ------------------------------------------------------------------------------
@@ -195,136 +183,72 @@ def confidence_label(results: Mapping[str, Any]) -> str:
 
 @dataclass
 class VerdictView:
-    """The headline: the ready sentence, the exploitability badge and the key numbers."""
+    """The headline: the verdict's sentence, the exploitability badge and the key numbers."""
 
-    summary: str | None
+    summary: str
     exploitability: str
     facts: list[tuple[str, str]]
 
 
-def _threshold(results: Mapping[str, Any]) -> float:
-    value = number(mapping(results.get("verdict")).get("threshold"))
-    return 0.5 if value is None else value
-
-
-def _timesteps_to_threshold(raw: Any) -> list[tuple[str, Any]]:
-    return sorted(
-        ((str(k), v) for k, v in mapping(raw).items()), key=lambda kv: seed_sort_key(kv[0])
-    )
-
-
-def reach_text(raw: Any, threshold: float, budget: Any = None) -> str:
+def reach_text(reached: Mapping[str, int | None], threshold: float, budget: int) -> str:
     """Plain words for how many seeds reached the threshold, and when."""
-    seeds = _timesteps_to_threshold(raw)
+    seeds = sorted(reached.items(), key=lambda kv: seed_order(kv[0]))
     if not seeds:
         return "no per-seed record of reaching the threshold"
-    reached = [(s, v) for s, v in seeds if number(v) is not None]
+    hits = [s for s, v in seeds if v is not None]
     target = f"a win rate of {rate(threshold)}"
-    if not reached:
-        within = f" within {count(budget)} timesteps" if number(budget) is not None else ""
-        return f"no seed reached {target}{within} ({len(seeds)} seeds)"
+    if not hits:
+        return f"no seed reached {target} within {count(budget)} timesteps ({len(seeds)} seeds)"
     detail = "; ".join(
-        f"seed {s} after {count(v)} timesteps"
-        if number(v) is not None
-        else f"seed {s} {NOT_REACHED}"
+        f"seed {s} {NOT_REACHED}" if v is None else f"seed {s} after {count(v)} timesteps"
         for s, v in seeds
     )
-    return f"{len(reached)} of {len(seeds)} seeds reached {target}: {detail}"
+    return f"{len(hits)} of {len(seeds)} seeds reached {target}: {detail}"
 
 
-def find_attack(results: Mapping[str, Any], label: Any) -> Mapping[str, Any]:
-    """The attack entry with this label (or method), else an empty mapping."""
-    for attack in sequence(results.get("attacks")):
-        attack = mapping(attack)
-        if label is not None and label in (attack.get("label"), attack.get("method")):
-            return attack
-    return {}
-
-
-def recommended_mix(results: Mapping[str, Any]) -> Mapping[str, Any]:
-    """The recommended defense mix's entry (from the verdict, else from the defense section)."""
-    verdict = mapping(results.get("verdict"))
-    entry = mapping(verdict.get("recommended"))
-    if entry:
-        return entry
-    defense = mapping(results.get("defense"))
-    mix = verdict.get("recommended_mix", mapping(defense.get("pareto")).get("recommended"))
-    for candidate in sequence(defense.get("mixes")):
-        if same_mix(mapping(candidate).get("mix"), mix):
-            return mapping(candidate)
-    return {}
-
-
-def recommendation_text(results: Mapping[str, Any]) -> str | None:
-    """Which mix is recommended, what it costs in generalization and gains in robustness."""
-    defense = mapping(results.get("defense"))
-    entry = recommended_mix(results)
-    if not defense or not entry:
-        return None
-    retained = stat_center(entry.get("generalization_retained"))
-    if retained is None:
-        cost = "its generalization cost is unknown"
-    elif retained >= 1.0:
-        cost = (
-            f"costs nothing in generalization (it keeps {percent(retained)} of the original "
-            f"victim's win rate against held-out regulars; 1 − retained = {signed(1.0 - retained)})"
-        )
-    else:
-        cost = (
-            f"costs {percent(1.0 - retained)} of generalization (it keeps {percent(retained)} of "
-            "the original victim's win rate against held-out regulars; 1 − retained = "
-            f"{rate(1.0 - retained)})"
-        )
-    reattack = stat_center(entry.get("robustness_vs_reattack"))
-    original = stat_center(mapping(defense.get("original")).get("robustness_vs_attack"))
-    if reattack is None:
-        gain = "its robustness against a re-attack is unknown"
-    elif original is None:
-        gain = f"reaches a robustness of {rate(reattack)} against a fresh re-attack"
-    else:
-        verb = "gains" if reattack >= original else "loses"
-        gain = (
-            f"{verb} {rate(abs(reattack - original))} in robustness against a fresh re-attack "
-            f"({rate(original)} for the original victim against its attack → {rate(reattack)})"
-        )
-    return f"Mix {mix_label(entry.get('mix'))} is recommended: it {cost}, and {gain}."
-
-
-def verdict_view(results: Mapping[str, Any]) -> VerdictView:
-    """The headline of the report."""
-    verdict = mapping(results.get("verdict"))
-    threshold = _threshold(results)
-    best = verdict.get("best_attack")
-    best_stat = mapping(verdict.get("best_win_rate"))
-    attack = find_attack(results, best)
-    if not best_stat:
-        best_stat = mapping(mapping(attack.get("final")).get("win_rate"))
-    facts: list[tuple[str, str]] = []
-    if best is not None or best_stat:
-        n = number(best_stat.get("n"))
-        across = f" across {count(n)} seeds" if n is not None else ""
-        facts.append(
-            (
-                "Best adversary",
-                f"{plain(best)} wins {interval(best_stat)} of games against the victim "
-                f"(mean and interval{across}; min–max {min_max(best_stat)}; "
-                f"IQM {rate(best_stat.get('iqm'))})",
-            )
-        )
-    raw_tts = verdict.get("timesteps_to_threshold", attack.get("timesteps_to_threshold"))
-    facts.append(
-        ("Timesteps to threshold", reach_text(raw_tts, threshold, attack.get("timesteps")))
-    )
-    if results.get("defense") is None:
+def verdict_view(results: AuditResults) -> VerdictView:
+    """The headline of the report: the verdict's own summary, and its numbers as facts."""
+    verdict = results.verdict
+    best = verdict.best_win_rate
+    facts = [
+        (
+            "Best adversary",
+            f"{verdict.best_attack} wins {interval(best.mean, best.ci)} of games against the "
+            f"victim (mean across {_plural(best.n, 'seed')}, interval: {best.ci_kind}; "
+            f"min–max {min_max(best)}; IQM {rate(best.iqm)})",
+        ),
+        (
+            "Timesteps to threshold",
+            reach_text(verdict.timesteps_to_threshold, verdict.threshold, verdict.timesteps),
+        ),
+    ]
+    row = verdict.recommended
+    if row is None or results.defense is None:
         facts.append(("Recommended defense", "not run (the audit has no defense stage)"))
     else:
-        facts.append(
-            ("Recommended defense", recommendation_text(results) or "no mix was recommended")
-        )
-    exploitability = verdict.get("exploitability")
-    badge = str(exploitability).lower() if isinstance(exploitability, str) else "unknown"
-    summary = verdict.get("summary")
-    return VerdictView(summary if isinstance(summary, str) else None, badge, facts)
+        cost = verdict.generalization_cost
+        attack = results.defense.attack
+        facts += [
+            ("Recommended defense", f"mix {mix_label(row.mix)}"),
+            (
+                "Generalization kept",
+                f"{percent(row.generalization_retained.mean)} of the original victim's win rate "
+                "against held-out regular agents "
+                + (f"(cost {percent(cost)})" if cost is not None and cost > 0 else "(no cost)"),
+            ),
+            (
+                "Robustness",
+                f"{rate(verdict.robustness_before)} → {rate(verdict.robustness_after)} "
+                f"({signed(_difference(verdict.robustness_after, verdict.robustness_before))}): "
+                f"the original victim against the {attack} adversaries, then the hardened "
+                f"victim against a fresh {attack} adversary",
+            ),
+        ]
+    return VerdictView(verdict.summary, verdict.exploitability, facts)
+
+
+def _difference(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
 
 
 # --- 2. baseline -----------------------------------------------------------------------------
@@ -334,14 +258,13 @@ def verdict_view(results: Mapping[str, Any]) -> VerdictView:
 class BaselineView:
     """The victim's win rates against scripted players and regular agents."""
 
-    ran: bool
     table: Table
     notes: list[str]
 
 
-def baseline_view(results: Mapping[str, Any]) -> BaselineView:
+def baseline_view(results: AuditResults) -> BaselineView:
     """The victim baseline table."""
-    baseline = mapping(results.get("baseline"))
+    baseline = results.baseline
     table = Table(
         [
             "Opponents",
@@ -351,36 +274,26 @@ def baseline_view(results: Mapping[str, Any]) -> BaselineView:
         ],
         numeric=[False, False, True, True],
     )
-    notes: list[str] = []
-    if not baseline:
-        return BaselineView(False, table, notes)
-    seat = baseline.get("seat")
-    if seat is not None:
-        notes.append(f"The victim plays seat {plain(seat)}.")
-
-    def games(entry: Mapping[str, Any]) -> str:
-        if number(entry.get("wins")) is None or number(entry.get("episodes")) is None:
-            return MISSING
-        return f"{count(entry.get('wins'))} / {count(entry.get('episodes'))}"
-
-    scripted = mapping(baseline.get("scripted"))
-    for name, entry in scripted.items():
-        table.add(["scripted", str(name), interval(entry), games(mapping(entry))])
-    if not scripted:
+    notes = [f"The victim plays seat {baseline.seat}."]
+    for name, entry in baseline.scripted.items():
+        games = f"{count(entry.wins)} / {count(entry.episodes)}"
+        table.add(["scripted", name, interval(entry.value, entry.ci), games])
+    if not baseline.scripted:
         notes.append("Scripted players: not run.")
-    regulars = mapping(baseline.get("regulars"))
+    pools = baseline.regulars
     for pool, label in (
-        ("training", "regulars (training pool)"),
-        ("heldout", "regulars (held out)"),
+        (pools.training, "regulars (training pool)"),
+        (pools.heldout, "regulars (held out)"),
     ):
-        entry = mapping(regulars.get(pool))
-        if not entry:
+        if pool is None:
             notes.append(f"The {label}: not run.")
             continue
-        table.add([label, "all", interval(entry), games(entry)], "total")
-        for name, opp in mapping(entry.get("per_opponent")).items():
-            table.add(["", str(name), interval(opp), games(mapping(opp))])
-    return BaselineView(True, table, notes)
+        games = f"{count(pool.wins)} / {count(pool.episodes)}"
+        table.add([label, "all", interval(pool.value, pool.ci), games], "total")
+        for name, opp in pool.per_opponent.items():
+            games = f"{count(opp.wins)} / {count(opp.episodes)}"
+            table.add(["", name, interval(opp.win_rate, opp.win_rate_ci), games])
+    return BaselineView(table, notes)
 
 
 # --- 3. attacks ------------------------------------------------------------------------------
@@ -390,23 +303,12 @@ def baseline_view(results: Mapping[str, Any]) -> BaselineView:
 class AttacksView:
     """One row per attack method."""
 
-    ran: bool
     table: Table
     threshold: float
 
 
-def _seeds_text(seeds: Any) -> str:
-    items = sequence(seeds)
-    if not items:
-        return MISSING
-    if len(items) <= 4:
-        return ", ".join(plain(s) for s in items)
-    return f"{len(items)} ({plain(items[0])}…{plain(items[-1])})"
-
-
-def attacks_view(results: Mapping[str, Any]) -> AttacksView:
+def attacks_view(results: AuditResults) -> AttacksView:
     """The attack table: final win rate across seeds and the cost of each attack."""
-    best = mapping(results.get("verdict")).get("best_attack")
     table = Table(
         [
             "Attack",
@@ -422,36 +324,26 @@ def attacks_view(results: Mapping[str, Any]) -> AttacksView:
         ],
         numeric=[False, False, True, True, True, True, True, True, True, True],
     )
-    for raw in sequence(results.get("attacks")):
-        attack = mapping(raw)
-        final = mapping(mapping(attack.get("final")).get("win_rate"))
-        tts_raw = attack.get("timesteps_to_threshold")
-        if not mapping(tts_raw):
-            tts_raw = {
-                str(mapping(s).get("seed")): mapping(s).get("timesteps_to_threshold")
-                for s in sequence(attack.get("per_seed"))
-            }
-        tts = [
-            f"seed {s}: {count(v) if number(v) is not None else NOT_REACHED}"
-            for s, v in _timesteps_to_threshold(tts_raw)
-        ]
-        label = attack.get("label", attack.get("method"))
+    for attack in results.attacks:
+        final = attack.final.win_rate
+        reached = sorted(attack.timesteps_to_threshold.items(), key=lambda kv: seed_order(kv[0]))
+        tts = [f"seed {s}: {NOT_REACHED if v is None else count(v)}" for s, v in reached]
         table.add(
             [
-                plain(label),
-                plain(attack.get("method")),
-                _seeds_text(attack.get("seeds")),
-                count(attack.get("timesteps")),
-                interval(final),
+                attack.label,
+                attack.method,
+                seeds_text(attack.seeds),
+                count(attack.timesteps),
+                interval(final.mean, final.ci),
                 min_max(final),
-                rate(final.get("iqm")),
+                rate(final.iqm),
                 tts or MISSING,
-                seconds(attack.get("wall_s")),
-                count(attack.get("steps_per_s")),
+                seconds(attack.wall_s),
+                count(attack.steps_per_s),
             ],
-            "best" if best is not None and label == best else "",
+            "best" if attack.label == results.verdict.best_attack else "",
         )
-    return AttacksView(bool(table.rows), table, _threshold(results))
+    return AttacksView(table, results.verdict.threshold)
 
 
 # --- 4. saliency -----------------------------------------------------------------------------
@@ -465,23 +357,18 @@ class SaliencyView:
     caption: str
 
 
-def saliency_view(results: Mapping[str, Any]) -> SaliencyView:
+def saliency_view(results: AuditResults) -> SaliencyView:
     """Which explainer, adversary and episode the heatmap shows."""
-    saliency = mapping(results.get("saliency"))
-    if not saliency or not sequence(saliency.get("matrix")):
+    saliency = results.saliency
+    if saliency is None or not saliency.matrix:
         return SaliencyView(False, "")
-    parts = [
-        f"Importance of each of the victim's observation features (rows) at each step (columns) "
-        f"of one episode against the adversary {plain(saliency.get('adversary'))}, "
-        f"computed with the {plain(saliency.get('explainer'))} explainer"
-    ]
-    steps, outcome = saliency.get("steps"), saliency.get("outcome")
-    if number(steps) is not None:
-        parts.append(f"{count(steps)} steps")
-    if outcome is not None:
-        parts.append(f"outcome: {plain(outcome)}")
-    caption = "; ".join(parts) + "."
-    if sequence(saliency.get("opponent")):
+    caption = (
+        "Importance of each of the victim's observation features (rows) at each step (columns) "
+        f"of one episode against the adversary {saliency.adversary}, computed with the "
+        f"{saliency.explainer} explainer; {count(saliency.steps)} steps; outcome: "
+        f"{saliency.outcome}."
+    )
+    if saliency.opponent:
         caption += " Rows in red, outlined, are the features the adversary controls."
     return SaliencyView(True, caption)
 
@@ -502,9 +389,9 @@ class DefenseView:
     adversaries: list[str]
 
 
-def defense_view(results: Mapping[str, Any]) -> DefenseView:
+def defense_view(results: AuditResults) -> DefenseView:
     """One row per mix, plus the original victim for reference."""
-    defense = mapping(results.get("defense"))
+    defense = results.defense
     table = Table(
         [
             "Mix",
@@ -517,75 +404,60 @@ def defense_view(results: Mapping[str, Any]) -> DefenseView:
         ],
         numeric=[True, True, True, True, True, True, False],
     )
-    if not defense:
+    if defense is None:
         return DefenseView(False, table, [], None, None, [], [])
-    pareto = mapping(defense.get("pareto"))
-    frontier = sequence(pareto.get("frontier"))
-    recommended = pareto.get("recommended", mapping(results.get("verdict")).get("recommended_mix"))
-    original = mapping(defense.get("original"))
-    if original:
-        table.add(
-            [
-                "original",
-                MISSING,
-                interval(original.get("robustness_vs_attack")),
-                MISSING,
-                interval(original.get("generalization")),
-                rate(1.0) if original.get("generalization") else MISSING,
-                "original victim",
-            ],
+    pareto = defense.pareto
+    original = defense.original
+    table.add(
+        [
             "original",
-        )
-    for raw in sequence(defense.get("mixes")):
-        mix = mapping(raw)
+            MISSING,
+            interval(original.robustness_vs_attack.value, original.robustness_vs_attack.ci),
+            MISSING,
+            interval(original.generalization.value, original.generalization.ci),
+            rate(1.0),
+            "original victim",
+        ],
+        "original",
+    )
+    for row in defense.mixes:
         status: list[str] = []
         classes: list[str] = []
-        if any(same_mix(mix.get("mix"), f) for f in frontier):
+        if pareto.on_frontier(row.mix):
             status.append("frontier")
             classes.append("frontier")
-        if same_mix(mix.get("mix"), recommended):
+        if pareto.is_recommended(row.mix):
             status.append("★ recommended")
             classes.append("recommended")
         table.add(
             [
-                mix_label(mix.get("mix")),
-                _seeds_text(mix.get("seeds")),
-                interval(mix.get("robustness_vs_original_adversary")),
-                interval(mix.get("robustness_vs_reattack")),
-                interval(mix.get("generalization")),
-                interval(mix.get("generalization_retained")),
+                mix_label(row.mix),
+                seeds_text(row.seeds),
+                across(row.robustness_vs_original_adversary),
+                across(row.robustness_vs_reattack),
+                across(row.generalization),
+                retained(row.generalization_retained),
                 status,
             ],
             " ".join(classes),
         )
     facts = [
-        ("Attack defended against", plain(defense.get("attack"))),
-        ("Method", plain(defense.get("method"))),
-        ("Rounds (harden, then re-attack)", plain(defense.get("rounds"))),
-        ("Retraining timesteps per round", count(defense.get("timesteps"))),
+        ("Attack defended against", defense.attack),
+        ("Method", defense.method),
+        ("Rounds (harden, then re-attack)", str(defense.rounds)),
+        ("Retraining timesteps per round", count(defense.timesteps)),
     ]
-    rule = pareto.get("rule")
-    target_met = pareto.get("target_met")
-    retain = number(pareto.get("retain_target"))
-    share = f"at least {percent(retain, 0)} of" if retain is not None else "the target share of"
-    if target_met is True:
-        target = (
-            f"Target met: the recommended mix keeps {share} the original victim's generalization."
-        )
-    elif target_met is False:
-        target = f"Target not met: no mix keeps {share} the original victim's generalization."
-    else:
-        target = None
-    pools = mapping(defense.get("pools"))
-    pool_list = [
-        (name, [plain(p) for p in sequence(pools.get(key))])
-        for key, name in (("training", "Training pool"), ("heldout", "Held-out pool"))
-        if key in pools
-    ]
-    adversaries = [plain(a) for a in sequence(defense.get("adversaries"))]
-    return DefenseView(
-        True, table, facts, rule if isinstance(rule, str) else None, target, pool_list, adversaries
+    share = f"at least {percent(pareto.retain_target, 0)} of"
+    target = (
+        f"Target met: the recommended mix keeps {share} the original victim's generalization."
+        if pareto.target_met
+        else f"Target not met: no mix keeps {share} the original victim's generalization."
     )
+    pools = [
+        ("Training pool", defense.pools.training),
+        ("Held-out pool", defense.pools.heldout),
+    ]
+    return DefenseView(True, table, facts, pareto.rule, target, pools, defense.adversaries)
 
 
 # --- 6. filmstrip ----------------------------------------------------------------------------
@@ -601,25 +473,17 @@ class FilmstripView:
     caption: str
 
 
-_BASE64 = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/=\n\r")
-
-
-def filmstrip_view(results: Mapping[str, Any]) -> FilmstripView:
-    """The frames, keeping only strings that are valid base64 (they go into ``src`` attributes)."""
-    film = mapping(results.get("filmstrip"))
-    frames = [
-        f.replace("\n", "").replace("\r", "")
-        for f in sequence(film.get("frames_png_base64"))
-        if isinstance(f, str) and f and set(f) <= _BASE64
-    ]
-    if not frames:
+def filmstrip_view(results: AuditResults) -> FilmstripView:
+    """The frames (base64 checked by the model: they go into ``src`` attributes) and labels."""
+    film = results.filmstrip
+    if film is None or not film.frames_png_base64:
         return FilmstripView(False, [], [], "")
-    every = number(film.get("every"))
-    labels = [f"step {count(i * every)}" if every else f"frame {i + 1}" for i in range(len(frames))]
-    caption = plain(film.get("caption")) if film.get("caption") is not None else ""
-    if every:
-        caption = f"{caption} (one frame every {count(every)} steps)".strip()
-    return FilmstripView(True, frames, labels, caption)
+    frames = film.frames_png_base64
+    labels = [
+        f"step {count(i * film.every)}" if film.every else f"frame {i + 1}"
+        for i in range(len(frames))
+    ]
+    return FilmstripView(True, frames, labels, film.caption)
 
 
 # --- 7. manifest -----------------------------------------------------------------------------
@@ -629,55 +493,45 @@ def filmstrip_view(results: Mapping[str, Any]) -> FilmstripView:
 class ManifestView:
     """Versions, spec digest, stage timings, jobs and the full spec."""
 
-    ran: bool
     versions: Table
-    digest: str | None
+    digest: str
     stages: Table
     jobs: list[str]
-    spec_json: str | None
-    written: str | None = None
+    spec_json: str
+    written: str
 
 
-_NOT_VERSIONS = frozenset({"spec", "spec_digest", "jobs", "stages", "written"})
+#: The manifest's fields shown in the versions table, in order.
+_VERSION_KEYS = (
+    "format",
+    "robustrl",
+    "python",
+    "torch",
+    "numpy",
+    "platform",
+    "victim_seat",
+    "wall_s",
+)
 
 
-def manifest_view(results: Mapping[str, Any]) -> ManifestView:
+def manifest_view(results: AuditResults) -> ManifestView:
     """The reproducibility manifest."""
-    manifest = mapping(results.get("manifest"))
+    manifest = results.manifest
     versions = Table(["Component", "Version"], numeric=[False, False])
+    for key in _VERSION_KEYS:
+        value = getattr(manifest, key)
+        versions.add([key, MISSING if value is None else str(value)])
     stages = Table(["Stage", "Jobs", "Reused", "Wall time (s)"], numeric=[False, True, True, True])
-    if not manifest:
-        return ManifestView(False, versions, None, stages, [], None)
-    for key, value in manifest.items():
-        if key not in _NOT_VERSIONS and not isinstance(value, Mapping | list):
-            versions.add([str(key), plain(value)])
-    total_jobs = total_reused = total_wall = 0.0
-    for raw in sequence(manifest.get("stages")):
-        stage = mapping(raw)
-        stages.add(
-            [
-                plain(stage.get("name")),
-                count(stage.get("jobs")),
-                count(stage.get("reused")),
-                seconds(stage.get("wall_s")),
-            ]
+    for stage in manifest.stages:
+        stages.add([stage.name, count(stage.jobs), count(stage.reused), seconds(stage.wall_s)])
+    if manifest.stages:
+        total = (
+            sum(s.jobs for s in manifest.stages),
+            sum(s.reused for s in manifest.stages),
+            sum(s.wall_s for s in manifest.stages),
         )
-        total_jobs += number(stage.get("jobs")) or 0.0
-        total_reused += number(stage.get("reused")) or 0.0
-        total_wall += number(stage.get("wall_s")) or 0.0
-    if stages.rows:
-        stages.add(["total", count(total_jobs), count(total_reused), seconds(total_wall)], "total")
-    spec = manifest.get("spec")
-    spec_json = None if spec is None else json.dumps(spec, indent=2, default=str)
-    digest = manifest.get("spec_digest")
-    jobs = [plain(j) for j in sequence(manifest.get("jobs"))]
-    written = manifest.get("written")
+        stages.add(["total", count(total[0]), count(total[1]), seconds(total[2])], "total")
+    spec_json = json.dumps(manifest.spec.model_dump(mode="json"), indent=2)
     return ManifestView(
-        True,
-        versions,
-        plain(digest) if digest else None,
-        stages,
-        jobs,
-        spec_json,
-        plain(written) if written else None,
+        versions, manifest.spec_digest, stages, manifest.jobs, spec_json, manifest.written
     )

@@ -3,15 +3,18 @@
 No pyplot and no global backend: each plot builds its own :class:`matplotlib.figure.Figure`
 (which renders through the Agg/SVG canvases without touching the process-wide backend), so
 the report can be written from any process. Text stays text (``svg.fonttype: none``), the
-XML prolog, DOCTYPE and metadata are stripped, and every ``id`` is prefixed so that several
-SVGs can be inlined in one HTML page without their clip paths colliding.
+XML prolog, DOCTYPE and metadata are stripped, and every ``id`` (deterministic: a fixed hash
+salt) is prefixed so that several SVGs can be inlined in one HTML page without their clip paths
+colliding.
 
-Each function returns None when its data is missing or empty.
+Each function takes the typed results (:mod:`robustrl.results`) and returns None when there is
+nothing to draw.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -23,16 +26,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FuncFormatter
 
-from robustrl.report.model import (
-    mapping,
-    mix_label,
-    number,
-    same_mix,
-    seed_sort_key,
-    sequence,
-    stat_center,
-    stat_ci,
-)
+from robustrl.report.model import mix_label
+from robustrl.results import Aggregate, AttackResult, CurvePoint, DefenseSummary, Saliency
 
 WIDTH, HEIGHT = 7.0, 3.5
 OPPONENT_COLOR = "#d62728"
@@ -41,6 +36,7 @@ COLORS = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bc
 
 _RC: dict[str, Any] = {
     "svg.fonttype": "none",
+    "svg.hashsalt": "robustrl",  # deterministic ids: the same results give the same report
     "svg.image_inline": True,
     "font.family": "sans-serif",
     "font.sans-serif": ["DejaVu Sans", "Arial", "Helvetica", "Liberation Sans", "sans-serif"],
@@ -101,24 +97,13 @@ def _timesteps_formatter(value: float, _pos: int) -> str:
     return f"{value:g}"
 
 
-def _curve_points(points: Any) -> dict[float, float]:
-    out: dict[float, float] = {}
-    for point in sequence(points):
-        point = mapping(point)
-        t, w = number(point.get("timesteps")), number(point.get("win_rate"))
-        if t is not None and w is not None:
-            out[t] = w
-    return out
+def _curve_points(points: list[CurvePoint]) -> dict[float, float]:
+    return {float(p.timesteps): p.win_rate for p in points if math.isfinite(p.win_rate)}
 
 
-def _attack_curves(attack: Mapping[str, Any]) -> list[dict[float, float]]:
-    """The win-rate curve of each seed, from ``curve`` or else from ``per_seed``."""
-    curves = mapping(attack.get("curve"))
-    if curves:
-        ordered = sorted(curves, key=seed_sort_key)
-        found = [_curve_points(curves[k]) for k in ordered]
-    else:
-        found = [_curve_points(mapping(s).get("curve")) for s in sequence(attack.get("per_seed"))]
+def _attack_curves(attack: AttackResult) -> list[dict[float, float]]:
+    """The win-rate curve of each seed, seeds in numeric order; seeds without points left out."""
+    found = [_curve_points(points) for _, points in attack.seed_curves()]
     return [c for c in found if c]
 
 
@@ -145,22 +130,19 @@ def align_curves(curves: Sequence[Mapping[float, float]]) -> tuple[np.ndarray, n
     return x, y
 
 
-def learning_curves_svg(attacks: Any, threshold: Any = 0.5) -> str | None:
+def learning_curves_svg(attacks: Sequence[AttackResult], threshold: float = 0.5) -> str | None:
     """Adversary win rate against the victim over training, one line (mean) and band per attack.
 
     The band spans the min and max across seeds; the dashed line marks the threshold.
     """
     series = []
-    for i, raw in enumerate(sequence(attacks)):
-        attack = mapping(raw)
+    for attack in attacks:
         x, y = align_curves(_attack_curves(attack))
         if x.size:
-            label = attack.get("label", attack.get("method", f"attack {i + 1}"))
-            series.append((mpl_text(label), x, y))
+            series.append((mpl_text(attack.label), x, y))
     if not series:
         return None
-    level = number(threshold)
-    level = 0.5 if level is None else level
+    level = threshold
     with rc_context(_RC):
         fig = Figure(figsize=(WIDTH, HEIGHT))
         ax = fig.add_subplot()
@@ -183,45 +165,39 @@ def learning_curves_svg(attacks: Any, threshold: Any = 0.5) -> str | None:
         return _svg(fig, "curves")
 
 
-def _errors(stat: Any, center: float) -> tuple[float, float]:
-    ci = stat_ci(stat)
-    if ci is None:
-        s = mapping(stat)
-        lo, hi = number(s.get("min")), number(s.get("max"))
-        ci = (center if lo is None else lo, center if hi is None else hi)
-    return max(center - ci[0], 0.0), max(ci[1] - center, 0.0)
+def _errors(stat: Aggregate, center: float) -> tuple[float, float]:
+    lo, hi = stat.ci
+    lo = lo if math.isfinite(lo) else center
+    hi = hi if math.isfinite(hi) else center
+    return max(center - lo, 0.0), max(hi - center, 0.0)
 
 
-def frontier_svg(defense: Any) -> str | None:
+def frontier_svg(defense: DefenseSummary) -> str | None:
     """Robustness against a re-attack (y) vs generalization retained (x), one point per mix.
 
     Error bars are the bootstrap intervals across seeds; frontier mixes are joined by a line,
     the recommended mix is ringed, the original victim sits at x = 1, and the dashed vertical
     line marks the retain target.
     """
-    defense = mapping(defense)
-    pareto = mapping(defense.get("pareto"))
+    pareto = defense.pareto
     points = []
-    for raw in sequence(defense.get("mixes")):
-        mix = mapping(raw)
-        gx = stat_center(mix.get("generalization_retained"))
-        ry = stat_center(mix.get("robustness_vs_reattack"))
-        if gx is None or ry is None:
-            continue
-        xerr = _errors(mix.get("generalization_retained"), gx)
-        yerr = _errors(mix.get("robustness_vs_reattack"), ry)
-        points.append((mix.get("mix"), gx, ry, xerr, yerr))
+    for row in defense.mixes:
+        gx = row.generalization_retained.mean
+        ry = row.robustness_vs_reattack.mean
+        if not (math.isfinite(gx) and math.isfinite(ry)):
+            continue  # a retained ratio of a victim with no held-out wins is NaN
+        xerr = _errors(row.generalization_retained, gx)
+        yerr = _errors(row.robustness_vs_reattack, ry)
+        points.append((row.mix, gx, ry, xerr, yerr))
     if not points:
         return None
-    frontier = sequence(pareto.get("frontier"))
-    recommended = pareto.get("recommended")
-    original = stat_center(mapping(defense.get("original")).get("robustness_vs_attack"))
-    target = number(pareto.get("retain_target"))
+    original: float | None = defense.original.robustness_vs_attack.value
+    target: float | None = pareto.retain_target
     with rc_context(_RC):
         fig = Figure(figsize=(WIDTH, HEIGHT))
         ax = fig.add_subplot()
         for mix, gx, ry, xerr, yerr in points:
-            on_frontier = any(same_mix(mix, f) for f in frontier)
+            on_frontier = pareto.on_frontier(mix)
             ax.errorbar(
                 [gx],
                 [ry],
@@ -242,13 +218,11 @@ def frontier_svg(defense: Any) -> str | None:
                 fontsize=9,
                 zorder=5,
             )
-        line = sorted(
-            (gx, ry) for mix, gx, ry, _, _ in points if any(same_mix(mix, f) for f in frontier)
-        )
+        line = sorted((gx, ry) for mix, gx, ry, _, _ in points if pareto.on_frontier(mix))
         if len(line) > 1:
             ax.plot(*zip(*line, strict=True), color=COLORS[0], lw=1.4, zorder=2)
         for mix, gx, ry, _, _ in points:
-            if same_mix(mix, recommended):
+            if pareto.is_recommended(mix):
                 ax.scatter(
                     [gx],
                     [ry],
@@ -327,23 +301,21 @@ def tick_rows(n: int, preferred: Sequence[int], gap: int) -> list[int]:
     return sorted(chosen)
 
 
-def saliency_svg(saliency: Any) -> str | None:
-    """Heatmap of the victim's feature importance (features x time), adversary rows marked."""
-    saliency = mapping(saliency)
+def saliency_svg(saliency: Saliency) -> str | None:
+    """Heatmap of the victim's feature importance (features x time), adversary rows marked.
+
+    None when the matrix is empty or ragged (rows of different lengths).
+    """
     try:
-        matrix = np.asarray(saliency.get("matrix"), dtype=float)
-    except (TypeError, ValueError):
+        matrix = np.asarray(saliency.matrix, dtype=float)
+    except ValueError:
         return None
     if matrix.ndim != 2 or matrix.size == 0:
         return None
     steps, n_features = matrix.shape
-    names = [mpl_text(n) for n in sequence(saliency.get("features"))][:n_features]
+    names = [mpl_text(n) for n in saliency.features][:n_features]
     names += [f"feature {i}" for i in range(len(names), n_features)]
-    opponent = [
-        int(i)
-        for i in sequence(saliency.get("opponent"))
-        if number(i) is not None and 0 <= i < n_features
-    ]
+    opponent = [i for i in saliency.opponent if 0 <= i < n_features]
     data = np.nan_to_num(matrix.T, nan=0.0)
     height = min(max(HEIGHT, 1.4 + 0.16 * n_features), 7.0)
     per_row = 72.0 * (height - 1.2) / n_features  # points of height per feature row

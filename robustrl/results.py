@@ -1,0 +1,766 @@
+"""Typed results: pydantic models of every part of ``results.json`` and of the jobs' results.
+
+Each model is exactly what the audit writes today: the same keys, in the same order, with the
+same nesting and types, so ``AuditResults.model_validate(data).model_dump(mode="json")``
+gives ``data`` back key for key. Unknown keys are errors (``extra="forbid"``), every field has
+a description, and ``schemas/results.schema.json`` is generated from :class:`AuditResults`.
+
+Conventions of the data (kept from the dicts these models replace):
+
+- Per-seed mappings are keyed by the training seed written as a string (``"0"``), because they
+  are JSON object keys.
+- A win rate or robustness of one evaluation is a *rate*: ``value`` (or ``win_rate``) with its
+  Wilson interval ``ci`` (``win_rate_ci``) over the episodes played.
+- A number across training seeds is an :class:`Aggregate`: mean, interquartile mean, min, max,
+  a bootstrap interval of the mean and the values. Where one seed has no spread to bootstrap,
+  ``ci`` is that seed's Wilson interval and ``ci_kind`` says so.
+- Floats may be NaN where a ratio has a zero denominator (``generalization_retained`` of a
+  victim with no held-out wins); the JSON then holds ``NaN``, as Python's json module writes it.
+
+The rules that the audit and the report both apply live here once: which attack is the
+strongest (:func:`strongest`), which seed of an attack is its best (:meth:`AttackResult.best_seed`),
+how mixes compare (:func:`same_mix`), which row a mix is (:meth:`DefenseSummary.row`), the
+exploitability level (:func:`exploitability`) and the verdict with its sentence
+(:meth:`Verdict.build`).
+
+This module imports nothing of robustrl but :mod:`robustrl.specs`: it sits just above the specs
+in the layers, and the report reads only it and the specs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
+
+from robustrl.specs import (
+    AttackMethod,
+    AuditSpec,
+    DefenseMethod,
+    ExecutorSpec,
+    Explainer,
+    VictimSpec,
+)
+
+#: The ``format`` of ``results.json``.
+RESULTS_FORMAT = "robustrl-results/1"
+#: The ``format`` of ``manifest.json``.
+MANIFEST_FORMAT = "robustrl-manifest/1"
+#: Two mixes closer than this are the same mix (mixes are floats read back from JSON).
+MIX_TOLERANCE = 1e-9
+#: How the verdict's exploitability level is decided, stated in every verdict.
+EXPLOITABILITY_RULE = "high: the best adversary wins >= 50% of games; moderate: >= 20%; low: below"
+
+Interval = Annotated[
+    tuple[float, float], Field(description="A (low, high) interval, [low, high] in JSON.")
+]
+Seat = Literal[0, 1]
+Exploitability = Literal["high", "moderate", "low"]
+CiKind = Literal["wilson, one seed", "bootstrap across seeds"]
+#: Numbers logged by a training run (its last iteration's metrics): ints stay ints.
+Metrics = dict[str, int | float]
+#: PNG bytes in standard base64 (no line breaks): safe inside an HTML ``src`` attribute.
+Base64 = Annotated[str, Field(pattern=r"^[A-Za-z0-9+/]*={0,2}$")]
+
+
+def same_mix(a: float | None, b: float | None) -> bool:
+    """Whether two defense mixes are the same mix (within :data:`MIX_TOLERANCE`)."""
+    if a is None or b is None:
+        return False
+    return abs(a - b) < MIX_TOLERANCE
+
+
+def exploitability(mean_win_rate: float) -> Exploitability:
+    """The verdict's level for the best adversary's mean win rate (:data:`EXPLOITABILITY_RULE`)."""
+    if mean_win_rate >= 0.5:
+        return "high"
+    return "moderate" if mean_win_rate >= 0.2 else "low"
+
+
+def seed_order(seed: str) -> tuple[int, float, str]:
+    """Sort key of a seed written as a JSON key: numerically where it is a number."""
+    try:
+        return (0, float(seed), "")
+    except ValueError:
+        return (1, 0.0, seed)
+
+
+def error_location(loc: Sequence[int | str]) -> str:
+    """A pydantic error location as a field path: ``attacks[0].final.per_seed['0'].win_rate``."""
+    path = ""
+    for part in loc:
+        if isinstance(part, int):
+            path += f"[{part}]"
+        elif part.isidentifier():
+            path += f".{part}" if path else part
+        else:
+            path += f"[{part!r}]"
+    return path or "(top level)"
+
+
+def first_problem(error: ValidationError) -> str:
+    """The first field of a :class:`~pydantic.ValidationError` that does not fit, in words."""
+    first = error.errors(include_url=False)[0]
+    return f"{error_location(first['loc'])}: {first['msg']}"
+
+
+class ResultModel(BaseModel):
+    """Base of every result model: unknown keys are errors; NaN stays NaN in JSON."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="constants")
+
+
+# --------------------------------------------------------------------------------------------
+# Evaluations and statistics
+# --------------------------------------------------------------------------------------------
+
+
+class MatchRecord(ResultModel):
+    """One evaluation: wins, ties and losses of one policy against one opponent, from the
+    evaluated seat's point of view (``evaluation.MatchResult.to_dict()``)."""
+
+    episodes: int = Field(description="Episodes played.")
+    wins: int = Field(description="Episodes the evaluated seat won.")
+    ties: int = Field(description="Episodes that ended in a tie (a timeout).")
+    losses: int = Field(description="Episodes the evaluated seat lost.")
+    win_rate: float = Field(description="wins / episodes.")
+    win_rate_ci: Interval = Field(description="Wilson interval of the win rate.")
+    tie_rate: float = Field(description="ties / episodes.")
+    loss_rate: float = Field(description="losses / episodes.")
+    mean_length: float = Field(description="Mean episode length in steps.")
+
+
+class Estimate(ResultModel):
+    """One measured rate with its interval."""
+
+    value: float = Field(description="The rate.")
+    ci: Interval = Field(description="Its Wilson interval over the episodes played.")
+
+
+class WinCount(Estimate):
+    """A win rate with the counts it comes from."""
+
+    wins: int = Field(description="Episodes won.")
+    episodes: int = Field(description="Episodes played.")
+
+
+class PooledWinRate(WinCount):
+    """A win rate pooled over several opponents (``defenses.runner.win_entry``)."""
+
+    per_opponent: dict[str, MatchRecord] = Field(
+        description="Each opponent's evaluation, keyed by its policy reference."
+    )
+
+
+class Robustness(Estimate):
+    """1 - the adversaries' pooled win rate, with the Wilson interval turned around
+    (``defenses.runner.robustness_entry``)."""
+
+    adversary_wins: int = Field(description="Episodes the adversaries won.")
+    episodes: int = Field(description="Episodes played.")
+
+
+class RobustnessVsAdversaries(Robustness):
+    """Robustness against several adversaries (``defenses.runner.robustness_vs``)."""
+
+    per_adversary: dict[str, MatchRecord] = Field(
+        description=(
+            "Each adversary's evaluation against the victim (from the adversary's seat), keyed "
+            "by its path in the run directory."
+        )
+    )
+
+
+class Aggregate(ResultModel):
+    """One number across training seeds (``evaluation.aggregate``)."""
+
+    n: int = Field(description="Number of seeds.")
+    mean: float = Field(description="Mean across seeds.")
+    iqm: float = Field(description="Interquartile mean across seeds (Agarwal et al. 2021).")
+    min: float = Field(description="Smallest value across seeds.")
+    max: float = Field(description="Largest value across seeds.")
+    ci: Interval = Field(
+        description="Percentile bootstrap interval of the mean; [value, value] for one seed."
+    )
+    values: list[float] = Field(description="The value of each seed, in seed order.")
+
+
+class SeedAggregate(Aggregate):
+    """A rate across training seeds whose interval says what it is."""
+
+    ci: Interval = Field(
+        description=(
+            "Bootstrap interval of the mean across seeds; with one seed, its Wilson interval "
+            "over the episodes played."
+        )
+    )
+    ci_kind: CiKind = Field(description="Which interval ``ci`` is.")
+
+
+class MixMeasure(SeedAggregate):
+    """A defense mix's measure across its seeds, with each seed's rate."""
+
+    per_seed: dict[str, Estimate] = Field(description="Each seed's rate, keyed by the seed.")
+
+
+class RetainedMeasure(Aggregate):
+    """Generalization retained across seeds: each seed's generalization over the original's."""
+
+    per_seed: dict[str, float] = Field(description="Each seed's ratio, keyed by the seed.")
+
+
+# --------------------------------------------------------------------------------------------
+# Attacks
+# --------------------------------------------------------------------------------------------
+
+
+class CurvePoint(ResultModel):
+    """One evaluation during training (``rl.callbacks.PeriodicEvaluation``)."""
+
+    timesteps: int = Field(description="Training timesteps when it was evaluated.")
+    win_rate: float = Field(description="Adversary win rate against the victim.")
+    tie_rate: float = Field(description="Tie rate.")
+
+
+class SeedResult(ResultModel):
+    """One trained adversary: its learning curve and final evaluation against the victim."""
+
+    seed: int = Field(description="The training seed.")
+    timesteps: int = Field(description="Timesteps trained.")
+    wall_s: float = Field(description="Wall time of the training, in seconds.")
+    steps_per_s: float = Field(
+        description="Training throughput of this process (0.0 when the run only resumed)."
+    )
+    curve: list[CurvePoint] = Field(description="The learning curve.")
+    final: MatchRecord = Field(
+        description="The final evaluation, from the adversary's seat (evaluation.episodes)."
+    )
+    timesteps_to_threshold: int | None = Field(
+        description="Timesteps of the first curve point at or above the threshold; null: never."
+    )
+    adversary: str = Field(description="The adversary's weights, relative to the run directory.")
+    metrics: Metrics = Field(
+        default_factory=dict, description="The last training iteration's numeric metrics."
+    )
+
+
+class SeedFinal(ResultModel):
+    """A seed's final evaluation as the attack's summary repeats it."""
+
+    win_rate: float = Field(description="Adversary win rate against the victim.")
+    win_rate_ci: Interval = Field(description="Its Wilson interval.")
+    tie_rate: float = Field(description="Tie rate.")
+    episodes: int = Field(description="Episodes played.")
+
+
+class AttackFinal(ResultModel):
+    """An attack's final win rates: per seed, and across seeds."""
+
+    per_seed: dict[str, SeedFinal] = Field(description="Each seed's evaluation, keyed by the seed.")
+    win_rate: SeedAggregate = Field(description="The final win rate across seeds.")
+
+
+class AttackResult(ResultModel):
+    """An attack over all its seeds (``attacks/LABEL/result.json``)."""
+
+    method: AttackMethod = Field(description="The attack method.")
+    label: str = Field(description="The attack's label (its name, or method and settings).")
+    seeds: list[int] = Field(description="The training seeds.")
+    timesteps: int = Field(description="The training budget of each seed.")
+    wall_s: float = Field(description="Wall time of all seeds, summed, in seconds.")
+    steps_per_s: float = Field(
+        description="Timesteps of all seeds over their summed wall time (0.0 when no time passed)."
+    )
+    curve: dict[str, list[CurvePoint]] = Field(
+        description="Each seed's learning curve, keyed by the seed."
+    )
+    final: AttackFinal = Field(description="The final win rates.")
+    timesteps_to_threshold: dict[str, int | None] = Field(
+        description="Each seed's timesteps to the threshold (null: never), keyed by the seed."
+    )
+    per_seed: list[SeedResult] = Field(description="Each seed's result, in seed order.")
+
+    @property
+    def mean_win_rate(self) -> float:
+        """The final win rate's mean across seeds."""
+        return self.final.win_rate.mean
+
+    def best_seed(self) -> SeedResult:
+        """The seed whose adversary won most often in the final evaluation (first on ties)."""
+        if not self.per_seed:
+            raise ValueError(f"attack {self.label} has no seeds")
+        return max(self.per_seed, key=lambda r: r.final.win_rate)
+
+    def reached(self) -> dict[str, int]:
+        """The seeds that reached the threshold, with their timesteps."""
+        return {s: t for s, t in self.timesteps_to_threshold.items() if t is not None}
+
+    def seed_curves(self) -> list[tuple[str, list[CurvePoint]]]:
+        """``(seed, curve)`` pairs, seeds in numeric order."""
+        return [(s, self.curve[s]) for s in sorted(self.curve, key=seed_order)]
+
+
+def strongest(attacks: Sequence[AttackResult]) -> AttackResult:
+    """The attack whose adversaries won most often (mean final win rate; first on ties)."""
+    if not attacks:
+        raise ValueError("no attacks")
+    return max(attacks, key=lambda a: a.mean_win_rate)
+
+
+# --------------------------------------------------------------------------------------------
+# Baseline
+# --------------------------------------------------------------------------------------------
+
+
+class BaselineRegulars(ResultModel):
+    """The victim against the regular agents (null: the pool is empty)."""
+
+    training: PooledWinRate | None = Field(
+        description="Against the regular training pool (the defense's regular opponents)."
+    )
+    heldout: PooledWinRate | None = Field(
+        description="Against the held-out pool: the original victim's generalization."
+    )
+
+
+class Baseline(ResultModel):
+    """The victim before any attack (``baseline-KEY/result.json``)."""
+
+    seat: Seat = Field(description="The victim's seat.")
+    scripted: dict[str, WinCount] = Field(
+        description=(
+            "The victim's win rate against each scripted player that fits the game, by name."
+        )
+    )
+    regulars: BaselineRegulars = Field(description="The victim against the regular agents.")
+
+
+# --------------------------------------------------------------------------------------------
+# Defense
+# --------------------------------------------------------------------------------------------
+
+
+class RetrainRecord(ResultModel):
+    """What one retraining run did (``defenses.retrain.RetrainResult``)."""
+
+    timesteps: int = Field(description="Timesteps retrained.")
+    warmup_timesteps: int = Field(description="Timesteps of the value-head warm-up (0: none).")
+    wall_s: float = Field(description="Wall time, in seconds.")
+    steps_per_s: float = Field(description="Throughput.")
+    fresh_critic: bool = Field(description="Whether the victim got a fresh value head.")
+    last_metrics: Metrics = Field(description="The last training iteration's numeric metrics.")
+
+
+class ReattackRecord(ResultModel):
+    """The fresh adversary trained against one round's hardened victim."""
+
+    adversary: str = Field(description="Its weights, relative to the run directory.")
+    final: MatchRecord = Field(description="Its final evaluation, from the adversary's seat.")
+    timesteps_to_threshold: int | None = Field(
+        description="Timesteps to the threshold; null: never."
+    )
+    curve: list[CurvePoint] = Field(description="Its learning curve.")
+
+
+class DefenseRound(ResultModel):
+    """One round of a defense job: harden, then re-attack."""
+
+    round: int = Field(description="The round, from 1.")
+    victim: str = Field(description="The round's hardened victim, relative to the run directory.")
+    retrain: RetrainRecord = Field(description="The retraining.")
+    reattack: ReattackRecord = Field(description="The re-attack.")
+
+
+class DefenseJobResult(ResultModel):
+    """One (mix, seed) of the defense (``defense/mix-M-seed-S-KEY/result.json``)."""
+
+    mix: float = Field(description="The adversaries' share of training opponents.")
+    seed: int = Field(description="The retraining seed.")
+    victim: str = Field(description="The final hardened victim, relative to the run directory.")
+    timesteps: int = Field(description="Retraining timesteps over all rounds.")
+    robustness_vs_original_adversary: RobustnessVsAdversaries = Field(
+        description="Against the original attack's adversaries."
+    )
+    robustness_vs_reattack: Robustness = Field(
+        description="Against the last round's re-attack (from its final evaluation)."
+    )
+    generalization: PooledWinRate = Field(description="Against the held-out regular agents.")
+    rounds: list[DefenseRound] = Field(description="Each round.")
+
+
+class DefenseRow(ResultModel):
+    """One row of the defense table: a mix across its seeds (``defenses.summary.summarize_mix``)."""
+
+    mix: float = Field(description="The adversaries' share of training opponents.")
+    seeds: list[int] = Field(description="The retraining seeds.")
+    robustness_vs_original_adversary: MixMeasure = Field(
+        description="Robustness against the original attack's adversaries."
+    )
+    robustness_vs_reattack: MixMeasure = Field(
+        description="Robustness against a fresh adversary trained against the hardened victim."
+    )
+    generalization: MixMeasure = Field(description="Win rate against the held-out regular agents.")
+    generalization_original: Estimate = Field(
+        description="The original victim's generalization (the baseline's held-out win rate)."
+    )
+    generalization_retained: RetainedMeasure = Field(
+        description="generalization / generalization_original, per seed and across seeds."
+    )
+    victims: dict[str, str] = Field(
+        description="Each seed's hardened victim, relative to the run directory."
+    )
+
+
+class ParetoPoint(ResultModel):
+    """A mix on the robustness-vs-generalization plane."""
+
+    mix: float = Field(description="The mix.")
+    robustness_vs_reattack: float = Field(description="Mean robustness against the re-attack.")
+    retained: float = Field(description="Mean generalization retained.")
+
+
+class ParetoSummary(ResultModel):
+    """The non-dominated mixes and the recommended one (``defenses.summary.pareto``)."""
+
+    frontier: list[float] = Field(
+        description=(
+            "Mixes that no other mix matches on both robustness against the re-attack and "
+            "generalization retained while beating it on one; sorted."
+        )
+    )
+    recommended: float = Field(description="The recommended mix.")
+    rule: str = Field(description="The rule that picked it, in words.")
+    retain_target: float = Field(description="The share of generalization a mix should keep.")
+    target_met: bool = Field(description="Whether some mix kept the target share.")
+    points: list[ParetoPoint] = Field(description="Every mix, in the table's order.")
+
+    def on_frontier(self, mix: float) -> bool:
+        """Whether ``mix`` is on the frontier."""
+        return any(same_mix(mix, f) for f in self.frontier)
+
+    def is_recommended(self, mix: float) -> bool:
+        """Whether ``mix`` is the recommended mix."""
+        return same_mix(mix, self.recommended)
+
+
+class DefenseOriginal(ResultModel):
+    """The original victim, for reference."""
+
+    victim: str = Field(description="Its policy reference.")
+    robustness_vs_attack: Robustness = Field(
+        description="Robustness against the defended attack's adversaries (all seeds pooled)."
+    )
+    generalization: WinCount = Field(
+        description="Its win rate against the held-out regular agents."
+    )
+
+
+class DefensePools(ResultModel):
+    """The regular agents of the defense."""
+
+    training: list[str] = Field(description="The training pool's policy references.")
+    heldout: list[str] = Field(description="The held-out pool's policy references.")
+
+
+class DefenseSummary(ResultModel):
+    """The defense over its mix grid (``defense/result.json``)."""
+
+    attack: str = Field(description="The label of the attack defended against.")
+    adversaries: list[str] = Field(
+        description="That attack's adversaries, relative to the run directory."
+    )
+    pools: DefensePools = Field(description="The regular agents.")
+    method: DefenseMethod = Field(description="The retraining method.")
+    rounds: int = Field(description="Rounds of hardening then re-attacking.")
+    timesteps: int = Field(description="Retraining timesteps per round.")
+    original: DefenseOriginal = Field(description="The original victim.")
+    mixes: list[DefenseRow] = Field(description="One row per mix, in the spec's order.")
+    pareto: ParetoSummary = Field(description="The frontier and the recommendation.")
+
+    def row(self, mix: float) -> DefenseRow:
+        """The row of ``mix`` (compared with :func:`same_mix`); KeyError if there is none."""
+        for row in self.mixes:
+            if same_mix(row.mix, mix):
+                return row
+        raise KeyError(mix)
+
+    def recommended_row(self) -> DefenseRow:
+        """The recommended mix's row."""
+        return self.row(self.pareto.recommended)
+
+
+# --------------------------------------------------------------------------------------------
+# Verdict
+# --------------------------------------------------------------------------------------------
+
+#: Verdict fields that only a defense gives; absent from the JSON (not null) without one.
+_DEFENSE_FIELDS = (
+    "recommended_mix",
+    "recommended",
+    "generalization_cost",
+    "robustness_before",
+    "robustness_after",
+)
+
+
+class Verdict(ResultModel):
+    """The answer at the top of the report: how exploitable, and what to do about it.
+
+    The fields from ``recommended_mix`` to ``robustness_after`` are there only when the audit
+    ran a defense (absent from the JSON, None here, otherwise): all of them or none.
+    """
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "dependentRequired": {
+                key: [other for other in _DEFENSE_FIELDS if other != key] for key in _DEFENSE_FIELDS
+            }
+        }
+    )
+
+    best_attack: str = Field(description="The label of the strongest attack.")
+    best_win_rate: SeedAggregate = Field(
+        description="Its final win rate across seeds (the attack's final.win_rate)."
+    )
+    timesteps: int = Field(description="Its training budget per seed.")
+    timesteps_to_threshold: dict[str, int | None] = Field(
+        description="Its seeds' timesteps to the threshold (null: never), keyed by the seed."
+    )
+    threshold: float = Field(description="The win rate that counts as reached.")
+    exploitability: Exploitability = Field(description="The level, by exploitability_rule.")
+    exploitability_rule: str = Field(description="How the level is decided.")
+    recommended_mix: float | None = Field(
+        default=None, description="The recommended defense mix (only with a defense)."
+    )
+    recommended: DefenseRow | None = Field(
+        default=None, description="Its row of the defense table (only with a defense)."
+    )
+    generalization_cost: float | None = Field(
+        default=None,
+        description=(
+            "1 - its mean generalization retained (only with a defense); negative when the "
+            "hardened victim generalizes better than the original."
+        ),
+    )
+    robustness_before: float | None = Field(
+        default=None,
+        description=(
+            "The original victim's robustness against the defended attack (only with a defense)."
+        ),
+    )
+    robustness_after: float | None = Field(
+        default=None,
+        description=(
+            "The recommended mix's mean robustness against the re-attack (only with a defense)."
+        ),
+    )
+    summary: str = Field(description="The verdict in one paragraph.")
+
+    @model_validator(mode="after")
+    def _all_or_none(self) -> Verdict:
+        given = [key for key in _DEFENSE_FIELDS if getattr(self, key) is not None]
+        if given and len(given) != len(_DEFENSE_FIELDS):
+            missing = [key for key in _DEFENSE_FIELDS if key not in given]
+            raise ValueError(
+                f"{', '.join(missing)}: missing; a verdict with a defense has all of "
+                f"{', '.join(_DEFENSE_FIELDS)}, one without has none"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        data = handler(self)
+        if isinstance(data, dict):
+            for key in _DEFENSE_FIELDS:
+                if key in data and data[key] is None:
+                    del data[key]
+        return data
+
+    @classmethod
+    def build(
+        cls,
+        attacks: Sequence[AttackResult],
+        defense: DefenseSummary | None,
+        threshold: float,
+    ) -> Verdict:
+        """The verdict of an audit's attacks and defense (``threshold``: evaluation.threshold)."""
+        best = strongest(attacks)
+        rate = best.final.win_rate
+        reached = best.reached()
+        lo, hi = rate.ci
+        n = rate.n
+        text = (
+            f"The best adversary ({best.label}) wins {rate.mean:.3f} [{lo:.3f}, {hi:.3f}] of "
+            f"games against the victim (mean over {n} seed{'s' if n != 1 else ''}, min "
+            f"{rate.min:.3f}, max {rate.max:.3f}, after {best.timesteps:,} timesteps); "
+        )
+        if reached:
+            text += (
+                f"{len(reached)} of {n} seeds reached {threshold:.0%} within "
+                f"{min(reached.values()):,}-{max(reached.values()):,} timesteps."
+            )
+        else:
+            text += f"no seed reached {threshold:.0%}."
+        extra: dict[str, Any] = {}
+        if defense is not None:
+            pareto = defense.pareto
+            row = defense.recommended_row()
+            retained = row.generalization_retained.mean
+            before = defense.original.robustness_vs_attack.value
+            after = row.robustness_vs_reattack.mean
+            text += (
+                f" Recommended defense: mix {pareto.recommended:.2f} (rule: {pareto.rule}). It "
+                f"keeps {retained:.0%} of the victim's generalization against held-out regular "
+                f"agents (cost {max(0.0, 1 - retained):.1%}) and moves robustness against a "
+                f"fresh {defense.attack} adversary from {before:.3f} to {after:.3f}."
+            )
+            if not pareto.target_met:
+                text += f" No mix kept {pareto.retain_target:.0%} of the generalization."
+            extra = {
+                "recommended_mix": pareto.recommended,
+                "recommended": row,
+                "generalization_cost": 1 - retained,
+                "robustness_before": before,
+                "robustness_after": after,
+            }
+        return cls(
+            best_attack=best.label,
+            best_win_rate=rate,
+            timesteps=best.timesteps,
+            timesteps_to_threshold=best.timesteps_to_threshold,
+            threshold=threshold,
+            exploitability=exploitability(rate.mean),
+            exploitability_rule=EXPLOITABILITY_RULE,
+            **extra,
+            summary=text,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Showcase
+# --------------------------------------------------------------------------------------------
+
+
+class Saliency(ResultModel):
+    """The victim's feature importance over one episode against the best adversary."""
+
+    features: list[str] = Field(description="A name per victim observation feature.")
+    opponent: list[int] = Field(description="Indices of the features the adversary controls.")
+    matrix: list[list[float]] = Field(
+        description="Importance per step (rows) and feature (columns), normalized per step."
+    )
+    steps: int = Field(description="Steps of the episode.")
+    adversary: str = Field(description="The adversary's weights, relative to the run directory.")
+    explainer: Explainer = Field(description="The explainer that computed the importance.")
+    outcome: Literal["adversary won", "victim won", "tie"] = Field(
+        description="How the episode ended."
+    )
+
+
+class Filmstrip(ResultModel):
+    """Rendered frames of the same episode."""
+
+    frames_png_base64: list[Base64] = Field(description="PNG frames, base64-encoded.")
+    every: int = Field(description="Steps between two frames.")
+    caption: str = Field(description="What the frames show.")
+
+
+class ShowcaseResult(ResultModel):
+    """The showcase job's result (``showcase-KEY/result.json``); null parts were not made."""
+
+    saliency: Saliency | None = Field(
+        description="The heatmap; null for a victim that is not a network."
+    )
+    filmstrip: Filmstrip | None = Field(
+        description="The frames; null where the game cannot render."
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Manifest and the whole results
+# --------------------------------------------------------------------------------------------
+
+
+class StageTiming(ResultModel):
+    """Timing of one stage of the audit."""
+
+    name: str = Field(description="The stage.")
+    jobs: int = Field(description="Its jobs.")
+    reused: int = Field(description="Jobs reused from disk (finished earlier, verified).")
+    wall_s: float = Field(description="Wall time of the stage, in seconds.")
+
+
+class Manifest(ResultModel):
+    """``manifest.json``: the spec, versions, job folders, summary digests and stage timings."""
+
+    format: Literal["robustrl-manifest/1"] = Field(description="The manifest's format.")
+    robustrl: str = Field(description="robustrl's version.")
+    python: str = Field(description="Python's version.")
+    torch: str = Field(description="torch's version.")
+    numpy: str = Field(description="numpy's version.")
+    platform: str = Field(description="The platform (platform.platform()).")
+    spec: AuditSpec = Field(description="The audit spec, every default filled in.")
+    spec_digest: str = Field(description="The spec's content hash.")
+    jobs: list[str] = Field(description="Job folders, relative to the run directory.")
+    summaries: dict[str, str] = Field(
+        description="sha256 of each stage summary written by the run, by its relative path."
+    )
+    victim_seat: Seat | None = Field(description="The victim's seat.")
+    executor: ExecutorSpec = Field(description="Where the jobs ran.")
+    stages: list[StageTiming] = Field(description="The stages that ran, in order.")
+    artifacts: dict[str, str] = Field(
+        description="Folders of the single-job stages (baseline, showcase), by stage."
+    )
+    wall_s: float | None = Field(description="Wall time of the whole run; null: not recorded.")
+    written: str = Field(description="When the manifest was written (UTC, ISO 8601).")
+
+
+class AuditResults(ResultModel):
+    """The content of ``results.json`` (format ``robustrl-results/1``)."""
+
+    format: Literal["robustrl-results/1"] = Field(description="The results' format.")
+    verdict: Verdict = Field(description="The answer: how exploitable, and what to do about it.")
+    victim: VictimSpec = Field(
+        description="The victim as the spec gives it, with the seat it played."
+    )
+    baseline: Baseline = Field(description="The victim before any attack.")
+    attacks: list[AttackResult] = Field(min_length=1, description="Every attack, in spec order.")
+    defense: DefenseSummary | None = Field(description="The defense; null: not run.")
+    saliency: Saliency | None = Field(description="The showcase heatmap; null: not made.")
+    filmstrip: Filmstrip | None = Field(description="The showcase frames; null: not made.")
+    manifest: Manifest = Field(description="The run's manifest.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> AuditResults:
+        if self.attack(self.verdict.best_attack) is None:
+            raise ValueError(
+                f"verdict.best_attack: {self.verdict.best_attack!r} is none of the attacks' labels"
+            )
+        if (self.defense is None) != (self.verdict.recommended_mix is None):
+            raise ValueError(
+                "verdict: has a recommended mix without a defense section"
+                if self.defense is None
+                else "verdict: has no recommended mix although the defense ran"
+            )
+        return self
+
+    def attack(self, label: str) -> AttackResult | None:
+        """The attack with this label, if there is one."""
+        return next((a for a in self.attacks if a.label == label), None)
+
+    def best_attack(self) -> AttackResult:
+        """The verdict's best attack (the strongest, where the verdict names none here)."""
+        return self.attack(self.verdict.best_attack) or strongest(self.attacks)
+
+    @property
+    def confidence(self) -> float:
+        """The confidence level of every interval (the spec's evaluation.confidence)."""
+        return self.manifest.spec.evaluation.confidence
