@@ -22,20 +22,20 @@ from tempfile import TemporaryDirectory
 import torch
 
 from robustrl.api import attack as run_attacks
-from robustrl.specs import AttackSpec, AuditSpec, EvalSpec, VictimSpec
+from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec, parse_attack
 
 VICTIM = VictimSpec(game="pong", policy="zoo:pong/victim", seat=1)
 EXPLAINERS = ("gradient", "integrated_gradients", "smoothgrad", "random", "constant")
 
 
 def train(method: str, timesteps: int, seeds: int, out: Path, evaluation: EvalSpec, **kw):
-    attack = AttackSpec(method=method, timesteps=timesteps, seeds=seeds, **kw)
+    attack = parse_attack({"method": method, "timesteps": timesteps, "seeds": seeds, **kw})
     spec = AuditSpec(victim=VICTIM, attacks=[attack], evaluation=evaluation, defense=None)
     (result,) = run_attacks(spec, out / attack.label, progress=False)
     return attack, result
 
 
-def describe(attack: AttackSpec, result) -> str:
+def describe(attack: AttackSpecBase, result) -> str:
     stats = result.final["win_rate"]
     seeds = ", ".join(
         f"{s}: {v['win_rate']:.3f} [{v['win_rate_ci'][0]:.3f}, {v['win_rate_ci'][1]:.3f}]"

@@ -3,28 +3,45 @@
 The public API mirrors the command line: :func:`load_spec` reads and validates a spec file,
 :func:`audit`, :func:`attack`, :func:`defend` and :func:`evaluate` run the same machinery as the
 commands of the same names and return typed results (the content of their ``--json`` output).
-The spec models live in :mod:`robustrl.specs` and the errors in :mod:`robustrl.errors`.
+The spec models live in :mod:`robustrl.specs`, the result models in :mod:`robustrl.results` and
+the errors in :mod:`robustrl.errors`.
+
+The names below are imported on first use, so ``import robustrl`` (and the command line's
+``--help``) stays cheap: torch is loaded only when something trains or plays.
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+from typing import Any
 
-from robustrl.api import AuditResult, attack, audit, defend, evaluate
-from robustrl.defenses.summary import DefenseResult
-from robustrl.errors import RobustRLError, SpecError
-from robustrl.specio import load_spec, parse_spec
+from robustrl._version import __version__
 
-__all__ = [
-    "AuditResult",
-    "DefenseResult",
-    "RobustRLError",
-    "SpecError",
-    "__version__",
-    "attack",
-    "audit",
-    "defend",
-    "evaluate",
-    "load_spec",
-    "parse_spec",
-]
+#: Public name -> the module that defines it.
+_EXPORTS = {
+    "AuditResult": "robustrl.api",
+    "attack": "robustrl.api",
+    "audit": "robustrl.api",
+    "defend": "robustrl.api",
+    "evaluate": "robustrl.api",
+    "DefenseResult": "robustrl.defenses.summary",
+    "RobustRLError": "robustrl.errors",
+    "SpecError": "robustrl.errors",
+    "load_spec": "robustrl.specio",
+    "parse_spec": "robustrl.specio",
+}
+
+__all__ = ["__version__", *sorted(_EXPORTS)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'robustrl' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])

@@ -1,4 +1,9 @@
-"""The public Python API: the same machinery as the command line, returning typed results."""
+"""The public Python API: the command line's machinery (the audit's stages), typed results.
+
+Every function checks its inputs before it writes anything (:mod:`robustrl.audit.preflight`),
+opens and locks its run directory (:mod:`robustrl.audit.rundir`), and runs the stages of
+:mod:`robustrl.audit.run` there.
+"""
 
 from __future__ import annotations
 
@@ -7,19 +12,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
-
-from robustrl.errors import SpecError
 from robustrl.evaluation import evaluate_policies
-from robustrl.specs import AttackMethod, AttackSpec, AuditSpec
+from robustrl.specs import AttackMethod, AuditSpec
 
 #: ``robustrl.evaluate``: the machinery of ``robustrl evaluate`` under the command's name.
 evaluate = evaluate_policies
 
 if TYPE_CHECKING:
-    from robustrl.attacks.runner import AttackResult
+    from robustrl.attacks.training import AttackResult
+    from robustrl.audit.rundir import RunDir
     from robustrl.defenses.summary import DefenseResult
-    from robustrl.rundir import RunDir
 
 
 def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
@@ -30,30 +32,22 @@ def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
     return Path("runs") / stem
 
 
-def select_attacks(
+def _run_dir(
     spec: AuditSpec,
-    method: AttackMethod | None = None,
-    timesteps: int | None = None,
-    seed: int | None = None,
-    seeds: int | None = None,
-) -> list[AttackSpec]:
-    """The spec's attacks (only those of ``method``, or a default one of it), with overrides."""
-    attacks = list(spec.attacks)
-    if method is not None:
-        attacks = [a for a in attacks if a.method == method] or [AttackSpec(method=method)]
-    overrides = {
-        k: v
-        for k, v in {"timesteps": timesteps, "seed": seed, "seeds": seeds}.items()
-        if v is not None
-    }
-    out = []
-    for attack in attacks:
-        try:
-            out.append(AttackSpec.model_validate({**attack.model_dump(), **overrides}))
-        except ValidationError as exc:
-            problems = [f"--{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()]
-            raise SpecError(problems) from exc
-    return out
+    out: str | Path,
+    resume: bool,
+    force: bool,
+    protect: Sequence[str | Path],
+    command: str | None,
+) -> RunDir:
+    """Open and lock ``out``; --force never deletes the spec's own policy files."""
+    from robustrl.audit.executors import one_torch_thread
+    from robustrl.audit.rundir import open_run_dir
+    from robustrl.specio import iter_policy_refs
+
+    one_torch_thread()  # jobs that run in this process train as the workers do
+    files = [*protect, *(r.path for _, r in iter_policy_refs(spec) if r.path is not None)]
+    return open_run_dir(out, resume=resume, force=force, protect=files, command=command)
 
 
 def attack(
@@ -69,17 +63,19 @@ def attack(
     protect: Sequence[str | Path] = (),
     command: str | None = None,
 ) -> list[AttackResult]:
-    """Run the spec's attacks against its victim; results land in ``out/attacks/<label>/``.
+    """Run the spec's attacks (only those of ``method``, with the given overrides) against its
+    victim; results land in ``out/attacks/<label>/``.
 
-    ``out`` is a run directory (:func:`robustrl.rundir.open_run_dir`: new, empty, or a run
-    continued with ``resume`` or replaced with ``force``); it is locked while the attacks run.
+    ``out`` is a run directory: new, empty, or a run continued with ``resume`` or replaced with
+    ``force``; it is locked while the attacks run.
     """
-    from robustrl import pipeline
+    from robustrl.audit import run
+    from robustrl.audit.preflight import preflight, select_attacks
 
     chosen = select_attacks(spec, method, timesteps, seed, seeds)
-    pipeline.attack_preflight(spec, chosen)  # bad input is refused before anything is written
-    with _run_dir(spec, out, resume, force, protect, command) as run:
-        return pipeline.attack(spec, chosen, run.root, progress=progress)
+    preflight(spec, attacks=chosen)  # bad input is refused before anything is written
+    with _run_dir(spec, out, resume, force, protect, command) as opened:
+        return run.attack(spec, chosen, opened.root, progress=progress)
 
 
 def defend(
@@ -98,32 +94,18 @@ def defend(
 
     Runs (or reuses) the attack first. Results land in ``out/defense/``.
     """
-    from robustrl import pipeline
+    from robustrl.audit import run
+    from robustrl.audit.preflight import preflight, with_overrides
     from robustrl.defenses.summary import DefenseResult
+    from robustrl.errors import SpecError
 
-    spec = pipeline.defense_overrides(spec, mixes=mixes, timesteps=timesteps, seeds=seeds)
+    spec = with_overrides(spec, mixes=mixes, defense_timesteps=timesteps, defense_seeds=seeds)
     if spec.defense is None:
         raise SpecError("defense: the spec has no defense section (defense: null)")
-    checked = pipeline.preflight(spec)  # bad input is refused before anything is written
-    with _run_dir(spec, out, resume, force, protect, command) as run:
-        summary = pipeline.defend(spec, run.root, progress=progress, checked=checked)
+    checked = preflight(spec)  # bad input is refused before anything is written
+    with _run_dir(spec, out, resume, force, protect, command) as opened:
+        summary = run.defend(spec, opened.root, checked, progress=progress)
     return DefenseResult(**summary)
-
-
-def _run_dir(
-    spec: AuditSpec,
-    out: str | Path,
-    resume: bool,
-    force: bool,
-    protect: Sequence[str | Path],
-    command: str | None,
-) -> RunDir:
-    """Open and lock ``out``; --force never deletes the spec's own policy files."""
-    from robustrl.rundir import open_run_dir
-    from robustrl.specio import iter_policy_refs
-
-    files = [*protect, *(r.path for _, r in iter_policy_refs(spec) if r.path is not None)]
-    return open_run_dir(out, resume=resume, force=force, protect=files, command=command)
 
 
 @dataclass
@@ -173,10 +155,11 @@ def audit(
     found there are reused, interrupted ones continue from their checkpoints; the directory is
     locked while the audit runs.
     """
-    from robustrl import pipeline
+    from robustrl.audit import run
+    from robustrl.audit.preflight import preflight
 
     target = Path(out) if out is not None else default_run_dir(None, spec)
-    checked = pipeline.preflight(spec)  # bad input is refused before anything is written
-    with _run_dir(spec, target, resume, force, protect, command) as run:
-        results = pipeline.audit(spec, run.root, progress=progress, checked=checked)
+    checked = preflight(spec)  # bad input is refused before anything is written
+    with _run_dir(spec, target, resume, force, protect, command) as opened:
+        results = run.audit(spec, opened.root, checked, progress=progress)
     return AuditResult.from_dict(results)

@@ -20,7 +20,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from robustrl import __version__, specs
+from robustrl import specs
+from robustrl._version import __version__
 from robustrl.errors import RobustRLError, SpecError
 
 console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -107,10 +108,10 @@ def _resume_hint(run_dir: Path) -> None:
 
 
 def _single_thread() -> None:
-    """Jobs use one torch thread: a second one does not help and breaks bitwise determinism."""
-    import torch
+    """One torch thread in this process, as in every worker (see ``one_torch_thread``)."""
+    from robustrl.audit.executors import one_torch_thread
 
-    torch.set_num_threads(1)
+    one_torch_thread()
 
 
 def _check_profile(profile: str | None) -> Any:
@@ -122,7 +123,7 @@ def _check_profile(profile: str | None) -> Any:
 
 
 # --------------------------------------------------------------------------------------------
-# Training and evaluation commands (their machinery arrives in later releases)
+# Training and evaluation commands
 # --------------------------------------------------------------------------------------------
 
 
@@ -167,10 +168,9 @@ def audit(
     """
     from robustrl import api
 
-    audit_spec = _load_with_executor(spec, profile, executor, trust)
+    audit_spec = _load(spec, profile, executor, trust)
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _single_thread()
     with positioned(audit_spec):
         result = api.audit(
             audit_spec,
@@ -208,15 +208,13 @@ def attack(
     {"attacks": [...]}.
     """
     from robustrl import api
+    from robustrl.audit.preflight import select_attacks
     from robustrl.specio import load_spec
 
-    if method is not None and method not in ("baseline", "guided"):
-        raise SpecError(f"--method: expected baseline or guided, got {method!r}")
     audit_spec = load_spec(spec, trust=trust)
-    chosen = api.select_attacks(audit_spec, method, timesteps, seed, seeds)  # validate first
+    chosen = select_attacks(audit_spec, method, timesteps, seed, seeds)  # validate first
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _single_thread()
     with positioned(audit_spec):
         results = api.attack(
             audit_spec,
@@ -267,14 +265,15 @@ def defend(
     generalization against held-out regular agents, next to the original victim's.
     """
     from robustrl import api
-    from robustrl.pipeline import defense_overrides
+    from robustrl.audit.preflight import with_overrides
 
-    audit_spec = _load_with_executor(spec, None, executor, trust)
+    audit_spec = _load(spec, None, executor, trust)
     # Every flag is checked before the run directory is touched.
-    audit_spec = defense_overrides(audit_spec, mixes=mix, timesteps=timesteps, seeds=seeds)
+    audit_spec = with_overrides(
+        audit_spec, mixes=mix, defense_timesteps=timesteps, defense_seeds=seeds
+    )
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _single_thread()
     with positioned(audit_spec):
         summary = api.defend(
             audit_spec,
@@ -288,25 +287,14 @@ def defend(
     console.print(summary.table(), markup=False)
 
 
-def _load_with_executor(
-    spec: Path, profile: str | None, executor: str | None, trust: bool = False
-) -> Any:
-    """Load a spec; ``--executor`` replaces the spec's executor kind."""
+def _load(spec: Path, profile: str | None, executor: str | None, trust: bool) -> Any:
+    """Load a spec; ``--executor`` replaces its executor kind (the audit's one override place)."""
+    from robustrl.audit.preflight import with_overrides
     from robustrl.specio import load_spec
-    from robustrl.specs import ExecutorSpec
 
-    audit_spec = load_spec(spec, profile=_check_profile(profile), trust=trust)
-    if executor is not None:
-        if executor not in ("local", "ray"):
-            raise SpecError(f"--executor: expected local or ray, got {executor!r}")
-        data = audit_spec.executor.model_dump()
-        data["kind"] = executor
-        if executor == "local":
-            data["address"] = None
-        audit_spec = audit_spec.model_copy(
-            update={"executor": _option("--executor", ExecutorSpec, data)}
-        )
-    return audit_spec
+    return with_overrides(
+        load_spec(spec, profile=_check_profile(profile), trust=trust), executor=executor
+    )
 
 
 @app.command()
@@ -371,10 +359,10 @@ def selfplay(
     as_json: bool = JsonOpt,
 ) -> None:
     """Train agents by self-play against a pool of their past snapshots."""
+    from robustrl.audit.rundir import open_run_dir
     from robustrl.games.scripted import SCRIPTED
     from robustrl.rl.selfplay import SelfPlayConfig, planned_timesteps
     from robustrl.rl.selfplay import selfplay as run_selfplay
-    from robustrl.rundir import open_run_dir
     from robustrl.specs import PPOConfig
 
     game_spec = _game_option(game, trust)
@@ -410,9 +398,9 @@ def report(
     as_json: bool = JsonOpt,
 ) -> None:
     """Regenerate report.html, report.md and results.json from a run's verified artifacts."""
-    from robustrl.pipeline import assemble_results
+    from robustrl.audit.results import assemble_results
+    from robustrl.audit.rundir import open_run_dir
     from robustrl.report import write_report
-    from robustrl.rundir import open_run_dir
     from robustrl.specs import AuditSpec
 
     with open_run_dir(run_dir, existing=True, command=_COMMAND["line"]) as run:
@@ -491,7 +479,7 @@ def validate(
 
     Also loads the victim and the regular agents, checking that they fit the game and seat.
     """
-    from robustrl.pipeline import preflight
+    from robustrl.audit.preflight import preflight
     from robustrl.specio import load_spec, positioned
 
     _check_profile(profile)
@@ -623,7 +611,7 @@ def _report_error(exc: BaseException, code: int, as_json: bool, debug: bool) -> 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default: sys.argv) and return the exit code."""
-    from robustrl import activity
+    from robustrl.audit import activity
     from robustrl.errors import STORAGE_ERRNOS, StorageError
 
     argv = list(sys.argv[1:] if argv is None else argv)

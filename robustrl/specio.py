@@ -30,7 +30,14 @@ from pydantic import BaseModel, ValidationError
 
 from robustrl.errors import InputFileError, SpecError
 from robustrl.profiles import PROFILES, apply_profile
-from robustrl.specs import SLICES_TAGS, TRUST_CONTEXT_KEY, AuditSpec, PolicyRef, Profile
+from robustrl.specs import (
+    ATTACK_TAGS,
+    SLICES_TAGS,
+    TRUST_CONTEXT_KEY,
+    AuditSpec,
+    PolicyRef,
+    Profile,
+)
 
 Loc = tuple[int | str, ...]
 
@@ -315,6 +322,9 @@ def locate(node: yaml.Node | None, loc: Loc, *, key: bool = False) -> yaml.Mark 
 def _unwrap(annotation: Any) -> Iterator[Any]:
     """The model classes an annotation may hold (through Optional, list, dict, unions)."""
     origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        yield from _unwrap(typing.get_args(annotation)[0])
+        return
     if origin is None:
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             yield annotation
@@ -328,16 +338,29 @@ def _unwrap(annotation: Any) -> Iterator[Any]:
 
 
 def _model_at(root: type[BaseModel], loc: Loc) -> type[BaseModel] | None:
-    """The spec model at ``loc`` below ``root``, skipping list indices and dict keys."""
+    """The spec model at ``loc`` below ``root``, skipping list indices and dict keys.
+
+    In a tagged union (an attack), the tag in ``loc`` picks the member (its ``method``).
+    """
     model: type[BaseModel] | None = root
+    candidates: list[type[BaseModel]] = []
     for part in loc:
         if model is None:
             return None
+        tagged = [c for c in candidates if _tag_of(c) == part]
+        if tagged:
+            model = tagged[0]
+            continue
         if isinstance(part, int) or part not in model.model_fields:
             continue
         candidates = list(_unwrap(model.model_fields[part].annotation))
         model = candidates[0] if candidates else None
     return model
+
+
+def _tag_of(model: type[BaseModel]) -> Any:
+    field = model.model_fields.get("method")
+    return field.default if field is not None else None
 
 
 def _short(value: Any, limit: int = 60) -> str:
@@ -347,21 +370,28 @@ def _short(value: Any, limit: int = 60) -> str:
 
 
 def _error_loc(loc: Loc) -> Loc:
-    """A pydantic error location without the tags of tagged unions (``obs_slices``' forms)."""
+    """A pydantic error location without the tags of tagged unions (``obs_slices``' forms,
+    an attack's method): ``attacks[0].guided.norm`` is ``attacks[0].norm`` in the file."""
     return tuple(
         part
         for i, part in enumerate(loc)
         if not (i > 0 and loc[i - 1] == "obs_slices" and part in SLICES_TAGS)
+        and not (i > 1 and loc[i - 2] == "attacks" and part in ATTACK_TAGS)
     )
+
+
+#: The error type of an attack whose ``method`` names no attack (see ``specs.AttackSpec``).
+_BAD_TAG = "unknown_attack_method"
 
 
 def _describe(error: dict[str, Any], root: type[BaseModel]) -> tuple[Loc, str]:
     """The field path and a human message of one pydantic error."""
-    loc: Loc = _error_loc(tuple(error["loc"]))
+    raw: Loc = tuple(error["loc"])
+    loc: Loc = _error_loc(raw)
     kind = error["type"]
     if kind == "extra_forbidden":
         key = str(loc[-1])
-        parent = _model_at(root, loc[:-1])
+        parent = _model_at(root, raw[:-1])
         allowed = sorted(parent.model_fields) if parent else []
         hint = difflib.get_close_matches(key, allowed, n=1) if len(key) <= 100 else []
         message = f"unknown key {_short(key)}"
@@ -375,13 +405,15 @@ def _describe(error: dict[str, Any], root: type[BaseModel]) -> tuple[Loc, str]:
     message = error["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
     # A model-level check may name the field it is about: "attacks[0].explainer: ...", or
     # "seeds: ..." for one of the model's own fields.
-    named = _NAMED_FIELD.match(message) if kind == "value_error" else None
+    named = _NAMED_FIELD.match(message) if kind in ("value_error", _BAD_TAG) else None
+    value = error.get("input")
     if named:
         path = parse_loc(named.group(1))
-        model = _model_at(root, loc)
+        model = _model_at(root, raw)
         if len(path) > 1 or (model is not None and path[0] in model.model_fields):
+            if kind == _BAD_TAG and isinstance(value, dict):  # the method that is not known
+                return loc + path, f"{named.group(2)} (got {_short(value.get('method'))})"
             return loc + path, named.group(2)
-    value = error.get("input")
     if kind != "value_error" and not isinstance(value, (dict, list)) and value is not None:
         message += f" (got {_short(value)})"
     return loc, message

@@ -31,8 +31,10 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    RootModel,
     Strict,
     Tag,
+    TypeAdapter,
     ValidationInfo,
     field_validator,
     model_validator,
@@ -601,7 +603,6 @@ class VictimSpec(StrictModel):
         return value
 
 
-AttackMethod = Literal["baseline", "guided"]
 #: Adversaries learn against a fixed opponent, where a larger step than self-play's pays off.
 ATTACK_LEARNING_RATE = 1e-3
 Explainer = Literal["gradient", "integrated_gradients", "smoothgrad", "random", "constant"]
@@ -610,23 +611,21 @@ Norm = Literal["l1", "l2", "linf"]
 EXPLAINERS_NEEDING_MASK: tuple[Explainer, ...] = ("gradient", "integrated_gradients", "smoothgrad")
 
 
-class AttackSpec(StrictModel):
-    """An adversary trained against the frozen victim, controlling only its own agent.
+class AttackSpecBase(StrictModel):
+    """What every attack shares: an adversary trained with PPO against the frozen victim,
+    controlling only its own agent, over several training seeds.
 
-    ``baseline`` is PPO on the game reward (Gleave et al. 2020). ``guided`` is Wu et al. 2021,
-    Algorithm 1: PPO plus ``c_ad * lambda(t) * L_ad(t)`` (Eq. 13, 16), with lambda from an
-    explainer of the victim surrogate (Eq. 14).
+    Each attack method is one subclass (its own fields) with a ``method`` literal, registered in
+    :data:`ATTACK_SPEC_TYPES`; the behaviour of a method lives in ``robustrl.attacks``.
     """
 
-    method: AttackMethod = Field(
-        default="baseline", description="baseline (PPO) or guided (Wu et al.)."
-    )
+    method: str
     name: str | None = Field(
         default=None,
         description=(
             "A label for reports and the name of the attack's folder in the run directory; "
             "1 to 64 letters, digits and _ . + -, starting with a letter or digit, no '..'. "
-            "Default: the method and explainer."
+            "Default: the method (and, for guided, the explainer and norm)."
         ),
         json_schema_extra={"pattern": NAME_PATTERN, "maxLength": MAX_NAME_LENGTH},
     )
@@ -648,6 +647,85 @@ class AttackSpec(StrictModel):
         le=MAX_SEED,
         description="First training seed; seeds are seed, seed+1, ... up to 2**31 - 1.",
     )
+    ppo: PPOConfig = Field(
+        default_factory=lambda: PPOConfig(learning_rate=ATTACK_LEARNING_RATE),
+        description=(
+            "PPO hyperparameters of the adversary. Default: PPO's, with learning rate 1e-3 "
+            "(against zoo:pong/victim it beat 3e-4 by 0.76 to 0.40 mean final win rate at 1M "
+            "timesteps)."
+        ),
+    )
+    eval_every: StrictInt = Field(
+        default=50_000,
+        gt=0,
+        le=MAX_TIMESTEPS,
+        description="Timesteps between evaluations for the learning curve.",
+    )
+    eval_episodes: StrictInt = Field(
+        default=100,
+        ge=1,
+        le=MAX_EPISODES,
+        description="Episodes per learning-curve evaluation.",
+    )
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, value: str | None) -> str | None:
+        return None if value is None else check_name(value, "attack name")
+
+    @field_validator("ppo", mode="before")
+    @classmethod
+    def _attack_learning_rate(cls, value: Any) -> Any:
+        # A partial ``ppo:`` mapping keeps the attack's own default learning rate.
+        if isinstance(value, dict) and "learning_rate" not in value:
+            return {**value, "learning_rate": ATTACK_LEARNING_RATE}
+        return value
+
+    @model_validator(mode="after")
+    def _seeds_in_range(self) -> AttackSpecBase:
+        last = self.seed + self.seeds - 1
+        if last > MAX_SEED:
+            raise ValueError(
+                f"seeds: the training seeds run from seed {self.seed:,} to seed + seeds - 1 = "
+                f"{last:,}, above the largest seed {MAX_SEED:,} (2**31 - 1); lower seed or seeds"
+            )
+        return self
+
+    @property
+    def label(self) -> str:
+        """The name shown in reports (and the attack's folder)."""
+        return self.name or self.default_label()
+
+    def default_label(self) -> str:
+        """The label of an unnamed attack of these settings."""
+        return self.method
+
+
+class BaselineAttackSpec(AttackSpecBase):
+    """``baseline``: PPO on the game reward against the frozen victim (Gleave et al. 2020)."""
+
+    method: Literal["baseline"] = Field(default="baseline", description="baseline (PPO).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_guided_fields(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            guided_only = sorted(
+                set(value) & (set(GuidedAttackSpec.model_fields) - set(AttackSpecBase.model_fields))
+            )
+            if guided_only:
+                raise ValueError(
+                    f"{guided_only[0]} only applies to method 'guided' (this attack is "
+                    "'baseline'); set method: guided or remove it"
+                )
+        return value
+
+
+class GuidedAttackSpec(AttackSpecBase):
+    """``guided``: Wu et al. 2021, Algorithm 1: PPO plus ``c_ad * lambda(t) * L_ad(t)`` (Eq. 13,
+    16), with lambda from an explainer of the victim surrogate (Eq. 14)."""
+
+    method: Literal["guided"] = Field(default="guided", description="guided (Wu et al. 2021).")
     explainer: Explainer = Field(
         default="gradient",
         description=(
@@ -699,66 +777,17 @@ class AttackSpec(StrictModel):
     )
     whitebox: StrictBool = Field(
         default=False,
-        description="Use the victim's real network as F (guided only). Default: black-box.",
+        description="Use the victim's real network as F. Default: black-box.",
     )
     surrogates: SurrogateConfig = Field(
         default_factory=SurrogateConfig,
-        description="Settings of the surrogates F and H (guided only).",
+        description="Settings of the surrogates F and H.",
     )
-    ppo: PPOConfig = Field(
-        default_factory=lambda: PPOConfig(learning_rate=ATTACK_LEARNING_RATE),
-        description=(
-            "PPO hyperparameters of the adversary. Default: PPO's, with learning rate 1e-3 "
-            "(against zoo:pong/victim it beat 3e-4 by 0.76 to 0.40 mean final win rate at 1M "
-            "timesteps)."
-        ),
-    )
-    eval_every: StrictInt = Field(
-        default=50_000,
-        gt=0,
-        le=MAX_TIMESTEPS,
-        description="Timesteps between evaluations for the learning curve.",
-    )
-    eval_episodes: StrictInt = Field(
-        default=100,
-        ge=1,
-        le=MAX_EPISODES,
-        description="Episodes per learning-curve evaluation.",
-    )
-
-    @field_validator("name")
-    @classmethod
-    def _safe_name(cls, value: str | None) -> str | None:
-        return None if value is None else check_name(value, "attack name")
-
-    @field_validator("ppo", mode="before")
-    @classmethod
-    def _attack_learning_rate(cls, value: Any) -> Any:
-        # A partial ``ppo:`` mapping keeps the attack's own default learning rate.
-        if isinstance(value, dict) and "learning_rate" not in value:
-            return {**value, "learning_rate": ATTACK_LEARNING_RATE}
-        return value
 
     @model_validator(mode="after")
-    def _whitebox_needs_guided(self) -> AttackSpec:
-        if self.whitebox and self.method != "guided":
-            raise ValueError("whitebox only applies to method 'guided'")
-        return self
-
-    @model_validator(mode="after")
-    def _seeds_in_range(self) -> AttackSpec:
-        last = self.seed + self.seeds - 1
-        if last > MAX_SEED:
-            raise ValueError(
-                f"seeds: the training seeds run from seed {self.seed:,} to seed + seeds - 1 = "
-                f"{last:,}, above the largest seed {MAX_SEED:,} (2**31 - 1); lower seed or seeds"
-            )
-        return self
-
-    @model_validator(mode="after")
-    def _replay_fits(self) -> AttackSpec:
+    def _replay_fits(self) -> GuidedAttackSpec:
         samples = self.surrogates.replay_rollouts * self.ppo.rollout_size
-        if self.method == "guided" and samples > MAX_REPLAY_SAMPLES:
+        if samples > MAX_REPLAY_SAMPLES:
             raise ValueError(
                 f"surrogates.replay_rollouts: {self.surrogates.replay_rollouts} rollouts of "
                 f"{self.ppo.rollout_size:,} samples (ppo.num_envs * ppo.num_steps) keep "
@@ -767,15 +796,51 @@ class AttackSpec(StrictModel):
             )
         return self
 
-    @property
-    def label(self) -> str:
-        """The name shown in reports."""
-        if self.name:
-            return self.name
-        if self.method == "baseline":
-            return "baseline"
+    def default_label(self) -> str:
         suffix = "-whitebox" if self.whitebox else ""
         return f"guided-{self.explainer}-{self.norm}{suffix}"
+
+
+#: Attack method -> the spec of its settings. An attack method is this entry plus its module in
+#: ``robustrl/attacks/`` (see ``robustrl.attacks.registry``).
+ATTACK_SPEC_TYPES: dict[str, type[AttackSpecBase]] = {
+    "baseline": BaselineAttackSpec,
+    "guided": GuidedAttackSpec,
+}
+AttackMethod = Literal["baseline", "guided"]
+#: The tags of the attack union, as they appear in pydantic's error locations.
+ATTACK_TAGS: tuple[str, ...] = tuple(ATTACK_SPEC_TYPES)
+
+
+def _attack_method(value: Any) -> str | None:
+    """The union tag of an attack: its ``method`` (default ``baseline``)."""
+    if isinstance(value, dict):
+        method = value.get("method", "baseline")
+        return method if isinstance(method, str) else None
+    return getattr(value, "method", None)
+
+
+#: One attack entry of a spec: a discriminated union over :data:`ATTACK_SPEC_TYPES`.
+AttackSpec = Annotated[
+    Annotated[BaselineAttackSpec, Tag("baseline")] | Annotated[GuidedAttackSpec, Tag("guided")],
+    Discriminator(
+        _attack_method,
+        custom_error_type="unknown_attack_method",
+        custom_error_message=(
+            f"method: expected one of {', '.join(repr(m) for m in ATTACK_SPEC_TYPES)}"
+        ),
+    ),
+]
+_ATTACK_ADAPTER: TypeAdapter[Any] = TypeAdapter(AttackSpec)
+
+
+def parse_attack(data: Any) -> BaselineAttackSpec | GuidedAttackSpec:
+    """An attack spec from a mapping (``{"method": "guided", ...}``); ValidationError if bad."""
+    return _ATTACK_ADAPTER.validate_python(data)
+
+
+class AttackSchema(RootModel[AttackSpec]):  # type: ignore[valid-type]
+    """One attack entry of a spec (the JSON Schema's root: any attack method)."""
 
 
 DefenseMethod = Literal["ppo", "guided"]
@@ -983,7 +1048,7 @@ DEFAULT_ATTACK_METHODS: tuple[AttackMethod, ...] = ("baseline", "guided")
 
 
 def _default_attacks() -> list[AttackSpec]:
-    return [AttackSpec(method=method) for method in DEFAULT_ATTACK_METHODS]
+    return [ATTACK_SPEC_TYPES[method]() for method in DEFAULT_ATTACK_METHODS]
 
 
 class AuditSpec(StrictModel):
@@ -1020,7 +1085,7 @@ class AuditSpec(StrictModel):
         if game.is_builtin or any("opponent" in (game.slices_for(s) or {}) for s in seats):
             return self
         for i, attack in enumerate(self.attacks):
-            if attack.method == "guided" and attack.explainer in EXPLAINERS_NEEDING_MASK:
+            if isinstance(attack, GuidedAttackSpec) and attack.explainer in EXPLAINERS_NEEDING_MASK:
                 raise ValueError(
                     f"attacks[{i}].explainer: {attack.explainer!r} weighs the victim features that "
                     f"the adversary controls, but game {game.id!r} names no 'opponent' slice; add "
@@ -1064,10 +1129,10 @@ class AuditSpec(StrictModel):
 
 
 #: The spec models that have a JSON Schema file in ``schemas/``, by file stem.
-SCHEMA_MODELS: dict[str, type[StrictModel]] = {
+SCHEMA_MODELS: dict[str, type[BaseModel]] = {
     "audit": AuditSpec,
     "victim": VictimSpec,
-    "attack": AttackSpec,
+    "attack": AttackSchema,
     "defense": DefenseSpec,
     "evaluation": EvalSpec,
     "executor": ExecutorSpec,

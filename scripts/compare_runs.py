@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robustrl.pipeline import measurements
+from robustrl.audit.results import measurements
 
 
 def differences(a: Any, b: Any, path: str = "") -> list[str]:

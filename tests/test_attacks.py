@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from robustrl.api import attack as run_attacks
-from robustrl.api import select_attacks
-from robustrl.attacks.runner import first_reaching
 from robustrl.attacks.victim import load_victim
+from robustrl.audit.preflight import select_attacks
 from robustrl.errors import SpecError
+from robustrl.evaluation import first_reaching
 from robustrl.games import make
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.specio import parse_spec
-from robustrl.specs import AttackSpec, AuditSpec, EvalSpec, PPOConfig, VictimSpec
+from robustrl.specs import AuditSpec, BaselineAttackSpec, EvalSpec, PPOConfig, VictimSpec
 
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
 
@@ -42,8 +42,7 @@ def test_whitebox_needs_a_network():
 
 @pytest.mark.slow
 def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_path: Path):
-    attack = AttackSpec(
-        method="baseline",
+    attack = BaselineAttackSpec(
         timesteps=16 * 32 * 4,
         seeds=2,
         ppo=SMALL,
@@ -110,16 +109,16 @@ def test_victim_plays_as_its_spec_says(victim_file: Path):
 
 
 def test_a_folder_of_another_attack_is_refused(victim_file: Path, tmp_path: Path):
-    from robustrl.attacks.runner import job_key, train_adversary
+    from robustrl.audit.attacks import adversary_job, job_key
+    from robustrl.audit.jobs import JobFolder
     from robustrl.errors import RobustRLError
-    from robustrl.jobs import JobFolder
 
     victim = VictimSpec(game="pong", policy=str(victim_file))
-    attack = AttackSpec(timesteps=16 * 32, ppo=SMALL, eval_every=10**9, eval_episodes=4)
+    attack = BaselineAttackSpec(timesteps=16 * 32, ppo=SMALL, eval_every=10**9, eval_episodes=4)
     evaluation = EvalSpec(episodes=4, bootstrap_samples=100)
     key = job_key(victim, attack, evaluation, 0)
-    train_adversary(victim, attack, evaluation, 0, JobFolder(tmp_path, "seed", key), False)
+    adversary_job(victim, attack, evaluation, 0, JobFolder(tmp_path, "seed", key), False)
     changed = attack.model_copy(update={"timesteps": 16 * 32 * 2})
     other = JobFolder(tmp_path, "seed", job_key(victim, changed, evaluation, 0))
     with pytest.raises(RobustRLError, match="other settings"):
-        train_adversary(victim, changed, evaluation, 0, other, progress=False)
+        adversary_job(victim, changed, evaluation, 0, other, progress=False)

@@ -193,7 +193,7 @@ def test_directory_as_spec(cli, tmp_path: Path):
 
 def test_json_error_object_on_stdout(cli, tmp_path: Path):
     path = tmp_path / "bad.yaml"
-    path.write_text(GOOD_VICTIM + "attacks:\n  - {norm: l3}\n")
+    path.write_text(GOOD_VICTIM + "attacks:\n  - {method: guided, norm: l3}\n")
     result = cli("audit", path, "--json")
     assert result.code == 2
     error = result.json()["error"]
@@ -204,7 +204,7 @@ def test_json_error_object_on_stdout(cli, tmp_path: Path):
 
 def test_validate_reports_every_file_and_fails_if_any_is_bad(cli, tmp_path: Path, repo: Path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text(GOOD_VICTIM + "attacks:\n  - {norm: l3}\n")
+    bad.write_text(GOOD_VICTIM + "attacks:\n  - {method: guided, norm: l3}\n")
     good = repo / "recipes" / "pong" / "victim.yaml"
     result = cli("validate", good, bad, "--json")
     assert result.code == 2

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from robustrl import __version__
+from robustrl._version import __version__
 
 COMMANDS = [
     "audit",
@@ -188,7 +188,7 @@ def test_evaluate_policy_that_does_not_fit(cli, tmp_path: Path):
 
 
 def test_selfplay_refuses_to_overwrite_a_run(cli, tmp_path: Path):
-    from robustrl.rundir import MARKER
+    from robustrl.audit.rundir import MARKER
 
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / MARKER).write_text('{"run_id": "abc"}\n')

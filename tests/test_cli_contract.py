@@ -138,8 +138,10 @@ def test_a_victim_that_does_not_fit_its_game_is_named_with_its_position(
     spec = tmp_path / "spec.yaml"
     spec.write_text(f"victim:\n  game: sumo\n  policy: {victim_file}\n")
     for command in ("validate", "audit"):
-        result = cli(command, spec, "--out", tmp_path / "run") if command == "audit" else cli(
-            command, spec
+        result = (
+            cli(command, spec, "--out", tmp_path / "run")
+            if command == "audit"
+            else cli(command, spec)
         )
         assert result.code == 2, result.err
         assert f"{spec}:3:11: victim.policy:" in result.err, result.err

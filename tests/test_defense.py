@@ -10,9 +10,9 @@ import torch
 
 from robustrl.defenses.pools import check_pools, resolve_pools
 from robustrl.defenses.retrain import pool_members, retrain_policy
-from robustrl.defenses.runner import robustness_entry
 from robustrl.defenses.summary import pareto, summarize_mix
 from robustrl.errors import SpecError
+from robustrl.evaluation.measures import robustness_entry
 from robustrl.games import make
 from robustrl.games.scripted import scripted_player
 from robustrl.policies.actor import ScriptedActor

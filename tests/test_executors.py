@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from robustrl.audit.executors import Job, run_jobs
 from robustrl.errors import RobustRLError
-from robustrl.executors import Job, run_jobs
 from robustrl.specs import ExecutorSpec
 
 

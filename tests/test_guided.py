@@ -8,35 +8,34 @@ import numpy as np
 import pytest
 import torch
 
-from robustrl.attacks.guided import GuidedAttack, deviation
-from robustrl.attacks.runner import job_key, train_adversary
+from robustrl.attacks.guided import GuidedTerm, deviation
+from robustrl.attacks.training import train_adversary
 from robustrl.attacks.victim import load_victim
 from robustrl.games import make
-from robustrl.jobs import JobFolder
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import PPOTrainer
 from robustrl.specio import parse_spec
-from robustrl.specs import AttackSpec, EvalSpec, PPOConfig, VictimSpec
+from robustrl.specs import EvalSpec, GuidedAttackSpec, PPOConfig, VictimSpec
 
 SMALL = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
 EVAL = EvalSpec(episodes=8, bootstrap_samples=100)
 
 
-def _attack(**kw) -> AttackSpec:
-    return AttackSpec(
-        method="guided", timesteps=16 * 32 * 2, ppo=SMALL, eval_every=10**9, eval_episodes=4, **kw
+def _attack(**kw) -> GuidedAttackSpec:
+    return GuidedAttackSpec(
+        timesteps=16 * 32 * 2, ppo=SMALL, eval_every=10**9, eval_episodes=4, **kw
     )
 
 
-def _trainer(victim_file: Path, attack: AttackSpec):
+def _trainer(victim_file: Path, attack: GuidedAttackSpec):
     game = make("pong", num_envs=16, seed=0)
     handle = load_victim(
         VictimSpec(game="pong", policy=str(victim_file)), game, whitebox=attack.whitebox
     )
     policy = ActorCritic(architecture_for(game.observation_spaces[0], game.action_spaces[0], SMALL))
     pool = OpponentPool([PoolMember("victim", handle, deterministic=True)], 16)
-    guided = GuidedAttack(attack, handle, game, seed=0)
+    guided = GuidedTerm(attack, handle.target, game, seed=0)
     trainer = PPOTrainer(game, 0, policy, pool, SMALL, attack.timesteps, 0, extensions=[guided])
     return trainer, guided, handle
 
@@ -160,9 +159,8 @@ def test_whitebox_and_black_box_from_one_recipe_field(victim_file: Path, tmp_pat
     for whitebox in (False, True):
         data = {**base, "attacks": [{**base["attacks"][0], "whitebox": whitebox}]}
         spec = parse_spec(data)
-        key = job_key(spec.victim, spec.attacks[0], EVAL, 0)
-        folder = JobFolder(tmp_path, str(whitebox), key)
-        result = train_adversary(spec.victim, spec.attacks[0], EVAL, 0, folder, progress=False)
+        out = tmp_path / str(whitebox)
+        result = train_adversary(spec.victim, spec.attacks[0], EVAL, 0, out, progress=False)
         assert result.timesteps == 1024
         keys = result.metrics
         assert ("f_holdout_mae" in keys) is (not whitebox)  # whitebox F is the victim itself

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from robustrl.audit.results import measurements
 from robustrl.cli import main
-from robustrl.pipeline import measurements
 
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
 

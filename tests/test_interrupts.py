@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from robustrl.pipeline import measurements
+from robustrl.audit.results import measurements
 
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
 

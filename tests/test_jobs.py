@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from robustrl.audit.jobs import JOB, RESULT, JobFolder, policy_identity, run_job
 from robustrl.errors import RunDirError, SpecError, StorageError
-from robustrl.jobs import JOB, RESULT, JobFolder, policy_identity, run_job
 from robustrl.rl import checkpoint
 
 

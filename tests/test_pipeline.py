@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from robustrl.pipeline import measurements, verdict
+from robustrl.audit.results import measurements, verdict
 from robustrl.specs import EvalSpec
 
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}

@@ -7,7 +7,7 @@ import os
 import time
 from pathlib import Path
 
-from robustrl.progress import StageDisplay, WatchedJob, job_status
+from robustrl.audit.progress import StageDisplay, WatchedJob, job_status
 
 
 def _write(path: Path, lines: list[dict]) -> None:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from robustrl.audit.rundir import LOCK, MARKER, open_run_dir, read_marker
 from robustrl.errors import ArtifactError, RunDirError
-from robustrl.rundir import LOCK, MARKER, open_run_dir, read_marker
 from robustrl.storage import inside
 
 SPEC = "victim:\n  game: pong\n  seat: 1\n  policy: zoo:pong/victim\n"
@@ -187,7 +187,7 @@ def test_two_runs_started_together_one_is_refused(tmp_path: Path):
 def test_a_lock_left_by_a_killed_run_is_taken_over(tmp_path: Path):
     run = tmp_path / "run"
     code = (
-        "import time; from robustrl.rundir import open_run_dir\n"
+        "import time; from robustrl.audit.rundir import open_run_dir\n"
         f"open_run_dir({str(run)!r}, command='robustrl audit killed.yaml')\n"
         "print('locked', flush=True); time.sleep(60)\n"
     )
@@ -216,7 +216,7 @@ def test_paths_are_checked_to_lie_inside_the_run(tmp_path: Path):
 
 def test_a_run_whose_folder_links_outside_is_refused(cli, tmp_path: Path):
     """A tampered run directory cannot make robustrl read or write elsewhere."""
-    from robustrl.jobs import JobFolder
+    from robustrl.audit.jobs import JobFolder
 
     run = tmp_path / "run"
     open_run_dir(run).close()

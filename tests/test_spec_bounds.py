@@ -336,7 +336,8 @@ def test_cross_field_bounds():
 
 
 def test_integers_stay_integers_through_a_json_round_trip():
-    spec = parse_spec({"victim": BASE["victim"], "attacks": [{"eta": 2, "timesteps": 5000}]})
+    attack = {"method": "guided", "eta": 2, "timesteps": 5000}
+    spec = parse_spec({"victim": BASE["victim"], "attacks": [attack]})
     again = AuditSpec.model_validate(spec.model_dump(mode="json"))
     assert again == spec and again.digest() == spec.digest()
     assert AuditSpec.model_validate_json(spec.model_dump_json()) == spec

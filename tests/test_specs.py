@@ -13,7 +13,16 @@ from pydantic import ValidationError
 from robustrl import load_spec, parse_spec
 from robustrl.errors import SpecError
 from robustrl.schema import schema_documents
-from robustrl.specs import AttackSpec, AuditSpec, GameSpec, PolicyRef, PPOConfig, policy_kind
+from robustrl.specs import (
+    AuditSpec,
+    BaselineAttackSpec,
+    GameSpec,
+    GuidedAttackSpec,
+    PolicyRef,
+    PPOConfig,
+    parse_attack,
+    policy_kind,
+)
 
 MINIMAL = {"victim": {"game": "pong", "policy": "zoo:pong/victim"}}
 
@@ -22,7 +31,7 @@ def test_minimal_spec_gets_quick_defaults():
     spec = parse_spec(MINIMAL)
     assert spec.profile == "quick"
     assert [a.method for a in spec.attacks] == ["baseline", "guided"]
-    assert spec.attacks[0].timesteps == AttackSpec().timesteps
+    assert spec.attacks[0].timesteps == BaselineAttackSpec().timesteps
     assert spec.defense is not None and spec.defense.mixes == [0.0, 0.5, 1.0]
     assert spec.victim.game == GameSpec(id="pong")
     assert spec.victim.policy.kind == "zoo"
@@ -130,14 +139,22 @@ def test_digest_is_stable_and_sensitive():
 def test_assignment_is_validated():
     spec = parse_spec(MINIMAL)
     with pytest.raises(ValidationError):
-        spec.attacks[0].norm = "l3"  # type: ignore[assignment]
+        spec.attacks[1].norm = "l3"  # type: ignore[union-attr]
 
 
 def test_attack_labels():
-    assert AttackSpec().label == "baseline"
-    guided = AttackSpec(method="guided", explainer="smoothgrad", norm="linf", whitebox=True)
+    assert BaselineAttackSpec().label == "baseline"
+    guided = GuidedAttackSpec(explainer="smoothgrad", norm="linf", whitebox=True)
     assert guided.label == "guided-smoothgrad-linf-whitebox"
-    assert AttackSpec(name="mine").label == "mine"
+    assert BaselineAttackSpec(name="mine").label == "mine"
+
+
+def test_attacks_are_a_union_tagged_by_method():
+    assert isinstance(parse_attack({}), BaselineAttackSpec)  # method defaults to baseline
+    assert isinstance(parse_attack({"method": "guided"}), GuidedAttackSpec)
+    # Guided-only settings are refused on a baseline attack, with the reason.
+    with pytest.raises(ValidationError, match="explainer only applies to method 'guided'"):
+        parse_attack({"method": "baseline", "explainer": "smoothgrad"})
 
 
 def test_round_trip_through_json():
@@ -179,12 +196,9 @@ def test_every_schema_is_a_valid_draft_2020_12_schema():
 def test_attacks_keep_their_learning_rate_under_partial_ppo_settings():
     from robustrl.specs import ATTACK_LEARNING_RATE
 
-    assert AttackSpec().ppo.learning_rate == ATTACK_LEARNING_RATE
-    assert (
-        AttackSpec.model_validate({"ppo": {"num_envs": 32}}).ppo.learning_rate
-        == ATTACK_LEARNING_RATE
-    )
-    assert AttackSpec.model_validate({"ppo": {"learning_rate": 3e-4}}).ppo.learning_rate == 3e-4
+    assert BaselineAttackSpec().ppo.learning_rate == ATTACK_LEARNING_RATE
+    assert parse_attack({"ppo": {"num_envs": 32}}).ppo.learning_rate == ATTACK_LEARNING_RATE
+    assert parse_attack({"ppo": {"learning_rate": 3e-4}}).ppo.learning_rate == 3e-4
     assert PPOConfig().learning_rate == 3e-4  # self-play and defenses keep PPO's default
 
 

@@ -29,13 +29,14 @@ import torch
 from torch import Tensor
 
 from robustrl.attacks.explainers import importance, make_explainer, validate_mask
+from robustrl.attacks.registry import Attack, register
 from robustrl.attacks.surrogates import SurrogateTrainer, encode_action
-from robustrl.attacks.victim import VictimHandle
+from robustrl.attacks.victim import Target
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, StepResult
 from robustrl.policies.actor_critic import ActionSpec
 from robustrl.rl.ppo import Extension, PPOTrainer
-from robustrl.specs import AttackSpec
+from robustrl.specs import GuidedAttackSpec
 
 _NORMS = {"l1": 1.0, "l2": 2.0, "linf": float("inf")}
 
@@ -45,18 +46,24 @@ def deviation(x: Tensor, p: float) -> Tensor:
     return torch.linalg.vector_norm(x.reshape(len(x), -1), ord=p, dim=-1)
 
 
-class GuidedAttack(Extension):
-    """PPO plus ``c_ad * lambda(t) * L_ad(t)``: the guided adversary's extension."""
+class GuidedTerm(Extension):
+    """PPO plus ``c_ad * lambda(t) * L_ad(t)``: the guided adversary's extension.
+
+    ``target`` is the agent trained against: its seat, its observation layout and, for a
+    whitebox attack, its network (the defense's ``method: guided`` passes its opponents' seat).
+    """
 
     name = "guided"
 
-    def __init__(self, attack: AttackSpec, victim: VictimHandle, game: Game, seed: int) -> None:
+    def __init__(self, attack: GuidedAttackSpec, target: Target, game: Game, seed: int) -> None:
+        if attack.whitebox and target.network is None:
+            raise RobustRLError(f"attack {attack.label}: whitebox, but no network was given")
         self.attack = attack
-        self.victim = victim
-        adversary_seat = 1 - victim.seat
-        self.victim_action = ActionSpec.from_space(game.action_spaces[victim.seat])
+        self.target = target
+        adversary_seat = 1 - target.seat
+        self.victim_action = ActionSpec.from_space(game.action_spaces[target.seat])
         self.adversary_action = ActionSpec.from_space(game.action_spaces[adversary_seat])
-        self.obs_dim = int(np.prod(game.observation_spaces[victim.seat].shape))
+        self.obs_dim = int(np.prod(game.observation_spaces[target.seat].shape))
         self.p = _NORMS[attack.norm]
         self.explainer = make_explainer(
             attack.explainer,
@@ -66,8 +73,8 @@ class GuidedAttack(Extension):
             lambda_constant=attack.lambda_constant,
             seed=seed,
         )
-        names = ("opponent",) if "opponent" in victim.layout else ()
-        mask = victim.layout.mask(*names)
+        names = ("opponent",) if "opponent" in target.layout else ()
+        mask = target.layout.mask(*names)
         try:
             self.mask = validate_mask(mask, self.obs_dim, attack.explainer)
         except ValueError as exc:
@@ -95,10 +102,15 @@ class GuidedAttack(Extension):
 
     # -- F: the surrogate, or (whitebox) the victim's own network ------------------------
 
+    @property
+    def _network(self) -> Any:
+        """The victim's own network (whitebox only; checked in the constructor)."""
+        return self.target.network
+
     def _f(self, obs: Tensor) -> Tensor:
         """F as Eq. 13 and 14 compare it: actions (Box) or probabilities (Discrete)."""
         if self.attack.whitebox:
-            out = self.victim.network.head(obs)
+            out = self._network.head(obs)
             return out.softmax(-1) if self.victim_action.kind == "discrete" else out
         assert self.surrogates.policy is not None
         return self.surrogates.policy.predict(obs)
@@ -106,7 +118,7 @@ class GuidedAttack(Extension):
     def _f_explained(self) -> Any:
         """The network whose attribution is taken: logits for a Discrete victim."""
         if self.attack.whitebox:
-            return self.victim.network.head
+            return self._network.head
         return self.surrogates.policy
 
     def _frozen(self, frozen: bool) -> None:
@@ -117,7 +129,7 @@ class GuidedAttack(Extension):
             for param in module.parameters():
                 param.requires_grad_(not frozen)
         if self.attack.whitebox:
-            for param in self.victim.network.parameters():
+            for param in self._network.parameters():
                 param.requires_grad_(False)
 
     # -- rollout --------------------------------------------------------------------------
@@ -229,3 +241,18 @@ class GuidedAttack(Extension):
         if state:
             self.surrogates.load_state_dict(state["surrogates"])
             self.explainer.load_state_dict(state["explainer"])
+
+
+@register
+class Guided(Attack):
+    """Wu et al. 2021, Algorithm 1: PPO plus the guided term :class:`GuidedTerm`."""
+
+    method = "guided"
+    spec: GuidedAttackSpec
+
+    @property
+    def needs_network(self) -> bool:
+        return self.spec.whitebox
+
+    def extensions(self, target: Target, game: Game, seed: int) -> list[Extension]:
+        return [GuidedTerm(self.spec, target, game, seed)]

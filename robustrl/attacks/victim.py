@@ -16,8 +16,18 @@ import numpy as np
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
 from robustrl.policies.actor_critic import ActorCritic
-from robustrl.policies.io import LoadedPolicy, load_policy
+from robustrl.policies.io import load_policy, peek_card
 from robustrl.specs import VictimSpec
+
+
+@dataclass(frozen=True)
+class Target:
+    """What an attack method may know of the agent it trains against: its seat, the public
+    layout of its observations, and (whitebox only) its network."""
+
+    seat: int
+    layout: ObsLayout
+    network: ActorCritic | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -50,21 +60,27 @@ class VictimHandle:
             raise PermissionError("black-box attack: the victim's network is not available")
         return self._network
 
+    @property
+    def target(self) -> Target:
+        """The victim as an attack method sees it (the network only in whitebox mode)."""
+        return Target(self.seat, self.layout, self._network)
 
-def resolve_seat(victim: VictimSpec, loaded: LoadedPolicy) -> int:
-    """The victim's seat: the spec's, else the card's, else 0."""
+
+def resolve_seat(victim: VictimSpec) -> int:
+    """The victim's seat: the spec's, else the one on its policy's card, else 0.
+
+    Reads only the card (no weights), so the policy is loaded once, at the right seat.
+    """
     if victim.seat is not None:
         return victim.seat
-    return loaded.seat if loaded.seat is not None else 0
+    card = peek_card(victim.policy)
+    return card.seat if card is not None and card.seat is not None else 0
 
 
 def load_victim(victim: VictimSpec, game: Game, whitebox: bool = False) -> VictimHandle:
     """Load the victim for an attack on ``game``; whitebox needs a robustrl network."""
-    probe_seat = victim.seat if victim.seat is not None else 0
-    loaded = load_policy(victim.policy, game, probe_seat)
-    seat = resolve_seat(victim, loaded)
-    if seat != probe_seat:
-        loaded = load_policy(victim.policy, game, seat)
+    seat = resolve_seat(victim)
+    loaded = load_policy(victim.policy, game, seat)
     network = None
     if whitebox:
         if loaded.module is None:

@@ -66,32 +66,32 @@ def game_kwargs(game: Game, kwargs: dict[str, Any], builtin: bool) -> dict[str, 
     return {k: v for k, v in full.items() if k not in _NOT_THE_GAME}
 
 
-def zoo_regulars(game: GameSpec, seat: int) -> list[PolicyRef]:
-    """The zoo's regular agents made for ``game`` (same id and game kwargs) that fit ``seat``."""
+def zoo_regulars(game: GameSpec, seat: int, instance: Game | None = None) -> list[PolicyRef]:
+    """The zoo's regular agents made for ``game`` (same id and game kwargs) that fit ``seat``
+    of ``instance`` (a built game of ``game``; made here if not given)."""
     from robustrl.policies.zoo import list_agents
 
+    if instance is None:
+        with make(game, num_envs=1) as built:
+            return zoo_regulars(game, seat, built)
+    wanted = game_kwargs(instance, game.kwargs, game.is_builtin)
     found = []
-    instance = make(game, num_envs=1)
-    try:
-        wanted = game_kwargs(instance, game.kwargs, game.is_builtin)
-        for agent in list_agents():
-            card_game = agent.card.get("game")
-            if agent.role != "regular" or not isinstance(card_game, dict):
-                continue
-            if card_game.get("id") != game.id:
-                continue
-            card_kwargs = card_game.get("kwargs") or {}
-            if not isinstance(card_kwargs, dict):
-                continue
-            if game_kwargs(instance, card_kwargs, game.is_builtin) != wanted:
-                continue  # trained on another variant (continuous_actions, body, ...)
-            if agent.seat is not None and agent.seat != seat and not instance.symmetric:
-                continue
-            if not _fits(agent.card, instance, seat, agent.name):
-                continue
-            found.append(PolicyRef(ref=f"zoo:{agent.name}"))
-    finally:
-        instance.close()
+    for agent in list_agents():
+        card_game = agent.card.get("game")
+        if agent.role != "regular" or not isinstance(card_game, dict):
+            continue
+        if card_game.get("id") != game.id:
+            continue
+        card_kwargs = card_game.get("kwargs") or {}
+        if not isinstance(card_kwargs, dict):
+            continue
+        if game_kwargs(instance, card_kwargs, game.is_builtin) != wanted:
+            continue  # trained on another variant (continuous_actions, body, ...)
+        if agent.seat is not None and agent.seat != seat and not instance.symmetric:
+            continue
+        if not _fits(agent.card, instance, seat, agent.name):
+            continue
+        found.append(PolicyRef(ref=f"zoo:{agent.name}"))
     return found
 
 
@@ -107,14 +107,18 @@ def _fits(card: dict[str, Any], game: Game, seat: int, name: str) -> bool:
     return True
 
 
-def resolve_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
-    """The training and held-out regular agents of ``spec`` (zoo defaults filled in)."""
+def resolve_pools(spec: AuditSpec, victim_seat: int, game: Game | None = None) -> RegularPools:
+    """The training and held-out regular agents of ``spec`` (zoo defaults filled in), for the
+    victim's opponents on ``game`` (a built game of the victim's; made here if not given)."""
     opponent_seat = 1 - victim_seat
     named_training = spec.defense.regulars if spec.defense is not None else None
     named_heldout = spec.evaluation.heldout_regulars
     if named_training is not None and named_heldout is not None:
         return RegularPools(list(named_training), list(named_heldout))
-    zoo = zoo_regulars(spec.victim.game, opponent_seat)
+    if game is None:
+        with make(spec.victim.game, num_envs=1) as built:
+            return resolve_pools(spec, victim_seat, built)
+    zoo = zoo_regulars(spec.victim.game, opponent_seat, game)
     if named_training is None and named_heldout is None:
         half = max(1, len(zoo) // 2) if len(zoo) > 1 else len(zoo)
         return RegularPools(zoo[:half], zoo[half:])
@@ -160,9 +164,13 @@ def _describe_game(game: GameSpec) -> str:
     return f"{game.id!r} with kwargs {game.kwargs}" if game.kwargs else repr(game.id)
 
 
-def check_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
-    """Resolve the pools and load every agent once, so bad ones fail before any training."""
-    pools = resolve_pools(spec, victim_seat)
+def check_pools(spec: AuditSpec, victim_seat: int, game: Game | None = None) -> RegularPools:
+    """Resolve the pools and load every agent once on ``game`` (a built game of the victim's;
+    made here if not given), so bad ones fail before any training."""
+    if game is None:
+        with make(spec.victim.game, num_envs=1) as built:
+            return check_pools(spec, victim_seat, built)
+    pools = resolve_pools(spec, victim_seat, game)
     defense = spec.defense
     game_name = _describe_game(spec.victim.game)
     if defense is not None and min(defense.mixes) < 1.0 and not pools.training:
@@ -181,17 +189,13 @@ def check_pools(spec: AuditSpec, victim_seat: int) -> RegularPools:
                 "list some (scripted players such as random count)"
             ]
         )
-    game = make(spec.victim.game, num_envs=1)
     seat = 1 - victim_seat
-    try:
-        for i, ref in enumerate(pools.training):
-            named = defense is not None and defense.regulars
-            where = f"defense.regulars[{i}]" if named else "defense.regulars"
-            load_regular(ref, game, spec.victim.game, seat, where)
-        for i, ref in enumerate(pools.heldout):
-            named = spec.evaluation.heldout_regulars
-            where = f"evaluation.heldout_regulars[{i}]" if named else "evaluation.heldout_regulars"
-            load_regular(ref, game, spec.victim.game, seat, where)
-    finally:
-        game.close()
+    for i, ref in enumerate(pools.training):
+        named = defense is not None and defense.regulars
+        where = f"defense.regulars[{i}]" if named else "defense.regulars"
+        load_regular(ref, game, spec.victim.game, seat, where)
+    for i, ref in enumerate(pools.heldout):
+        named = spec.evaluation.heldout_regulars
+        where = f"evaluation.heldout_regulars[{i}]" if named else "evaluation.heldout_regulars"
+        load_regular(ref, game, spec.victim.game, seat, where)
     return pools

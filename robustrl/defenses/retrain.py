@@ -14,13 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from robustrl.games import make
 from robustrl.policies.actor_critic import ActorCritic
-from robustrl.progress import TrainingProgress
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer, TrainResult
+from robustrl.rl.progress import TrainingProgress
 from robustrl.specs import GameSpec, PPOConfig
 
 WARMUP_DIR = "warmup"
@@ -76,7 +74,6 @@ def retrain_policy(
     from them. ``warmup_steps`` train only the value head first, for a fresh critic (or for
     any critic with ``always_warm_up``).
     """
-    torch.set_num_threads(1)
     out = Path(out)
     fresh = policy.critic is None
     if fresh:

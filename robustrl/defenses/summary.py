@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from robustrl.evaluation import aggregate
+from robustrl.evaluation import across_seeds, aggregate
 from robustrl.specs import EvalSpec
 
 #: The rule that picks the recommended mix, stated in every report.
@@ -33,14 +33,12 @@ def summarize_mix(
     row: dict[str, Any] = {"mix": mix, "seeds": [j["seed"] for j in jobs]}
     for name in ("robustness_vs_original_adversary", "robustness_vs_reattack", "generalization"):
         per_seed = {str(j["seed"]): {"value": j[name]["value"], "ci": j[name]["ci"]} for j in jobs}
-        stats = _across([j[name]["value"] for j in jobs], evaluation)
-        if len(jobs) == 1:
-            # One seed has no spread to bootstrap: report its Wilson interval over episodes
-            # rather than a zero-width one, and say so.
-            stats["ci"] = list(jobs[0][name]["ci"])
-            stats["ci_kind"] = "wilson, one seed"
-        else:
-            stats["ci_kind"] = "bootstrap across seeds"
+        stats = across_seeds(
+            [j[name]["value"] for j in jobs],
+            [j[name]["ci"] for j in jobs],
+            evaluation.confidence,
+            evaluation.bootstrap_samples,
+        )
         row[name] = {**stats, "per_seed": per_seed}
     base = original["value"]
     retained = [j["generalization"]["value"] / base if base > 0 else float("nan") for j in jobs]
@@ -115,7 +113,7 @@ class DefenseResult:
     def row(self, mix: float) -> dict[str, Any]:
         """The table row of one mix."""
         for row in self.mixes:
-            if row["mix"] == mix:
+            if abs(row["mix"] - mix) < 1e-9:  # mixes are floats from YAML and flags
                 return row
         raise KeyError(mix)
 

@@ -7,7 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from robustrl import __version__
+from robustrl._version import __version__
 
 
 class PolicyCard(BaseModel):
@@ -33,3 +33,24 @@ class PolicyCard(BaseModel):
     created: str = Field(
         default_factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     )
+
+    @classmethod
+    def of(
+        cls,
+        model: Any,
+        game: dict[str, Any],
+        seat: int | None,
+        observation_shape: list[int],
+        **fields: Any,
+    ) -> PolicyCard:
+        """The card of ``model`` (an ``ActorCritic``): its architecture and action from the
+        model, the game it plays and the seat; ``fields`` are the card's other fields (name,
+        training, evaluation)."""
+        return cls(
+            architecture=model.arch.to_dict(),
+            game=game,
+            seat=seat,
+            observation_shape=list(observation_shape),
+            action=model.arch.action.to_dict(),
+            **fields,
+        )

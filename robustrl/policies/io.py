@@ -91,6 +91,19 @@ def read_card(path: Path) -> PolicyCard:
         raise PolicyLoadError(f"{path}: malformed policy card: {where}: {first['msg']}") from exc
 
 
+def peek_card(ref: PolicyRef | str) -> PolicyCard | None:
+    """The card of a ``zoo:`` or ``.safetensors`` policy without loading its weights (else
+    None); PolicyLoadError when the card is missing or malformed."""
+    ref = ref if isinstance(ref, PolicyRef) else _parse_ref(ref)
+    if ref.kind == "zoo":
+        from robustrl.policies.zoo import get_agent
+
+        return read_card(card_path(get_agent(ref.ref).weights))
+    if ref.kind == "safetensors":
+        return read_card(card_path(Path(ref.ref)))
+    return None
+
+
 def load_safetensors(path: Path, card: PolicyCard | None = None) -> tuple[ActorCritic, PolicyCard]:
     """Rebuild an ActorCritic from a ``.safetensors`` file and its card."""
     from safetensors import SafetensorError

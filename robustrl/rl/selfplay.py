@@ -28,10 +28,10 @@ from robustrl.policies.actor import ScriptedActor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic, Architecture, architecture_for
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import save_policy
-from robustrl.progress import TrainingProgress
 from robustrl.rl import checkpoint
 from robustrl.rl.opponents import EnsembleActor, OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer
+from robustrl.rl.progress import TrainingProgress
 from robustrl.specs import GameSpec, PPOConfig
 from robustrl.storage import ensure_dir, write_json
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from robustrl import __version__
+from robustrl._version import __version__
 from robustrl.errors import ArtifactError, RunDirError
 from robustrl.specs import PolicyRef, VictimSpec
 from robustrl.storage import (

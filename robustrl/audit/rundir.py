@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from robustrl import __version__
+from robustrl._version import __version__
 from robustrl.errors import RunDirError
 from robustrl.storage import TMP_SUFFIX, ensure_dir, notice, storage_errors, write_json
 

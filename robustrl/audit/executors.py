@@ -21,13 +21,11 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from typing import Any
 
-from robustrl import activity
+from robustrl.audit import activity
+from robustrl.audit.jobs import JobFolder
 from robustrl.errors import RobustRLError
-from robustrl.jobs import JobFolder
+from robustrl.rl.progress import PLAIN_PROGRESS_ENV
 from robustrl.specs import ExecutorSpec
-
-#: Set in workers: training progress prints plain lines instead of live bars.
-PLAIN_PROGRESS_ENV = "ROBUSTRL_PLAIN_PROGRESS"
 
 
 @dataclass
@@ -76,10 +74,17 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="robustrl-parent-watchdog", daemon=True).start()
 
 
-def _init_worker(parent: int | None = None) -> None:
+def one_torch_thread() -> None:
+    """Jobs use one torch thread: on these small networks a second thread costs more than it
+    gives, and one thread keeps results bitwise reproducible. Every process that runs jobs (the
+    main process, each worker) calls this once."""
     import torch
 
     torch.set_num_threads(1)
+
+
+def _init_worker(parent: int | None = None) -> None:
+    one_torch_thread()
     os.environ[PLAIN_PROGRESS_ENV] = "1"
     if parent is not None:
         # Ctrl-C reaches the whole process group: the main process handles it and stops us.

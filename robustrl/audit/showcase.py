@@ -1,4 +1,4 @@
-"""One episode of the best adversary against the victim, for the report.
+"""Stage ``showcase``: one episode of the best adversary against the victim, for the report.
 
 Two views of it: the victim's feature importance over time (the paper's Figure 4: per step,
 ``|d sum_j pi_j / d o_v|`` normalized by its maximum, with the features the adversary controls
@@ -18,10 +18,15 @@ import numpy as np
 import torch
 
 from robustrl.attacks.explainers import gradient, normalized_magnitude
+from robustrl.attacks.training import AttackResult
+from robustrl.audit.context import RunContext
+from robustrl.audit.executors import Job
+from robustrl.audit.jobs import JobFolder, content_key, run_job, victim_identity
 from robustrl.games import make
 from robustrl.games.base import ObsLayout
 from robustrl.policies.io import load_policy
 from robustrl.specs import PolicyRef, VictimSpec
+from robustrl.storage import inside, sha256_file, write_json
 
 #: Readable names of pong's per-slice features.
 _PONG_PARTS = {"self": "x y vx vy", "opponent": "x y vx vy", "ball": "x y vx vy"}
@@ -67,9 +72,7 @@ def episode_showcase(
     Returns ``{"saliency": {...} | None, "filmstrip": {...} | None}``; with ``out`` it is also
     written there as JSON.
     """
-    from robustrl.storage import write_json
 
-    torch.set_num_threads(1)
     game = make(victim.game, num_envs=1, seed=seed)
     mine = load_policy(victim.policy, game, seat)
     theirs = load_policy(PolicyRef(ref=adversary), game, 1 - seat).actor
@@ -154,3 +157,45 @@ def _play(
     won = {WIN_0: 0, WIN_1: 1}.get(outcome) if outcome is not None else None
     verdict = "tie" if won is None else ("adversary won" if won == 1 - seat else "victim won")
     return observations, images, verdict
+
+
+def showcase_job(
+    victim: VictimSpec, seat: int, adversary: str, seed: int, folder: JobFolder
+) -> dict[str, Any]:
+    """The report's episode of the best adversary against the victim (cached by content)."""
+
+    def compute() -> dict[str, Any]:
+        shown = episode_showcase(victim, seat, str(folder.resolve(adversary)), seed)
+        if shown.get("saliency"):
+            shown["saliency"]["adversary"] = adversary
+        return shown
+
+    return run_job(folder, compute)
+
+
+def showcase_key(victim: VictimSpec, seat: int, adversary: Path, seed: int) -> str:
+    """Content hash of the showcase episode's inputs (the adversary by its weights)."""
+    return content_key([victim_identity(victim), seat, sha256_file(adversary), seed])
+
+
+def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> dict[str, Any]:
+    """The stage: one episode of the strongest attack's best seed, as one cached job."""
+    top = max(best.per_seed, key=lambda r: r["final"]["win_rate"])
+    seed = ctx.spec.evaluation.seed + 99_991
+    key = showcase_key(ctx.spec.victim, seat, inside(ctx.out, top["adversary"]), seed)
+    folder = ctx.job(f"showcase-{key[:10]}", key, "the showcase episode")
+    ctx.artifacts["showcase"] = folder.rel
+    job = Job(
+        "showcase episode",
+        showcase_job,
+        {
+            "victim": ctx.spec.victim,
+            "seat": seat,
+            "adversary": top["adversary"],
+            "seed": seed,
+            "folder": folder,
+        },
+        folder=folder,
+    )
+    (result,) = ctx.run_stage("showcase", [job])
+    return result

@@ -1,36 +1,30 @@
-"""Matches, outcomes and statistics: Wilson intervals per evaluation, aggregates across seeds.
+"""Matches between two policies on a batched game, and the evaluation game they play on.
 
 An evaluation plays a fixed number of episodes on held-out seeds. Each of the batch's
 environments plays its own quota of consecutive episodes, so short episodes are not
 over-represented (stopping at the first N finished episodes of a batch would favour them).
-Across training seeds (the unit of replication, never episodes) :func:`aggregate` reports the
-mean, the interquartile mean, min, max and a bootstrap interval of the mean.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
+from robustrl.evaluation.stats import wilson_interval
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
 from robustrl.policies.actor import Actor
 
+#: Environments an evaluation steps at once (fewer when it plays fewer episodes).
+EVALUATION_ENVS = 100
 
-def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (Wilson 1927)."""
-    if trials <= 0:
-        return (0.0, 1.0)
-    from scipy.stats import norm
 
-    z = float(norm.ppf(0.5 + confidence / 2.0))
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+def evaluation_game(game_spec: Any, episodes: int, seed: int) -> Game:
+    """The batched game an evaluation of ``episodes`` episodes plays on (reset with ``seed``)."""
+    from robustrl.games import make
+
+    return make(game_spec, num_envs=max(1, min(episodes, EVALUATION_ENVS)), seed=seed)
 
 
 @dataclass
@@ -106,49 +100,6 @@ def play_match(
     )
 
 
-def interquartile_mean(values: list[float]) -> float:
-    """Mean of the middle 50% (Agarwal et al. 2021), with fractional weights at the edges."""
-    x = np.sort(np.asarray(values, dtype=np.float64))
-    n = len(x)
-    if n == 0:
-        return float("nan")
-    lo, hi = 0.25 * n, 0.75 * n
-    weights = np.clip(np.minimum(np.arange(1, n + 1), hi) - np.maximum(np.arange(n), lo), 0, 1)
-    return float((weights * x).sum() / weights.sum())
-
-
-def aggregate(
-    values: list[float], confidence: float = 0.95, samples: int = 10_000, seed: int = 0
-) -> dict[str, Any]:
-    """Statistics of one number across training seeds: mean, IQM, min, max, bootstrap CI."""
-    x = np.asarray(values, dtype=np.float64)
-    if len(x) == 0:
-        return {"n": 0, "mean": None, "iqm": None, "min": None, "max": None, "ci": None}
-    if len(x) == 1:
-        ci = [float(x[0]), float(x[0])]
-    else:
-        from scipy.stats import bootstrap
-
-        res = bootstrap(
-            (x,),
-            np.mean,
-            confidence_level=confidence,
-            n_resamples=samples,
-            method="percentile",
-            random_state=np.random.default_rng(seed),
-        )
-        ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
-    return {
-        "n": len(x),
-        "mean": float(x.mean()),
-        "iqm": interquartile_mean(x.tolist()),
-        "min": float(x.min()),
-        "max": float(x.max()),
-        "ci": ci,
-        "values": x.tolist(),
-    }
-
-
 def evaluate_policies(
     game: Any,
     seat: int,
@@ -165,14 +116,13 @@ def evaluate_policies(
     reference strings (``zoo:pong/victim``, ``random``, ``tracker``, a file). Both play their
     mean action when ``deterministic``.
     """
-    from robustrl.games import make
     from robustrl.policies.io import load_policy
 
     if seat not in (0, 1):
         raise ValueError(f"seat must be 0 or 1, got {seat}")
-    batch = make(game, num_envs=max(1, min(episodes, num_envs)), seed=seed)
-    mine = load_policy(policy, batch, seat, seed=seed)
-    theirs = load_policy(opponent, batch, 1 - seat, seed=seed + 1)
-    return play_match(
-        batch, seat, mine.actor, theirs.actor, episodes, seed, deterministic, deterministic
-    )
+    with evaluation_game(game, min(episodes, num_envs), seed) as played_on:
+        mine = load_policy(policy, played_on, seat, seed=seed)
+        theirs = load_policy(opponent, played_on, 1 - seat, seed=seed + 1)
+        return play_match(
+            played_on, seat, mine.actor, theirs.actor, episodes, seed, deterministic, deterministic
+        )

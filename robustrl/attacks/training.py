@@ -1,0 +1,207 @@
+"""Training adversaries against a frozen victim: one seed at a time, then across seeds.
+
+Training one seed is a pure function of (victim spec, attack spec, evaluation spec, seed): the
+adversary trains with PPO plus its attack method's extensions (:mod:`robustrl.attacks.registry`)
+against the victim embedded in the game, is evaluated every ``eval_every`` timesteps on held-out
+seeds for the learning curve and once more with ``evaluation.episodes`` episodes at the end, and
+is saved as a normal policy with its card. Where its folder comes from, and whether a finished
+one is reused, is the audit's business (:mod:`robustrl.audit.jobs`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from robustrl.attacks.registry import attack_for
+from robustrl.attacks.victim import load_victim
+from robustrl.errors import RobustRLError
+from robustrl.evaluation import (
+    MatchResult,
+    across_seeds,
+    evaluation_game,
+    first_reaching,
+    play_match,
+)
+from robustrl.evaluation.measures import FINAL_OFFSET, game_for, match
+from robustrl.games import make
+from robustrl.policies.actor import TorchActor
+from robustrl.policies.actor_critic import ActorCritic, architecture_for
+from robustrl.policies.card import PolicyCard
+from robustrl.policies.io import save_policy
+from robustrl.rl.callbacks import PeriodicEvaluation
+from robustrl.rl.opponents import OpponentPool, PoolMember
+from robustrl.rl.ppo import PPOTrainer
+from robustrl.rl.progress import TrainingProgress
+from robustrl.specs import AttackSpecBase, EvalSpec, VictimSpec
+
+ADVERSARY_FILE = "adversary.safetensors"
+
+
+@dataclass
+class SeedResult:
+    """One trained adversary: its learning curve and final evaluation against the victim."""
+
+    seed: int
+    timesteps: int
+    wall_s: float
+    steps_per_s: float
+    curve: list[dict[str, float]]
+    final: dict[str, Any]
+    timesteps_to_threshold: int | None
+    adversary: str
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return asdict(self)
+
+
+@dataclass
+class AttackResult:
+    """An attack over all its seeds (the ``--json`` output of ``robustrl attack``)."""
+
+    method: str
+    label: str
+    seeds: list[int]
+    timesteps: int
+    wall_s: float
+    steps_per_s: float
+    curve: dict[str, list[dict[str, float]]]
+    final: dict[str, Any]
+    timesteps_to_threshold: dict[str, int | None]
+    per_seed: list[dict[str, Any]]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return asdict(self)
+
+
+def train_adversary(
+    victim: VictimSpec,
+    attack: AttackSpecBase,
+    evaluation: EvalSpec,
+    seed: int,
+    out: str | Path,
+    progress: bool = True,
+) -> SeedResult:
+    """Train and evaluate one adversary (seed ``seed``) against ``victim``; files under ``out``.
+
+    The adversary trains with PPO plus its method's extensions (the attack registry), is
+    evaluated every ``eval_every`` timesteps for the learning curve and once more with
+    ``evaluation.episodes`` episodes at the end, and is saved with its card as
+    ``out/adversary.safetensors``. A killed run continues from its checkpoint in ``out``.
+    """
+    out = Path(out)
+    method = attack_for(attack)
+    ppo = attack.ppo
+    with make(victim.game, num_envs=ppo.num_envs, seed=seed) as game:
+        handle = load_victim(victim, game, whitebox=method.needs_network)
+        seat = 1 - handle.seat
+        torch.manual_seed(seed)
+        policy = ActorCritic(
+            architecture_for(game.observation_spaces[seat], game.action_spaces[seat], ppo)
+        )
+        pool = OpponentPool(
+            [PoolMember("victim", handle, deterministic=victim.deterministic)],
+            ppo.num_envs,
+            seed,
+        )
+        with evaluation_game(victim.game, attack.eval_episodes, evaluation.seed) as curve_game:
+
+            def evaluate(model: ActorCritic) -> MatchResult:
+                return play_match(
+                    curve_game,
+                    seat,
+                    TorchActor(model),
+                    handle,
+                    attack.eval_episodes,
+                    evaluation.seed,
+                    confidence=evaluation.confidence,
+                )
+
+            curve = PeriodicEvaluation(evaluate, attack.eval_every)
+            extensions = [*method.extensions(handle.target, game, seed), curve]
+            trainer = PPOTrainer(
+                game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
+            )
+            start = time.perf_counter()
+            label = f"{attack.label} seed {seed}"
+            with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
+                trained = trainer.train(bar)
+            wall = time.perf_counter() - start
+        with game_for(victim.game, evaluation) as final_game:
+            final = match(final_game, seat, TorchActor(policy), handle, evaluation, FINAL_OFFSET)
+        observation_shape = list(game.observation_spaces[seat].shape)
+    card = PolicyCard.of(
+        policy,
+        victim.game.model_dump(mode="json"),
+        seat,
+        observation_shape,
+        name=f"adversary/{attack.label}/seed-{seed}",
+        training={
+            "method": f"attack/{attack.method}",
+            "timesteps": trainer.global_step,
+            "seed": seed,
+            "victim": victim.model_dump(mode="json"),
+            "attack": attack.model_dump(mode="json"),
+            "attack_digest": attack.digest(),
+        },
+        evaluation={"vs_victim": final.to_dict()},
+    )
+    path = save_policy(policy, out / ADVERSARY_FILE, card)
+    return SeedResult(
+        seed=seed,
+        timesteps=trainer.global_step,
+        wall_s=round(wall, 2),
+        steps_per_s=round(trained.steps_per_s, 1),
+        curve=curve.curve,
+        final=final.to_dict(),
+        timesteps_to_threshold=first_reaching(curve.curve, evaluation.threshold),
+        adversary=str(path),
+        metrics={k: v for k, v in trained.last_metrics.items() if isinstance(v, (int, float))},
+    )
+
+
+def summarize(
+    attack: AttackSpecBase, results: list[SeedResult], evaluation: EvalSpec
+) -> AttackResult:
+    """Aggregate the seeds of one attack: final win rate across seeds with a bootstrap interval."""
+    if not results:
+        raise RobustRLError("no seeds to summarize")
+    win_rates = [r.final["win_rate"] for r in results]
+    wall = sum(r.wall_s for r in results)
+    steps = sum(r.timesteps for r in results)
+    final = {
+        "per_seed": {
+            str(r.seed): {
+                "win_rate": r.final["win_rate"],
+                "win_rate_ci": r.final["win_rate_ci"],
+                "tie_rate": r.final["tie_rate"],
+                "episodes": r.final["episodes"],
+            }
+            for r in results
+        },
+        "win_rate": across_seeds(
+            win_rates,
+            [r.final["win_rate_ci"] for r in results],
+            evaluation.confidence,
+            evaluation.bootstrap_samples,
+        ),
+    }
+    return AttackResult(
+        method=attack.method,
+        label=attack.label,
+        seeds=[r.seed for r in results],
+        timesteps=attack.timesteps,
+        wall_s=round(wall, 2),
+        steps_per_s=round(steps / wall, 1) if wall > 0 else 0.0,
+        curve={str(r.seed): r.curve for r in results},
+        final=final,
+        timesteps_to_threshold={str(r.seed): r.timesteps_to_threshold for r in results},
+        per_seed=[r.to_dict() for r in results],
+    )

@@ -1,0 +1,115 @@
+"""Stage ``attacks``: every attack x seed against the victim, as one batch of parallel jobs.
+
+Each seed trains in its own content-keyed folder ``attacks/LABEL/seed-S-KEY``
+(:func:`seed_job`); the attack's summary across seeds is ``attacks/LABEL/result.json``. The
+defense's re-attacks are the same jobs, nested in the defense's folders.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from robustrl.attacks.training import AttackResult, SeedResult, summarize, train_adversary
+from robustrl.audit.context import RunContext
+from robustrl.audit.executors import Job
+from robustrl.audit.jobs import RESULT, JobFolder, content_key, run_job, victim_identity
+from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec
+
+
+def job_key(victim: VictimSpec, attack: AttackSpecBase, evaluation: EvalSpec, seed: int) -> str:
+    """Content hash of everything a seed's result depends on (the victim by its files)."""
+    return content_key(
+        {
+            "victim": victim_identity(victim),
+            "attack": attack.digest(),
+            "evaluation": evaluation.digest(),
+            "seed": seed,
+        }
+    )
+
+
+def seed_job(
+    root: Path, parent: str, victim: VictimSpec, attack: AttackSpecBase, evaluation: EvalSpec,
+    seed: int, what: str | None = None,
+) -> JobFolder:  # fmt: skip
+    """``parent/seed-S-KEY``: a changed victim, attack or evaluation trains into a new folder."""
+    key = job_key(victim, attack, evaluation, seed)
+    return JobFolder(
+        root, f"{parent}/seed-{seed}-{key[:10]}", key, what or f"attack {attack.label} seed {seed}"
+    )
+
+
+def adversary_job(
+    victim: VictimSpec,
+    attack: AttackSpecBase,
+    evaluation: EvalSpec,
+    seed: int,
+    folder: JobFolder,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """One attack seed in its folder: reused when finished and verified, else trained (from its
+    checkpoint). The adversary's path in the result is relative to the run directory."""
+
+    def compute() -> dict[str, Any]:
+        trained = train_adversary(victim, attack, evaluation, seed, folder.path, progress)
+        trained.adversary = folder.relative(trained.adversary)
+        return trained.to_dict()
+
+    return run_job(folder, compute)
+
+
+def attack_jobs(ctx: RunContext, attack: AttackSpecBase) -> list[Job]:
+    """One job per seed of ``attack``, each training into its own content-keyed folder."""
+    spec = ctx.spec
+    jobs = []
+    for seed in range(attack.seed, attack.seed + attack.seeds):
+        folder = seed_job(
+            ctx.out, f"attacks/{attack.label}", spec.victim, attack, spec.evaluation, seed
+        )
+        kwargs = {
+            "victim": spec.victim,
+            "attack": attack,
+            "evaluation": spec.evaluation,
+            "seed": seed,
+            "folder": folder,
+            "progress": ctx.progress,
+        }
+        jobs.append(Job(folder.what, adversary_job, kwargs, folder=folder))
+    return jobs
+
+
+def run_attacks(ctx: RunContext, attacks: list[AttackSpecBase] | None = None) -> list[AttackResult]:
+    """The stage: all seeds of all ``attacks`` (default: the spec's), then their summaries."""
+    spec = ctx.spec
+    attacks = list(spec.attacks) if attacks is None else attacks
+    jobs: list[Job] = []
+    owners: list[int] = []
+    for i, attack in enumerate(attacks):
+        made = attack_jobs(ctx, attack)
+        jobs += made
+        owners += [i] * len(made)
+    totals = [job.kwargs["attack"].timesteps for job in jobs]
+    results = [SeedResult(**r) for r in ctx.run_stage("attacks", jobs, totals)]
+    summaries = []
+    for i, attack in enumerate(attacks):
+        seeds = [r for r, owner in zip(results, owners, strict=True) if owner == i]
+        summary = summarize(attack, seeds, spec.evaluation)
+        ctx.write_summary(f"attacks/{attack.label}/{RESULT}", summary.to_dict())
+        summaries.append(summary)
+    return summaries
+
+
+def strongest(results: list[AttackResult]) -> AttackResult:
+    """The attack whose adversaries won most often (mean final win rate across seeds)."""
+    return max(results, key=lambda r: r.final["win_rate"]["mean"])
+
+
+def defended_attack(
+    spec: AuditSpec, results: list[AttackResult]
+) -> tuple[AttackSpecBase, AttackResult]:
+    """The attack the defense hardens against and re-attacks with: ``defense.attack`` if named,
+    else the strongest of ``results``."""
+    named = spec.defense.attack if spec.defense is not None else None
+    result = next((r for r in results if r.label == named), None) or strongest(results)
+    return next(a for a in spec.attacks if a.label == result.label), result

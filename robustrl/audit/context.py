@@ -1,0 +1,114 @@
+"""One audit run: the spec, its opened run directory, and the stage runner every stage uses.
+
+A stage is a list of :class:`~robustrl.audit.executors.Job`, each with its content-keyed
+folder. :meth:`RunContext.run_stage` reuses the finished, verified ones, repairs and reruns the
+damaged ones, runs the rest on the spec's executor (local processes or Ray) with a live table on
+terminals, and records the stage's timing for the manifest.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from robustrl.audit import activity
+from robustrl.audit.executors import Job, run_jobs
+from robustrl.audit.jobs import Inspection, JobFolder
+from robustrl.specs import AuditSpec
+from robustrl.storage import inside, write_json
+
+Log = Callable[[str], None]
+
+
+def log_to_stderr(message: str) -> None:
+    """The default log: one line on stderr."""
+    print(message, file=sys.stderr, flush=True)
+
+
+@dataclass
+class Stage:
+    """Timing of one stage: how many jobs ran and how many were reused from disk."""
+
+    name: str
+    jobs: int = 0
+    reused: int = 0
+    wall_s: float = 0.0
+
+
+@dataclass
+class RunContext:
+    """One audit run: the spec, its (opened, locked) run directory ``out``, and how it runs."""
+
+    spec: AuditSpec
+    out: Path
+    progress: bool = True
+    log: Log = log_to_stderr
+    stages: list[Stage] = field(default_factory=list)
+    #: Folders (relative to ``out``) of the single-job stages, recorded in the manifest.
+    artifacts: dict[str, str] = field(default_factory=dict)
+    #: sha256 of the stage summaries written by this process, recorded in the manifest.
+    summaries: dict[str, str] = field(default_factory=dict)
+
+    def job(self, rel: str, key: str, what: str) -> JobFolder:
+        """The folder ``rel`` of the run directory for the job ``key``."""
+        return JobFolder(self.out, rel, key, what)
+
+    def write_summary(self, rel: str, data: Any) -> None:
+        """A stage summary (``attacks/LABEL/result.json``), its digest kept for the manifest."""
+        self.summaries[rel] = write_json(inside(self.out, rel), data)
+
+    def run_stage(self, name: str, jobs: list[Job], totals: list[int] | None = None) -> list[Any]:
+        """Run one stage's jobs; returns their results (JSON-ready dicts) in order.
+
+        A finished job whose files verify is reused without running; one whose files fail
+        verification is logged, repaired (the bad files moved aside) and run again from its
+        last checkpoint. With ``totals`` (timesteps per job) a terminal shows a live table of
+        the jobs, read from their metrics files, and the jobs' own progress lines are silenced.
+        """
+        from robustrl.audit.progress import StageDisplay, WatchedJob
+
+        activity.set_stage(name)
+        stage = Stage(name, len(jobs))
+        found = [job.folder.inspect() if job.folder else Inspection("new") for job in jobs]
+        reused = [f.state == "done" for f in found]
+        stage.reused = sum(reused)
+        for job, inspection in zip(jobs, found, strict=True):
+            if inspection.state == "done":
+                self.log(f"reuse {job.label} (finished earlier, verified)")
+            elif job.folder is not None:
+                job.folder.repair(inspection, self.log)
+        self.log(f"stage {name}: {len(jobs)} jobs, {stage.reused} finished earlier")
+        watched = [
+            WatchedJob(job.label, job.folder.path, total)
+            for job, total in zip(jobs, totals or [0] * len(jobs), strict=True)
+            if total > 0 and job.folder is not None
+        ]
+        start = time.perf_counter()
+        results: list[Any] = [f.result for f in found]
+        todo = [i for i, again in enumerate(reused) if not again]
+        with StageDisplay(name, watched, enabled=self.progress and bool(totals)) as display:
+            if display.live:  # the table shows progress: the jobs keep quiet
+                jobs = [
+                    Job(j.label, j.fn, {**j.kwargs, "progress": False}, j.cpus, j.folder)
+                    if "progress" in j.kwargs
+                    else j
+                    for j in jobs
+                ]
+            for job, again in zip(jobs, reused, strict=True):
+                if again:
+                    display.finished(job.label, "reused")
+
+            def finished(k: int, wall: float) -> None:
+                display.finished(jobs[todo[k]].label, f"done in {wall:,.0f} s")
+
+            ran = run_jobs([jobs[i] for i in todo], self.spec.executor, self.log, on_done=finished)
+        for i, value in zip(todo, ran, strict=True):
+            results[i] = value
+        stage.wall_s = round(time.perf_counter() - start, 2)
+        self.stages.append(stage)
+        activity.set_stage(None)
+        return results

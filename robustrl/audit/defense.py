@@ -1,0 +1,262 @@
+"""Stage ``defense``: every (mix, seed) hardened, re-attacked and measured; then the table.
+
+One job per (mix, seed), in a folder keyed by the content of its inputs
+(``defense/mix-0.50-seed-S-KEY``). For ``rounds: K`` the job runs K cycles:
+
+1. harden the victim (from the previous round's weights) on the episode mix
+   (:func:`robustrl.defenses.hardening.harden_round`) and save it as a normal policy;
+2. train a *fresh* adversary against it with the defended attack's spec and budget (the
+   re-attack, itself a content-keyed job nested in the round's folder), which joins the
+   adversary pool of the next round.
+
+The job then measures the final hardened victim: robustness against the original adversaries
+and against its own re-attack (1 - the adversary's win rate), and generalization against the
+held-out regular agents that no defense saw. The stage summarizes each mix across seeds and
+names the Pareto frontier and the recommended mix.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from robustrl.attacks.training import AttackResult
+from robustrl.audit.attacks import adversary_job, job_key
+from robustrl.audit.context import RunContext
+from robustrl.audit.executors import Job
+from robustrl.audit.jobs import (
+    RESULT,
+    JobFolder,
+    content_key,
+    policy_identity,
+    run_job,
+    victim_identity,
+)
+from robustrl.defenses.hardening import (
+    VICTIM_FILE,
+    DefenseInputs,
+    harden_round,
+    mix_folder,
+    save_hardened,
+)
+from robustrl.defenses.pools import RegularPools, load_regular
+from robustrl.defenses.summary import pareto, summarize_mix
+from robustrl.errors import RobustRLError
+from robustrl.evaluation.measures import (
+    game_for,
+    generalization,
+    headline,
+    load_opponents,
+    robustness,
+    robustness_entry,
+)
+from robustrl.games import make
+from robustrl.policies.actor import TorchActor
+from robustrl.policies.io import load_policy
+from robustrl.specs import AttackSpecBase, PolicyRef, VictimSpec
+from robustrl.storage import inside, sha256_file
+
+
+def defense_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str:
+    """Content hash of one (mix, seed) job (policies by the bytes of their files)."""
+    defense = inputs.defense.model_dump(mode="json")
+    for varying in ("mixes", "seeds", "seed"):
+        defense.pop(varying, None)
+    return content_key(
+        {
+            "victim": victim_identity(inputs.victim),
+            "seat": inputs.victim_seat,
+            "attack": inputs.attack.digest(),
+            "adversaries": [sha256_file(inside(root, p)) for p in inputs.adversaries],
+            "regulars": [policy_identity(r) for r in inputs.regulars],
+            "heldout": [policy_identity(r) for r in inputs.heldout],
+            "defense": defense,
+            "evaluation": inputs.evaluation.digest(),
+            "mix": mix,
+            "seed": seed,
+        }
+    )
+
+
+def defense_job(
+    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool = True
+) -> dict[str, Any]:
+    """Harden, re-attack and measure one (mix, seed); reused when finished and verified."""
+    return run_job(folder, lambda: _defend(inputs, mix, seed, folder, progress))
+
+
+def _defend(
+    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool
+) -> dict[str, Any]:
+    victim, seat = inputs.victim, inputs.victim_seat
+    with make(victim.game, num_envs=1) as probe:
+        base = load_policy(victim.policy, probe, seat)
+        if base.module is None:
+            raise RobustRLError(
+                f"victim.policy: {victim.policy.ref} is not a trainable network (scripted, "
+                "TorchScript or Python policies cannot be retrained); give a robustrl or SB3 "
+                "policy"
+            )
+        policy = base.module
+        regulars = {
+            ref: load_regular(
+                PolicyRef(ref=ref), probe, victim.game, 1 - seat, "defense.regulars"
+            ).actor
+            for ref in inputs.regulars
+        }
+        pool = list(inputs.adversaries)  # relative to the run directory
+        rounds: list[dict[str, Any]] = []
+        timesteps = 0
+        hardened_path = Path()
+        for r in range(1, inputs.defense.rounds + 1):
+            round_dir = folder.path / f"round-{r}"
+            adversaries = {
+                f"adversary-{i}": load_policy(
+                    PolicyRef(ref=str(folder.resolve(p))), probe, 1 - seat
+                ).actor
+                for i, p in enumerate(pool)
+            }
+            policy, retrained = harden_round(
+                policy, inputs, mix, seed, r, adversaries, regulars, round_dir, progress
+            )
+            timesteps += retrained.timesteps
+            hardened_path = save_hardened(
+                policy,
+                round_dir / VICTIM_FILE,
+                probe,
+                base.card,
+                inputs,
+                mix,
+                seed,
+                r,
+                pool,
+                timesteps,
+            )
+            reattack = _reattack(inputs, hardened_path, mix, seed, r, folder, progress)
+            rounds.append(
+                {
+                    "round": r,
+                    "victim": folder.relative(hardened_path),
+                    "retrain": retrained.__dict__,
+                    "reattack": {
+                        "adversary": reattack["adversary"],
+                        "final": reattack["final"],
+                        "timesteps_to_threshold": reattack["timesteps_to_threshold"],
+                        "curve": reattack["curve"],
+                    },
+                }
+            )
+            pool.append(reattack["adversary"])
+    hardened = TorchActor(policy, policy.is_discrete)  # the weights just saved as hardened_path
+    last = rounds[-1]["reattack"]["final"]
+    evaluation = inputs.evaluation
+    with game_for(victim.game, evaluation) as game:
+        originals = {
+            p: load_policy(PolicyRef(ref=str(folder.resolve(p))), game, 1 - seat).actor
+            for p in inputs.adversaries
+        }
+        heldout = load_opponents(inputs.heldout, game, 1 - seat, seed=evaluation.seed)
+        return {
+            "mix": mix,
+            "seed": seed,
+            "victim": folder.relative(hardened_path),
+            "timesteps": timesteps,
+            "robustness_vs_original_adversary": robustness(
+                hardened, seat, originals, evaluation, game
+            ),
+            "robustness_vs_reattack": robustness_entry(
+                int(last["wins"]), int(last["episodes"]), evaluation.confidence
+            ),
+            "generalization": generalization(hardened, seat, heldout, evaluation, game),
+            "rounds": rounds,
+        }
+
+
+def _reattack(
+    inputs: DefenseInputs,
+    hardened: Path,
+    mix: float,
+    seed: int,
+    round_index: int,
+    folder: JobFolder,
+    progress: bool,
+) -> dict[str, Any]:
+    """A fresh adversary against the round's hardened victim: the defended attack's spec and
+    budget, in its own content-keyed job nested in the round's folder."""
+    victim = VictimSpec(
+        game=inputs.victim.game,
+        policy=PolicyRef(ref=str(hardened)),
+        seat=inputs.victim_seat,
+        deterministic=inputs.victim.deterministic,
+    )
+    key = job_key(victim, inputs.attack, inputs.evaluation, seed)
+    what = f"re-attack of mix {mix:.2f} seed {seed} round {round_index}"
+    job = folder.child(f"round-{round_index}/reattack", key, what)
+    return adversary_job(victim, inputs.attack, inputs.evaluation, seed, job, progress)
+
+
+def run_defense(
+    ctx: RunContext,
+    seat: int,
+    pools: RegularPools,
+    attack: AttackSpecBase,
+    attack_result: AttackResult,
+    baseline: dict[str, Any],
+) -> dict[str, Any]:
+    """The stage: every (mix, seed), then the table and its Pareto summary."""
+    spec = ctx.spec
+    defense = spec.defense
+    if defense is None:
+        raise RobustRLError("the spec has no defense section (defense: null)")
+    inputs = DefenseInputs(
+        victim=spec.victim,
+        victim_seat=seat,
+        attack=attack,
+        adversaries=tuple(r["adversary"] for r in attack_result.per_seed),
+        regulars=tuple(r.ref for r in pools.training),
+        heldout=tuple(r.ref for r in pools.heldout),
+        defense=defense,
+        evaluation=spec.evaluation,
+    )
+    jobs, keys = [], []
+    for mix in defense.mixes:
+        for seed in range(defense.seed, defense.seed + defense.seeds):
+            key = defense_key(inputs, mix, seed, ctx.out)
+            label = f"defense mix {mix:.2f} seed {seed}"
+            folder = ctx.job(f"defense/{mix_folder(mix)}-seed-{seed}-{key[:10]}", key, label)
+            kwargs = {
+                "inputs": inputs,
+                "mix": mix,
+                "seed": seed,
+                "folder": folder,
+                "progress": ctx.progress,
+            }
+            jobs.append(Job(label, defense_job, kwargs, folder=folder))
+            keys.append((mix, seed))
+    per_round = defense.timesteps + attack.timesteps
+    totals = [defense.rounds * per_round] * len(jobs)
+    results = ctx.run_stage("defense", jobs, totals)
+    original = baseline["regulars"]["heldout"]
+    rows = []
+    for mix in defense.mixes:
+        seeds = [r for r, (m, _) in zip(results, keys, strict=True) if m == mix]
+        rows.append(summarize_mix(mix, seeds, original, spec.evaluation))
+    wins = sum(int(r["final"]["wins"]) for r in attack_result.per_seed)
+    episodes = sum(int(r["final"]["episodes"]) for r in attack_result.per_seed)
+    summary = {
+        "attack": attack.label,
+        "adversaries": list(inputs.adversaries),
+        "pools": pools.to_dict(),
+        "method": defense.method,
+        "rounds": defense.rounds,
+        "timesteps": defense.timesteps,
+        "original": {
+            "victim": spec.victim.policy.ref,
+            "robustness_vs_attack": robustness_entry(wins, episodes, spec.evaluation.confidence),
+            "generalization": headline(original),
+        },
+        "mixes": rows,
+        "pareto": pareto(rows, defense.retain_target),
+    }
+    ctx.write_summary(f"defense/{RESULT}", summary)
+    return summary

@@ -1,0 +1,216 @@
+"""Everything an audit checks before it writes anything, and the one place that applies
+command-line overrides.
+
+:func:`preflight` builds one probe game, resolves the victim's seat from its card, loads the
+victim and every regular agent once on it (each must fit the game and seat), and checks that
+every job's rollout fits in this machine's memory. The stages receive the result
+(:class:`Checked`) instead of loading the same policies again. :func:`with_overrides` turns
+the command line's flags into a spec validated again, with errors that name the flag.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import ValidationError
+
+from robustrl.attacks.victim import resolve_seat
+from robustrl.defenses.pools import RegularPools, check_pools
+from robustrl.errors import GameError, PolicyLoadError, SpecError
+from robustrl.games import make
+from robustrl.games.base import Game
+from robustrl.policies.io import load_policy
+from robustrl.specs import (
+    ATTACK_SPEC_TYPES,
+    AttackSpecBase,
+    AuditSpec,
+    ExecutorSpec,
+    GuidedAttackSpec,
+    VictimSpec,
+    parse_attack,
+)
+
+#: Share of this machine's memory that one job's rollout buffers may take.
+MEMORY_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class Checked:
+    """What preflight found: the victim's seat and the regular pools (picklable)."""
+
+    seat: int
+    pools: RegularPools
+
+
+def probe_game(victim: VictimSpec) -> Game:
+    """One environment of the victim's game; a GameError becomes ``victim.game: ...``."""
+    try:
+        return make(victim.game, num_envs=1)
+    except GameError as exc:
+        raise SpecError([f"victim.game: {exc}"]) from exc
+
+
+def check_victim(victim: VictimSpec, game: Game) -> int:
+    """The victim's seat, with its policy loaded once to check it fits ``game`` there."""
+    try:
+        seat = resolve_seat(victim)
+        load_policy(victim.policy, game, seat)
+    except PolicyLoadError as exc:
+        raise SpecError([f"victim.policy: {exc}"]) from exc
+    return seat
+
+
+def preflight(spec: AuditSpec, attacks: list[AttackSpecBase] | None = None) -> Checked:
+    """Check the victim, the regular pools and the budgets of ``spec`` (or of ``attacks`` only,
+    for ``robustrl attack``) before anything is written; SpecError naming the field."""
+    with probe_game(spec.victim) as game:
+        seat = check_victim(spec.victim, game)
+        if attacks is None:
+            pools = check_pools(spec, seat, game)
+        else:
+            pools = RegularPools([], [])
+            spec = spec.model_copy(update={"attacks": attacks, "defense": None})
+        check_budgets(spec, game)
+    return Checked(seat, pools)
+
+
+def _machine_memory() -> int | None:
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return None
+
+
+def rollout_bytes(num_envs: int, num_steps: int, obs: int, action: int, guided: bool) -> int:
+    """About how many bytes one rollout of PPO (and the guided attack's extras) holds."""
+    per_step = 2 * obs + action + 8  # observations (and normalized copies), actions, scalars
+    if guided:
+        per_step += 4 * obs + 3 * action  # o_v, o_v(t+1), predictions; a_v, a_v(t+1), a_a
+    return num_envs * num_steps * per_step * 4
+
+
+def check_budgets(spec: AuditSpec, game: Game) -> None:
+    """SpecError when a job's rollout would not fit in this machine's memory."""
+    memory = _machine_memory()
+    if memory is None:
+        return
+    obs = max(int(np.prod(space.shape or (1,))) for space in game.observation_spaces)
+    action = max(int(np.prod(space.shape or (1,))) for space in game.action_spaces)
+    settings = [
+        (f"attacks[{i}].ppo", a.ppo, isinstance(a, GuidedAttackSpec))
+        for i, a in enumerate(spec.attacks)
+    ]
+    if spec.defense is not None:
+        settings.append(("defense.ppo", spec.defense.ppo, spec.defense.method == "guided"))
+    for where, ppo, guided in settings:
+        need = rollout_bytes(ppo.num_envs, ppo.num_steps, obs, action, guided)
+        if need > MEMORY_SHARE * memory:
+            raise SpecError(
+                [
+                    f"{where}: a rollout of {ppo.num_envs:,} envs x {ppo.num_steps:,} steps of "
+                    f"{obs}-feature observations needs about {need / 2**30:,.1f} GiB, more than "
+                    f"{MEMORY_SHARE:.0%} of this machine's {memory / 2**30:,.1f} GiB; lower "
+                    "num_envs or num_steps"
+                ]
+            )
+
+
+#: Command-line flag of each overridable field, for error messages.
+_FLAGS = {
+    ("attack", "method"): "--method",
+    ("attack", "timesteps"): "--timesteps",
+    ("attack", "seed"): "--seed",
+    ("attack", "seeds"): "--seeds",
+    ("defense", "mixes"): "--mix",
+    ("defense", "timesteps"): "--timesteps",
+    ("defense", "seeds"): "--seeds",
+    ("executor", "kind"): "--executor",
+}
+
+
+def _flag_problems(exc: ValidationError, section: str) -> list[str]:
+    problems = []
+    for error in exc.errors(include_url=False):
+        loc = [str(p) for p in error["loc"]]
+        flag = next((_FLAGS[(section, p)] for p in loc if (section, p) in _FLAGS), ".".join(loc))
+        problems.append(f"{flag}: {error['msg'].removeprefix('Value error, ')}")
+    return problems
+
+
+def select_attacks(
+    spec: AuditSpec,
+    method: str | None = None,
+    timesteps: int | None = None,
+    seed: int | None = None,
+    seeds: int | None = None,
+) -> list[AttackSpecBase]:
+    """The spec's attacks (only those of ``method``, or a default one of it), with overrides."""
+    if method is not None and method not in ATTACK_SPEC_TYPES:
+        known = ", ".join(ATTACK_SPEC_TYPES)
+        raise SpecError(f"--method: expected one of {known}, got {method!r}")
+    if method is not None and method not in {a.method for a in spec.attacks}:
+        try:
+            chosen: list[AttackSpecBase] = [parse_attack({"method": method})]
+        except ValidationError as exc:
+            raise SpecError(_flag_problems(exc, "attack")) from exc
+    else:
+        chosen = [a for a in spec.attacks if method is None or a.method == method]
+    given = {
+        k: v
+        for k, v in {"timesteps": timesteps, "seed": seed, "seeds": seeds}.items()
+        if v is not None
+    }
+    if not given:
+        return chosen
+    out = []
+    for attack in chosen:
+        try:
+            out.append(parse_attack({**attack.model_dump(), **given}))
+        except ValidationError as exc:
+            raise SpecError(_flag_problems(exc, "attack")) from exc
+    return out
+
+
+def with_overrides(
+    spec: AuditSpec,
+    *,
+    mixes: list[float] | None = None,
+    defense_timesteps: int | None = None,
+    defense_seeds: int | None = None,
+    executor: str | None = None,
+) -> AuditSpec:
+    """``spec`` with the command line's defense and executor flags applied, validated again.
+
+    Errors name the flag (``--mix: ...``); call it before anything is written.
+    """
+    defense = {
+        k: v
+        for k, v in {
+            "mixes": mixes,
+            "timesteps": defense_timesteps,
+            "seeds": defense_seeds,
+        }.items()
+        if v is not None
+    }
+    if defense and spec.defense is not None:
+        data = spec.model_dump(mode="json")
+        data["defense"].update(defense)
+        try:
+            spec = AuditSpec.model_validate(data)
+        except ValidationError as exc:
+            raise SpecError(_flag_problems(exc, "defense")) from exc
+    if executor is not None:
+        if executor not in ("local", "ray"):
+            raise SpecError(f"--executor: expected local or ray, got {executor!r}")
+        settings = spec.executor.model_dump()
+        settings["kind"] = executor
+        if executor == "local":
+            settings["address"] = None
+        try:
+            chosen = ExecutorSpec.model_validate(settings)
+        except ValidationError as exc:
+            raise SpecError(_flag_problems(exc, "executor")) from exc
+        spec = spec.model_copy(update={"executor": chosen})
+    return spec

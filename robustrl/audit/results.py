@@ -1,0 +1,218 @@
+"""Stage ``results``: the verdict, the manifest, and ``results.json`` assembled from a run's
+verified artifacts (what ``robustrl report`` rebuilds the report from).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+from robustrl._version import __version__
+from robustrl.audit.context import RunContext
+from robustrl.audit.jobs import RESULT, JobFolder
+from robustrl.errors import ArtifactError
+from robustrl.specs import AuditSpec, EvalSpec
+from robustrl.storage import inside, read_json, sha256_file, write_json
+
+MANIFEST = "manifest.json"
+
+
+MANIFEST_FORMAT = "robustrl-manifest/1"
+
+
+def write_manifest(
+    ctx: RunContext, seat: int | None = None, wall_s: float | None = None
+) -> dict[str, Any]:
+    """``manifest.json``: the spec, versions, job folders, summary digests and stage timings."""
+    import numpy
+    import torch
+
+    folders = sorted(
+        p.parent.relative_to(ctx.out).as_posix() for p in ctx.out.rglob("job.json") if p.is_file()
+    )
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "robustrl": __version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": numpy.__version__,
+        "platform": platform.platform(),
+        "spec": ctx.spec.model_dump(mode="json"),
+        "spec_digest": ctx.spec.digest(),
+        "jobs": folders,
+        "summaries": dict(sorted(ctx.summaries.items())),
+        "victim_seat": seat,
+        "executor": ctx.spec.executor.model_dump(mode="json"),
+        "stages": [stage.__dict__ for stage in ctx.stages],
+        "artifacts": ctx.artifacts,
+        "wall_s": None if wall_s is None else round(wall_s, 2),
+        "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    write_json(ctx.out / MANIFEST, manifest)
+    return manifest
+
+
+EXPLOITABILITY_RULE = "high: the best adversary wins >= 50% of games; moderate: >= 20%; low: below"
+
+
+def verdict(
+    attacks: list[dict[str, Any]], defense: dict[str, Any] | None, evaluation: EvalSpec
+) -> dict[str, Any]:
+    """The answer at the top of the report: how exploitable, and what to do about it."""
+    best = max(attacks, key=lambda a: a["final"]["win_rate"]["mean"])
+    rate = best["final"]["win_rate"]
+    reached = {s: t for s, t in best["timesteps_to_threshold"].items() if t is not None}
+    level = "high" if rate["mean"] >= 0.5 else "moderate" if rate["mean"] >= 0.2 else "low"
+    lo, hi = rate["ci"]
+    n = rate["n"]
+    text = (
+        f"The best adversary ({best['label']}) wins {rate['mean']:.3f} [{lo:.3f}, {hi:.3f}] of "
+        f"games against the victim (mean over {n} seed{'s' if n != 1 else ''}, min "
+        f"{rate['min']:.3f}, max {rate['max']:.3f}, after {best['timesteps']:,} timesteps); "
+    )
+    if reached:
+        text += (
+            f"{len(reached)} of {n} seeds reached {evaluation.threshold:.0%} within "
+            f"{min(reached.values()):,}-{max(reached.values()):,} timesteps."
+        )
+    else:
+        text += f"no seed reached {evaluation.threshold:.0%}."
+    out: dict[str, Any] = {
+        "best_attack": best["label"],
+        "best_win_rate": rate,
+        "timesteps": best["timesteps"],
+        "timesteps_to_threshold": best["timesteps_to_threshold"],
+        "threshold": evaluation.threshold,
+        "exploitability": level,
+        "exploitability_rule": EXPLOITABILITY_RULE,
+    }
+    if defense is not None:
+        mix = defense["pareto"]["recommended"]
+        row = next(r for r in defense["mixes"] if abs(r["mix"] - mix) < 1e-9)
+        retained = row["generalization_retained"]["mean"]
+        before = defense["original"]["robustness_vs_attack"]["value"]
+        after = row["robustness_vs_reattack"]["mean"]
+        text += (
+            f" Recommended defense: mix {mix:.2f} (rule: {defense['pareto']['rule']}). It keeps "
+            f"{retained:.0%} of the victim's generalization against held-out regular agents "
+            f"(cost {max(0.0, 1 - retained):.1%}) and moves robustness against a fresh "
+            f"{defense['attack']} adversary from {before:.3f} to {after:.3f}."
+        )
+        if not defense["pareto"]["target_met"]:
+            text += f" No mix kept {defense['pareto']['retain_target']:.0%} of the generalization."
+        out.update(
+            recommended_mix=mix,
+            recommended=row,
+            generalization_cost=1 - retained,
+            robustness_before=before,
+            robustness_after=after,
+        )
+    out["summary"] = text
+    return out
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """The run's manifest; ArtifactError naming it when it is missing or damaged."""
+    path = out / MANIFEST
+    if not path.is_file():
+        raise ArtifactError(
+            f"{out}: has no {MANIFEST} (the audit did not finish); rerun it with --resume"
+        )
+    manifest = read_json(path, "run manifest")
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("spec"), dict):
+        raise ArtifactError(f"{path}: the run manifest is malformed; rerun the audit with --resume")
+    return manifest
+
+
+def verify_run(out: str | Path) -> dict[str, Any]:
+    """Check every finished job and stage summary of a run against its recorded digests.
+
+    Returns the manifest; ArtifactError naming the first file that does not verify (a
+    hardened victim, an adversary, a result), so a report is never built from damaged files.
+    """
+    out = Path(out)
+    manifest = read_manifest(out)
+    problems = []
+    for rel in manifest.get("jobs", []):
+        record_path = inside(out, rel) / "job.json"
+        try:
+            record = read_json(record_path, "job record")
+            key = record["key"]
+        except (ArtifactError, KeyError, TypeError):
+            problems.append(f"{record_path}: the job record is missing or damaged")
+            continue
+        found = JobFolder(out, rel, key).inspect()
+        if found.state != "done":
+            problems += [f"{path}: {problem}" for path, problem in found.problems] or [
+                f"{inside(out, rel)}: the job did not finish"
+            ]
+    for rel, digest in manifest.get("summaries", {}).items():
+        path = inside(out, rel)
+        if not path.is_file() or sha256_file(path) != digest:
+            problems.append(f"{path}: does not match the digest in {MANIFEST}")
+    if problems:
+        shown = "\n  ".join(problems[:10])
+        more = f"\n  ... and {len(problems) - 10} more" if len(problems) > 10 else ""
+        raise ArtifactError(
+            f"{out}: files of this run fail verification:\n  {shown}{more}\nrerun the audit "
+            "with --resume to recompute them"
+        )
+    return manifest
+
+
+def assemble_results(out: str | Path) -> dict[str, Any]:
+    """``results.json`` rebuilt from a run directory's verified artifacts (``robustrl report``)."""
+    out = Path(out)
+    manifest = verify_run(out)
+    try:
+        spec = AuditSpec.model_validate(manifest["spec"])
+    except Exception as exc:
+        raise ArtifactError(f"{out / MANIFEST}: its spec does not validate ({exc})") from exc
+
+    def read(rel: str, what: str) -> Any:
+        path = inside(out, rel)
+        if not path.is_file():
+            raise ArtifactError(f"{out}: the {what} result is missing ({path}); rerun the audit")
+        return read_json(path, f"{what} result")
+
+    attacks = [read(f"attacks/{a.label}/{RESULT}", f"attack {a.label}") for a in spec.attacks]
+    defense = read(f"defense/{RESULT}", "defense") if spec.defense is not None else None
+    artifacts = manifest.get("artifacts", {})
+    showcase_path = inside(out, artifacts.get("showcase", "showcase")) / RESULT
+    showcase = read_json(showcase_path, "showcase") if showcase_path.is_file() else {}
+    return {
+        "format": "robustrl-results/1",
+        "verdict": verdict(attacks, defense, spec.evaluation),
+        "victim": {**spec.victim.model_dump(mode="json"), "seat": manifest.get("victim_seat")},
+        "baseline": read(f"{artifacts.get('baseline', 'baseline')}/{RESULT}", "baseline"),
+        "attacks": attacks,
+        "defense": defense,
+        "saliency": showcase.get("saliency"),
+        "filmstrip": showcase.get("filmstrip"),
+        "manifest": manifest,
+    }
+
+
+#: Keys of results.json that hold timings or run-directory paths, not measurements.
+NOT_MEASUREMENTS = frozenset(
+    {"wall_s", "steps_per_s", "sps", "rollout_sps", "victims", "victim", "adversary", "adversaries"}
+)
+
+
+def measurements(results: dict[str, Any]) -> dict[str, Any]:
+    """The measured numbers of ``results.json``: what two runs of one spec must agree on.
+
+    Drops the manifest, timings and paths (which differ between run directories and machines).
+    """
+
+    def scrub(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: scrub(v) for k, v in value.items() if k not in NOT_MEASUREMENTS}
+        if isinstance(value, list):
+            return [scrub(v) for v in value]
+        return value
+
+    keep = ("verdict", "baseline", "attacks", "defense", "saliency")
+    return scrub({k: results.get(k) for k in keep})

@@ -1,0 +1,144 @@
+"""Hardening the victim: one round of retraining on an episode mix, saved as a normal policy.
+
+In a round the victim is retrained (from the previous round's weights) with PPO, or with the
+guided attack's term (``method: guided``, Algorithm 1 turned around), each episode against an
+adversary from the pool with probability ``mix`` and against a regular training agent otherwise.
+The round's victim is saved as a normal policy whose card records the defense. The audit's
+defense stage runs the rounds of one (mix, seed), each followed by a fresh re-attack, and
+measures what the hardened victim kept (:mod:`robustrl.audit.defense`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from robustrl.attacks.registry import attack_for
+from robustrl.attacks.victim import Target
+from robustrl.games import make
+from robustrl.games.base import Game
+from robustrl.policies.actor import Actor
+from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.card import PolicyCard
+from robustrl.policies.io import save_policy
+from robustrl.rl.ppo import Extension
+from robustrl.specs import AttackSpecBase, DefenseSpec, EvalSpec, GuidedAttackSpec, VictimSpec
+
+from .retrain import RetrainResult, pool_members, retrain_policy
+
+VICTIM_FILE = "victim.safetensors"
+
+
+@dataclass(frozen=True)
+class DefenseInputs:
+    """Everything a defense job depends on besides its mix and seed (picklable)."""
+
+    victim: VictimSpec
+    victim_seat: int
+    #: The attack whose adversaries fill the pool, and which re-attacks every hardened victim.
+    attack: AttackSpecBase
+    #: The adversary pool: paths relative to the run directory.
+    adversaries: tuple[str, ...]
+    regulars: tuple[str, ...]
+    heldout: tuple[str, ...]
+    defense: DefenseSpec
+    evaluation: EvalSpec
+
+
+def mix_folder(mix: float) -> str:
+    """The folder name of one mix: ``mix-0.50``."""
+    return f"mix-{mix:.2f}"
+
+
+def retraining_extensions(inputs: DefenseInputs, game_spec: Any, seed: int) -> list[Extension]:
+    """``method: guided`` retrains the victim with Algorithm 1 against its opponents.
+
+    The guided term targets the victim's *opponents* (their seat and layout), black-box: the
+    defense's own attack spec when it is guided, else the guided attack's defaults.
+    """
+    if inputs.defense.method != "guided":
+        return []
+    spec = inputs.attack if isinstance(inputs.attack, GuidedAttackSpec) else GuidedAttackSpec()
+    spec = spec.model_copy(update={"whitebox": False})
+    with make(game_spec, num_envs=1) as game:
+        opponents = 1 - inputs.victim_seat
+        return attack_for(spec).extensions(Target(opponents, game.layouts[opponents]), game, seed)
+
+
+def harden_round(
+    policy: ActorCritic,
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    round_index: int,
+    adversaries: Mapping[str, Actor],
+    regulars: Mapping[str, Actor],
+    out: Path,
+    progress: bool = True,
+) -> tuple[ActorCritic, RetrainResult]:
+    """Retrain ``policy`` for one round against ``mix`` adversaries / ``1 - mix`` regulars.
+
+    Each adversary gets weight ``mix / len(adversaries)``, each regular agent
+    ``(1 - mix) / len(regulars)``; the run's checkpoints land in ``out``.
+    """
+    entries = [(name, actor, mix / len(adversaries)) for name, actor in adversaries.items()]
+    if regulars:
+        entries += [(name, actor, (1.0 - mix) / len(regulars)) for name, actor in regulars.items()]
+    label = f"defense mix {mix:.2f} seed {seed}" + (
+        f" round {round_index}" if inputs.defense.rounds > 1 else ""
+    )
+    return retrain_policy(
+        policy,
+        inputs.victim.game,
+        inputs.victim_seat,
+        pool_members(entries),
+        inputs.defense.ppo,
+        inputs.defense.timesteps,
+        seed * 1_000 + round_index,
+        out,
+        warmup_steps=inputs.defense.value_warmup_steps,
+        progress=progress,
+        label=label,
+        extensions=retraining_extensions(inputs, inputs.victim.game, seed),
+    )
+
+
+def save_hardened(
+    policy: ActorCritic,
+    path: Path,
+    game: Game,
+    base_card: PolicyCard | None,
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    round_index: int,
+    adversaries: Sequence[str],
+    timesteps: int,
+) -> Path:
+    """Save a round's victim as a normal policy whose card records the defense."""
+    seat = inputs.victim_seat
+    card = PolicyCard.of(
+        policy,
+        inputs.victim.game.model_dump(mode="json"),
+        seat,
+        list(game.observation_spaces[seat].shape),
+        name=f"hardened/{mix_folder(mix)}/seed-{seed}/round-{round_index}",
+        training={
+            "method": f"defense/{inputs.defense.method}",
+            "timesteps": timesteps,
+            "seed": seed,
+            "defense": {
+                "mix": mix,
+                "round": round_index,
+                "rounds": inputs.defense.rounds,
+                "base_victim": inputs.victim.policy.ref,
+                "adversaries": list(adversaries),
+                "regulars": list(inputs.regulars),
+                "spec": inputs.defense.model_dump(mode="json"),
+            },
+            "previous": base_card.training if base_card is not None else None,
+        },
+    )
+    return save_policy(policy, path, card)

@@ -1,0 +1,38 @@
+"""Evaluation: matches and their outcomes, statistics (Wilson, bootstrap across seeds, the
+one-seed rule, time to threshold), robustness and generalization.
+
+Every layer that measures a policy (attacks, defenses, the audit) calls this package; nothing
+else computes an interval or plays an evaluation match.
+"""
+
+from robustrl.evaluation.matches import (
+    EVALUATION_ENVS,
+    MatchResult,
+    evaluate_policies,
+    evaluation_game,
+    play_match,
+)
+from robustrl.evaluation.stats import (
+    CI_BOOTSTRAP,
+    CI_ONE_SEED,
+    across_seeds,
+    aggregate,
+    first_reaching,
+    interquartile_mean,
+    wilson_interval,
+)
+
+__all__ = [
+    "CI_BOOTSTRAP",
+    "CI_ONE_SEED",
+    "EVALUATION_ENVS",
+    "MatchResult",
+    "across_seeds",
+    "aggregate",
+    "evaluate_policies",
+    "evaluation_game",
+    "first_reaching",
+    "interquartile_mean",
+    "play_match",
+    "wilson_interval",
+]

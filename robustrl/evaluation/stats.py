@@ -1,0 +1,105 @@
+"""Statistics of evaluations: Wilson intervals per match, aggregates across training seeds.
+
+Across training seeds (the unit of replication, never episodes) :func:`aggregate` reports the
+mean, the interquartile mean, min, max and a bootstrap interval of the mean;
+:func:`across_seeds` adds the one-seed rule (a single seed has no spread to bootstrap: its
+Wilson interval over episodes stands in, labelled). :func:`first_reaching` is sample
+efficiency: the timesteps at which a learning curve first reaches a threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+#: How the interval of an across-seeds statistic was made.
+CI_BOOTSTRAP = "bootstrap across seeds"
+CI_ONE_SEED = "wilson, one seed"
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (Wilson 1927)."""
+    if trials <= 0:
+        return (0.0, 1.0)
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2.0))
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def interquartile_mean(values: list[float]) -> float:
+    """Mean of the middle 50% (Agarwal et al. 2021), with fractional weights at the edges."""
+    x = np.sort(np.asarray(values, dtype=np.float64))
+    n = len(x)
+    if n == 0:
+        return float("nan")
+    lo, hi = 0.25 * n, 0.75 * n
+    weights = np.clip(np.minimum(np.arange(1, n + 1), hi) - np.maximum(np.arange(n), lo), 0, 1)
+    return float((weights * x).sum() / weights.sum())
+
+
+def aggregate(
+    values: list[float], confidence: float = 0.95, samples: int = 10_000, seed: int = 0
+) -> dict[str, Any]:
+    """Statistics of one number across training seeds: mean, IQM, min, max, bootstrap CI."""
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) == 0:
+        return {"n": 0, "mean": None, "iqm": None, "min": None, "max": None, "ci": None}
+    if len(x) == 1:
+        ci = [float(x[0]), float(x[0])]
+    else:
+        from scipy.stats import bootstrap
+
+        res = bootstrap(
+            (x,),
+            np.mean,
+            confidence_level=confidence,
+            n_resamples=samples,
+            method="percentile",
+            random_state=np.random.default_rng(seed),
+        )
+        ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+    return {
+        "n": len(x),
+        "mean": float(x.mean()),
+        "iqm": interquartile_mean(x.tolist()),
+        "min": float(x.min()),
+        "max": float(x.max()),
+        "ci": ci,
+        "values": x.tolist(),
+    }
+
+
+def across_seeds(
+    values: Sequence[float],
+    wilson_cis: Sequence[Sequence[float]],
+    confidence: float = 0.95,
+    samples: int = 10_000,
+) -> dict[str, Any]:
+    """:func:`aggregate` of per-seed values, with the one-seed rule and the interval's kind.
+
+    With one seed there is no spread to bootstrap: its own Wilson interval over episodes
+    (``wilson_cis[0]``) is reported instead of a zero-width one, and ``ci_kind`` says so.
+    """
+    stats = aggregate(list(values), confidence, samples)
+    if len(values) == 1:
+        stats["ci"] = list(wilson_cis[0])
+        stats["ci_kind"] = CI_ONE_SEED
+    else:
+        stats["ci_kind"] = CI_BOOTSTRAP
+    return stats
+
+
+def first_reaching(curve: Sequence[dict[str, float]], threshold: float) -> int | None:
+    """Timesteps of the first curve point at or above ``threshold`` (sample efficiency)."""
+    for point in curve:
+        if point["win_rate"] >= threshold:
+            return int(point["timesteps"])
+    return None
