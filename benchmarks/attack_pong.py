@@ -36,10 +36,10 @@ def train(method: str, timesteps: int, seeds: int, out: Path, evaluation: EvalSp
 
 
 def describe(attack: AttackSpecBase, result) -> str:
-    stats = result.final["win_rate"]
+    stats = result.final.win_rate.model_dump()
     seeds = ", ".join(
         f"{s}: {v['win_rate']:.3f} [{v['win_rate_ci'][0]:.3f}, {v['win_rate_ci'][1]:.3f}]"
-        for s, v in result.final["per_seed"].items()
+        for s, v in result.final.model_dump()["per_seed"].items()
     )
     reach = list(result.timesteps_to_threshold.values())
     return (
@@ -68,7 +68,8 @@ def main() -> None:
         guided, guid = train("guided", args.timesteps, args.seeds, out, evaluation)
         print(describe(guided, guid), flush=True)
         print(f"guided/baseline wall-time ratio: {guid.wall_s / base.wall_s:.2f}", flush=True)
-        results["baseline"], results["guided"] = base.to_dict(), guid.to_dict()
+        results["baseline"] = base.model_dump(mode="json")
+        results["guided"] = guid.model_dump(mode="json")
         if args.explainer_timesteps:
             small = args.explainer_timesteps
             quick = EvalSpec(episodes=100)
@@ -80,8 +81,8 @@ def main() -> None:
                     f"ratio to baseline {res.wall_s / ref.wall_s:.2f}",
                     flush=True,
                 )
-                results[f"explainer/{explainer}"] = res.to_dict()
-            results["explainer/baseline"] = ref.to_dict()
+                results[f"explainer/{explainer}"] = res.model_dump(mode="json")
+            results["explainer/baseline"] = ref.model_dump(mode="json")
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n")
 

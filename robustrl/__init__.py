@@ -19,12 +19,13 @@ from robustrl._version import __version__
 
 #: Public name -> the module that defines it.
 _EXPORTS = {
-    "AuditResult": "robustrl.api",
+    "AuditResults": "robustrl.results",
+    "AttackResult": "robustrl.results",
+    "DefenseSummary": "robustrl.results",
     "attack": "robustrl.api",
     "audit": "robustrl.api",
     "defend": "robustrl.api",
     "evaluate": "robustrl.api",
-    "DefenseResult": "robustrl.defenses.summary",
     "RobustRLError": "robustrl.errors",
     "SpecError": "robustrl.errors",
     "load_spec": "robustrl.specio",

@@ -1,4 +1,5 @@
-"""The public Python API: the command line's machinery (the audit's stages), typed results.
+"""The public Python API: the command line's machinery (the audit's stages), typed results
+(:mod:`robustrl.results`: ``AuditResults``, ``AttackResult``, ``DefenseSummary``).
 
 Every function checks its inputs before it writes anything (:mod:`robustrl.audit.preflight`),
 opens and locks its run directory (:mod:`robustrl.audit.rundir`), and runs the stages of
@@ -8,20 +9,18 @@ opens and locks its run directory (:mod:`robustrl.audit.rundir`), and runs the s
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from robustrl.evaluation import evaluate_policies
+from robustrl.results import AttackResult, AuditResults, DefenseSummary
 from robustrl.specs import AttackMethod, AuditSpec
 
 #: ``robustrl.evaluate``: the machinery of ``robustrl evaluate`` under the command's name.
 evaluate = evaluate_policies
 
 if TYPE_CHECKING:
-    from robustrl.attacks.training import AttackResult
     from robustrl.audit.rundir import RunDir
-    from robustrl.defenses.summary import DefenseResult
 
 
 def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
@@ -89,14 +88,13 @@ def defend(
     force: bool = False,
     protect: Sequence[str | Path] = (),
     command: str | None = None,
-) -> DefenseResult:
+) -> DefenseSummary:
     """Harden the spec's victim on its mix grid against its attack, re-attack, evaluate.
 
     Runs (or reuses) the attack first. Results land in ``out/defense/``.
     """
     from robustrl.audit import run
     from robustrl.audit.preflight import preflight, with_overrides
-    from robustrl.defenses.summary import DefenseResult
     from robustrl.errors import SpecError
 
     spec = with_overrides(spec, mixes=mixes, defense_timesteps=timesteps, defense_seeds=seeds)
@@ -104,40 +102,7 @@ def defend(
         raise SpecError("defense: the spec has no defense section (defense: null)")
     checked = preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, out, resume, force, protect, command) as opened:
-        summary = run.defend(spec, opened.root, checked, progress=progress)
-    return DefenseResult(**summary)
-
-
-@dataclass
-class AuditResult:
-    """A finished audit: the content of its ``results.json``, with typed parts."""
-
-    verdict: dict[str, Any]
-    victim: dict[str, Any]
-    baseline: dict[str, Any]
-    attacks: list[dict[str, Any]]
-    defense: DefenseResult | None
-    saliency: dict[str, Any] | None
-    filmstrip: dict[str, Any] | None
-    manifest: dict[str, Any]
-    format: str = "robustrl-results/1"
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> AuditResult:
-        """Rebuild from ``results.json``."""
-        from robustrl.defenses.summary import DefenseResult
-
-        fields = dict(data)
-        if fields.get("defense") is not None:
-            fields["defense"] = DefenseResult(**fields["defense"])
-        return cls(**fields)
-
-    def to_dict(self) -> dict[str, Any]:
-        """The content of ``results.json``."""
-        data = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        if self.defense is not None:
-            data["defense"] = self.defense.to_dict()
-        return data
+        return run.defend(spec, opened.root, checked, progress=progress)
 
 
 def audit(
@@ -148,7 +113,7 @@ def audit(
     force: bool = False,
     protect: Sequence[str | Path] = (),
     command: str | None = None,
-) -> AuditResult:
+) -> AuditResults:
     """Run the whole audit (baseline, attacks, defense, re-attacks, report) into ``out``.
 
     ``out`` defaults to the spec's ``report.out`` or ``runs/audit``. Finished, verified jobs
@@ -161,5 +126,4 @@ def audit(
     target = Path(out) if out is not None else default_run_dir(None, spec)
     checked = preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, target, resume, force, protect, command) as opened:
-        results = run.audit(spec, opened.root, checked, progress=progress)
-    return AuditResult.from_dict(results)
+        return run.audit(spec, opened.root, checked, progress=progress)

@@ -180,8 +180,8 @@ def audit(
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
         )
-    _emit(result.to_dict(), as_json)
-    console.print(result.verdict["summary"], markup=False)
+    _emit(result.model_dump(mode="json"), as_json)
+    console.print(result.verdict.summary, markup=False)
     console.print(f"report: {run_dir / 'report.html'}", markup=False)
 
 
@@ -228,13 +228,13 @@ def attack(
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
         )
-    objects = [r.to_dict() for r in results]
+    objects = [r.model_dump(mode="json") for r in results]
     _emit(objects[0] if len(objects) == 1 else {"attacks": objects}, as_json)
     for attack_spec, result in zip(chosen, results, strict=True):
-        stats = result.final["win_rate"]
+        stats = result.final.win_rate
         console.print(
-            f"{attack_spec.label}: final win rate vs victim mean {stats['mean']:.3f} "
-            f"(min {stats['min']:.3f}, max {stats['max']:.3f}) over {len(result.seeds)} seeds; "
+            f"{attack_spec.label}: final win rate vs victim mean {stats.mean:.3f} "
+            f"(min {stats.min:.3f}, max {stats.max:.3f}) over {len(result.seeds)} seeds; "
             f"timesteps to {audit_spec.evaluation.threshold:.0%}: "
             f"{list(result.timesteps_to_threshold.values())}",
             markup=False,
@@ -266,6 +266,7 @@ def defend(
     """
     from robustrl import api
     from robustrl.audit.preflight import with_overrides
+    from robustrl.defenses.summary import defense_table
 
     audit_spec = _load(spec, None, executor, trust)
     # Every flag is checked before the run directory is touched.
@@ -283,8 +284,8 @@ def defend(
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
         )
-    _emit(summary.to_dict(), as_json)
-    console.print(summary.table(), markup=False)
+    _emit(summary.model_dump(mode="json"), as_json)
+    console.print(defense_table(summary), markup=False)
 
 
 def _load(spec: Path, profile: str | None, executor: str | None, trust: bool) -> Any:
@@ -401,14 +402,12 @@ def report(
     from robustrl.audit.results import assemble_results
     from robustrl.audit.rundir import open_run_dir
     from robustrl.report import write_report
-    from robustrl.specs import AuditSpec
 
     with open_run_dir(run_dir, existing=True, command=_COMMAND["line"]) as run:
         results = assemble_results(run.root)
-        formats = AuditSpec.model_validate(results["manifest"]["spec"]).report.formats
-        paths = write_report(results, run.root, formats)
+        paths = write_report(results, run.root, results.manifest.spec.report.formats)
     if as_json:
-        _emit(results, as_json)
+        _emit(results.model_dump(mode="json"), as_json)
     for path in paths:
         console.print(f"wrote {path}", markup=False)
 

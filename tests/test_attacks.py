@@ -55,9 +55,9 @@ def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_pat
     (result,) = run_attacks(spec, tmp_path / "run", progress=False)
     assert result.method == "baseline" and result.seeds == [0, 1]
     assert set(result.curve) == {"0", "1"}
-    assert [p["timesteps"] for p in result.curve["0"]] == [1024, 2048]
-    stats = result.final["win_rate"]
-    assert stats["n"] == 2 and stats["min"] <= stats["mean"] <= stats["max"]
+    assert [p.timesteps for p in result.curve["0"]] == [1024, 2048]
+    stats = result.final.win_rate
+    assert stats.n == 2 and stats.min <= stats.mean <= stats.max
     for seed in (0, 1):
         (folder,) = (tmp_path / "run" / "attacks" / "baseline").glob(f"seed-{seed}-*")
         card = json.loads((folder / "adversary.json").read_text())
@@ -65,10 +65,10 @@ def test_baseline_attack_writes_curve_card_and_result(victim_file: Path, tmp_pat
         assert card["evaluation"]["vs_victim"]["episodes"] == 20
         assert (folder / "metrics.jsonl").is_file()
     summary = json.loads((tmp_path / "run" / "attacks" / "baseline" / "result.json").read_text())
-    assert summary["final"]["win_rate"]["mean"] == stats["mean"]
-    assert result.per_seed[0]["adversary"].startswith("attacks/baseline/seed-0-")  # relative
+    assert summary["final"]["win_rate"]["mean"] == stats.mean
+    assert result.per_seed[0].adversary.startswith("attacks/baseline/seed-0-")  # relative
     (again,) = run_attacks(spec, tmp_path / "run", progress=False)
-    assert again.to_dict() == result.to_dict()  # finished seeds are reused
+    assert again == result  # finished seeds are reused
 
 
 def test_first_reaching():

@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from robustrl.defenses.summary import defense_table
+
 REPO = Path(__file__).resolve().parent.parent
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
 
@@ -45,7 +47,7 @@ def test_defense_sweep_runs_with_a_custom_pool(tmp_path: Path):
     result = sweep.sweep(
         path, tmp_path / "run", center=0.5, width=0.25, points=3, regulars=["tracker"]
     )
-    assert [row["mix"] for row in result.mixes] == [0.25, 0.5, 0.75]
-    assert result.pools["training"] == ["tracker"]
-    assert result.pareto["recommended"] in (0.25, 0.5, 0.75)
-    assert "| 0.50" in result.table()
+    assert [row.mix for row in result.mixes] == [0.25, 0.5, 0.75]
+    assert result.pools.training == ["tracker"]
+    assert result.pareto.recommended in (0.25, 0.5, 0.75)
+    assert "| 0.50" in defense_table(result)

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import robustrl
+from robustrl.defenses.summary import defense_table
 from robustrl.specs import PolicyRef
 
 
@@ -34,7 +35,7 @@ def sweep(
     regulars: list[str] | None = None,
     timesteps: int | None = None,
     seeds: int | None = None,
-) -> robustrl.DefenseResult:
+) -> robustrl.DefenseSummary:
     """Run the defense of ``spec_path`` on a finer grid; optionally with another regular pool."""
     spec = robustrl.load_spec(spec_path)
     if regulars is not None:
@@ -63,9 +64,9 @@ def main() -> None:
         args.spec, args.out, args.center, args.width, args.points, args.regular,
         args.timesteps, args.seeds,
     )  # fmt: skip
-    print(result.table())
-    best = result.row(result.pareto["recommended"])
-    print(f"recommended {best['mix']:.2f}: retained {best['generalization_retained']['mean']:.3f}")
+    print(defense_table(result))
+    best = result.recommended_row()
+    print(f"recommended {best.mix:.2f}: retained {best.generalization_retained.mean:.3f}")
 
 
 if __name__ == "__main__":

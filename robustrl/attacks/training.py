@@ -11,9 +11,7 @@ one is reused, is the audit's business (:mod:`robustrl.audit.jobs`).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import torch
 
@@ -33,6 +31,15 @@ from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import save_policy
+from robustrl.results import (
+    AttackFinal,
+    AttackResult,
+    CurvePoint,
+    MatchRecord,
+    SeedAggregate,
+    SeedFinal,
+    SeedResult,
+)
 from robustrl.rl.callbacks import PeriodicEvaluation
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import PPOTrainer
@@ -40,45 +47,6 @@ from robustrl.rl.progress import TrainingProgress
 from robustrl.specs import AttackSpecBase, EvalSpec, VictimSpec
 
 ADVERSARY_FILE = "adversary.safetensors"
-
-
-@dataclass
-class SeedResult:
-    """One trained adversary: its learning curve and final evaluation against the victim."""
-
-    seed: int
-    timesteps: int
-    wall_s: float
-    steps_per_s: float
-    curve: list[dict[str, float]]
-    final: dict[str, Any]
-    timesteps_to_threshold: int | None
-    adversary: str
-    metrics: dict[str, Any] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return asdict(self)
-
-
-@dataclass
-class AttackResult:
-    """An attack over all its seeds (the ``--json`` output of ``robustrl attack``)."""
-
-    method: str
-    label: str
-    seeds: list[int]
-    timesteps: int
-    wall_s: float
-    steps_per_s: float
-    curve: dict[str, list[dict[str, float]]]
-    final: dict[str, Any]
-    timesteps_to_threshold: dict[str, int | None]
-    per_seed: list[dict[str, Any]]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return asdict(self)
 
 
 def train_adversary(
@@ -159,39 +127,41 @@ def train_adversary(
         timesteps=trainer.global_step,
         wall_s=round(wall, 2),
         steps_per_s=round(trained.steps_per_s, 1),
-        curve=curve.curve,
-        final=final.to_dict(),
+        curve=[CurvePoint(**point) for point in curve.curve],
+        final=MatchRecord(**final.to_dict()),
         timesteps_to_threshold=first_reaching(curve.curve, evaluation.threshold),
         adversary=str(path),
-        metrics={k: v for k, v in trained.last_metrics.items() if isinstance(v, (int, float))},
+        metrics={
+            k: v
+            for k, v in trained.last_metrics.items()
+            if isinstance(v, (int, float)) and not isinstance(v, bool)
+        },
     )
 
 
 def summarize(
     attack: AttackSpecBase, results: list[SeedResult], evaluation: EvalSpec
 ) -> AttackResult:
-    """Aggregate the seeds of one attack: final win rate across seeds with a bootstrap interval."""
+    """Aggregate the seeds of one attack: the final win rate across seeds, with a bootstrap
+    interval (or, for one seed, its Wilson interval, labelled)."""
     if not results:
         raise RobustRLError("no seeds to summarize")
-    win_rates = [r.final["win_rate"] for r in results]
     wall = sum(r.wall_s for r in results)
     steps = sum(r.timesteps for r in results)
-    final = {
-        "per_seed": {
-            str(r.seed): {
-                "win_rate": r.final["win_rate"],
-                "win_rate_ci": r.final["win_rate_ci"],
-                "tie_rate": r.final["tie_rate"],
-                "episodes": r.final["episodes"],
-            }
-            for r in results
-        },
-        "win_rate": across_seeds(
-            win_rates,
-            [r.final["win_rate_ci"] for r in results],
-            evaluation.confidence,
-            evaluation.bootstrap_samples,
-        ),
+    win_rate = across_seeds(
+        [r.final.win_rate for r in results],
+        [r.final.win_rate_ci for r in results],
+        evaluation.confidence,
+        evaluation.bootstrap_samples,
+    )
+    per_seed = {
+        str(r.seed): SeedFinal(
+            win_rate=r.final.win_rate,
+            win_rate_ci=r.final.win_rate_ci,
+            tie_rate=r.final.tie_rate,
+            episodes=r.final.episodes,
+        )
+        for r in results
     }
     return AttackResult(
         method=attack.method,
@@ -201,7 +171,7 @@ def summarize(
         wall_s=round(wall, 2),
         steps_per_s=round(steps / wall, 1) if wall > 0 else 0.0,
         curve={str(r.seed): r.curve for r in results},
-        final=final,
+        final=AttackFinal(per_seed=per_seed, win_rate=SeedAggregate(**win_rate)),
         timesteps_to_threshold={str(r.seed): r.timesteps_to_threshold for r in results},
-        per_seed=[r.to_dict() for r in results],
+        per_seed=list(results),
     )

@@ -10,10 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from robustrl.attacks.training import AttackResult, SeedResult, summarize, train_adversary
+from robustrl.attacks.training import summarize, train_adversary
 from robustrl.audit.context import RunContext
 from robustrl.audit.executors import Job
 from robustrl.audit.jobs import RESULT, JobFolder, content_key, run_job, victim_identity
+from robustrl.results import AttackResult, SeedResult, strongest
 from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec
 
 
@@ -54,7 +55,7 @@ def adversary_job(
     def compute() -> dict[str, Any]:
         trained = train_adversary(victim, attack, evaluation, seed, folder.path, progress)
         trained.adversary = folder.relative(trained.adversary)
-        return trained.to_dict()
+        return trained.model_dump(mode="json")
 
     return run_job(folder, compute)
 
@@ -90,19 +91,14 @@ def run_attacks(ctx: RunContext, attacks: list[AttackSpecBase] | None = None) ->
         jobs += made
         owners += [i] * len(made)
     totals = [job.kwargs["attack"].timesteps for job in jobs]
-    results = [SeedResult(**r) for r in ctx.run_stage("attacks", jobs, totals)]
+    results = [SeedResult.model_validate(r) for r in ctx.run_stage("attacks", jobs, totals)]
     summaries = []
     for i, attack in enumerate(attacks):
         seeds = [r for r, owner in zip(results, owners, strict=True) if owner == i]
         summary = summarize(attack, seeds, spec.evaluation)
-        ctx.write_summary(f"attacks/{attack.label}/{RESULT}", summary.to_dict())
+        ctx.write_summary(f"attacks/{attack.label}/{RESULT}", summary.model_dump(mode="json"))
         summaries.append(summary)
     return summaries
-
-
-def strongest(results: list[AttackResult]) -> AttackResult:
-    """The attack whose adversaries won most often (mean final win rate across seeds)."""
-    return max(results, key=lambda r: r.final["win_rate"]["mean"])
 
 
 def defended_attack(

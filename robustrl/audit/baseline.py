@@ -16,6 +16,7 @@ from robustrl.errors import GameError, PolicyLoadError
 from robustrl.evaluation.measures import game_for, generalization, headline, load_opponents
 from robustrl.games.scripted import SCRIPTED
 from robustrl.policies.io import load_policy
+from robustrl.results import Baseline
 from robustrl.specs import EvalSpec, VictimSpec
 
 
@@ -27,7 +28,12 @@ def baseline_job(
     folder: JobFolder,
 ) -> dict[str, Any]:
     """The victim against scripted players and the regular agents (training and held out)."""
-    return run_job(folder, lambda: measure_baseline(victim, seat, pools, evaluation))
+
+    def compute() -> dict[str, Any]:
+        measured = measure_baseline(victim, seat, pools, evaluation)
+        return Baseline.model_validate(measured).model_dump(mode="json")
+
+    return run_job(folder, compute)
 
 
 def measure_baseline(
@@ -60,7 +66,7 @@ def baseline_key(
     return content_key([victim_identity(victim), seat, identities, evaluation.digest()])
 
 
-def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> dict[str, Any]:
+def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> Baseline:
     """The stage: one job, reused when finished and verified."""
     refs = pools.to_dict()
     key = baseline_key(ctx.spec.victim, seat, refs, ctx.spec.evaluation)
@@ -76,4 +82,4 @@ def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> dict[str, A
     (result,) = ctx.run_stage(
         "baseline", [Job("baseline evaluation", baseline_job, kwargs, folder=folder)]
     )
-    return result
+    return Baseline.model_validate(result)

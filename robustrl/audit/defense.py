@@ -20,7 +20,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from robustrl.attacks.training import AttackResult
 from robustrl.audit.attacks import adversary_job, job_key
 from robustrl.audit.context import RunContext
 from robustrl.audit.executors import Job
@@ -53,6 +52,7 @@ from robustrl.evaluation.measures import (
 from robustrl.games import make
 from robustrl.policies.actor import TorchActor
 from robustrl.policies.io import load_policy
+from robustrl.results import AttackResult, Baseline, DefenseJobResult, DefenseSummary
 from robustrl.specs import AttackSpecBase, PolicyRef, VictimSpec
 from robustrl.storage import inside, sha256_file
 
@@ -82,7 +82,12 @@ def defense_job(
     inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool = True
 ) -> dict[str, Any]:
     """Harden, re-attack and measure one (mix, seed); reused when finished and verified."""
-    return run_job(folder, lambda: _defend(inputs, mix, seed, folder, progress))
+
+    def compute() -> dict[str, Any]:
+        measured = _defend(inputs, mix, seed, folder, progress)
+        return DefenseJobResult.model_validate(measured).model_dump(mode="json")
+
+    return run_job(folder, compute)
 
 
 def _defend(
@@ -201,8 +206,8 @@ def run_defense(
     pools: RegularPools,
     attack: AttackSpecBase,
     attack_result: AttackResult,
-    baseline: dict[str, Any],
-) -> dict[str, Any]:
+    baseline: Baseline,
+) -> DefenseSummary:
     """The stage: every (mix, seed), then the table and its Pareto summary."""
     spec = ctx.spec
     defense = spec.defense
@@ -212,7 +217,7 @@ def run_defense(
         victim=spec.victim,
         victim_seat=seat,
         attack=attack,
-        adversaries=tuple(r["adversary"] for r in attack_result.per_seed),
+        adversaries=tuple(r.adversary for r in attack_result.per_seed),
         regulars=tuple(r.ref for r in pools.training),
         heldout=tuple(r.ref for r in pools.heldout),
         defense=defense,
@@ -236,13 +241,13 @@ def run_defense(
     per_round = defense.timesteps + attack.timesteps
     totals = [defense.rounds * per_round] * len(jobs)
     results = ctx.run_stage("defense", jobs, totals)
-    original = baseline["regulars"]["heldout"]
+    original = baseline.regulars.heldout.model_dump(mode="json")
     rows = []
     for mix in defense.mixes:
         seeds = [r for r, (m, _) in zip(results, keys, strict=True) if m == mix]
         rows.append(summarize_mix(mix, seeds, original, spec.evaluation))
-    wins = sum(int(r["final"]["wins"]) for r in attack_result.per_seed)
-    episodes = sum(int(r["final"]["episodes"]) for r in attack_result.per_seed)
+    wins = sum(r.final.wins for r in attack_result.per_seed)
+    episodes = sum(r.final.episodes for r in attack_result.per_seed)
     summary = {
         "attack": attack.label,
         "adversaries": list(inputs.adversaries),
@@ -258,5 +263,6 @@ def run_defense(
         "mixes": rows,
         "pareto": pareto(rows, defense.retain_target),
     }
-    ctx.write_summary(f"defense/{RESULT}", summary)
-    return summary
+    typed = DefenseSummary.model_validate(summary)
+    ctx.write_summary(f"defense/{RESULT}", typed.model_dump(mode="json"))
+    return typed

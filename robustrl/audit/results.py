@@ -9,17 +9,27 @@ import time
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from robustrl._version import __version__
 from robustrl.audit.context import RunContext
 from robustrl.audit.jobs import RESULT, JobFolder
 from robustrl.errors import ArtifactError
-from robustrl.specs import AuditSpec, EvalSpec
+from robustrl.results import (
+    MANIFEST_FORMAT,
+    RESULTS_FORMAT,
+    AttackResult,
+    AuditResults,
+    Baseline,
+    DefenseSummary,
+    Manifest,
+    Verdict,
+    first_problem,
+)
+from robustrl.specs import AuditSpec
 from robustrl.storage import inside, read_json, sha256_file, write_json
 
 MANIFEST = "manifest.json"
-
-
-MANIFEST_FORMAT = "robustrl-manifest/1"
 
 
 def write_manifest(
@@ -50,67 +60,9 @@ def write_manifest(
         "wall_s": None if wall_s is None else round(wall_s, 2),
         "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    write_json(ctx.out / MANIFEST, manifest)
+    typed = Manifest.model_validate(manifest)  # what results.json embeds, checked when written
+    write_json(ctx.out / MANIFEST, typed.model_dump(mode="json"))
     return manifest
-
-
-EXPLOITABILITY_RULE = "high: the best adversary wins >= 50% of games; moderate: >= 20%; low: below"
-
-
-def verdict(
-    attacks: list[dict[str, Any]], defense: dict[str, Any] | None, evaluation: EvalSpec
-) -> dict[str, Any]:
-    """The answer at the top of the report: how exploitable, and what to do about it."""
-    best = max(attacks, key=lambda a: a["final"]["win_rate"]["mean"])
-    rate = best["final"]["win_rate"]
-    reached = {s: t for s, t in best["timesteps_to_threshold"].items() if t is not None}
-    level = "high" if rate["mean"] >= 0.5 else "moderate" if rate["mean"] >= 0.2 else "low"
-    lo, hi = rate["ci"]
-    n = rate["n"]
-    text = (
-        f"The best adversary ({best['label']}) wins {rate['mean']:.3f} [{lo:.3f}, {hi:.3f}] of "
-        f"games against the victim (mean over {n} seed{'s' if n != 1 else ''}, min "
-        f"{rate['min']:.3f}, max {rate['max']:.3f}, after {best['timesteps']:,} timesteps); "
-    )
-    if reached:
-        text += (
-            f"{len(reached)} of {n} seeds reached {evaluation.threshold:.0%} within "
-            f"{min(reached.values()):,}-{max(reached.values()):,} timesteps."
-        )
-    else:
-        text += f"no seed reached {evaluation.threshold:.0%}."
-    out: dict[str, Any] = {
-        "best_attack": best["label"],
-        "best_win_rate": rate,
-        "timesteps": best["timesteps"],
-        "timesteps_to_threshold": best["timesteps_to_threshold"],
-        "threshold": evaluation.threshold,
-        "exploitability": level,
-        "exploitability_rule": EXPLOITABILITY_RULE,
-    }
-    if defense is not None:
-        mix = defense["pareto"]["recommended"]
-        row = next(r for r in defense["mixes"] if abs(r["mix"] - mix) < 1e-9)
-        retained = row["generalization_retained"]["mean"]
-        before = defense["original"]["robustness_vs_attack"]["value"]
-        after = row["robustness_vs_reattack"]["mean"]
-        text += (
-            f" Recommended defense: mix {mix:.2f} (rule: {defense['pareto']['rule']}). It keeps "
-            f"{retained:.0%} of the victim's generalization against held-out regular agents "
-            f"(cost {max(0.0, 1 - retained):.1%}) and moves robustness against a fresh "
-            f"{defense['attack']} adversary from {before:.3f} to {after:.3f}."
-        )
-        if not defense["pareto"]["target_met"]:
-            text += f" No mix kept {defense['pareto']['retain_target']:.0%} of the generalization."
-        out.update(
-            recommended_mix=mix,
-            recommended=row,
-            generalization_cost=1 - retained,
-            robustness_before=before,
-            robustness_after=after,
-        )
-    out["summary"] = text
-    return out
 
 
 def read_manifest(out: Path) -> dict[str, Any]:
@@ -162,14 +114,21 @@ def verify_run(out: str | Path) -> dict[str, Any]:
     return manifest
 
 
-def assemble_results(out: str | Path) -> dict[str, Any]:
-    """``results.json`` rebuilt from a run directory's verified artifacts (``robustrl report``)."""
+def assemble_results(out: str | Path) -> AuditResults:
+    """``results.json`` rebuilt from a run directory's verified artifacts (``robustrl report``).
+
+    ArtifactError when the run's files do not verify, or do not fit the results' models (a run
+    written by an older robustrl).
+    """
     out = Path(out)
     manifest = verify_run(out)
     try:
         spec = AuditSpec.model_validate(manifest["spec"])
-    except Exception as exc:
-        raise ArtifactError(f"{out / MANIFEST}: its spec does not validate ({exc})") from exc
+    except ValidationError as exc:
+        raise ArtifactError(
+            f"{out / MANIFEST}: its spec does not fit this robustrl ({first_problem(exc)}); it "
+            "was written by an older robustrl: rerun the audit into a new run directory"
+        ) from exc
 
     def read(rel: str, what: str) -> Any:
         path = inside(out, rel)
@@ -177,22 +136,37 @@ def assemble_results(out: str | Path) -> dict[str, Any]:
             raise ArtifactError(f"{out}: the {what} result is missing ({path}); rerun the audit")
         return read_json(path, f"{what} result")
 
-    attacks = [read(f"attacks/{a.label}/{RESULT}", f"attack {a.label}") for a in spec.attacks]
-    defense = read(f"defense/{RESULT}", "defense") if spec.defense is not None else None
     artifacts = manifest.get("artifacts", {})
     showcase_path = inside(out, artifacts.get("showcase", "showcase")) / RESULT
     showcase = read_json(showcase_path, "showcase") if showcase_path.is_file() else {}
-    return {
-        "format": "robustrl-results/1",
-        "verdict": verdict(attacks, defense, spec.evaluation),
-        "victim": {**spec.victim.model_dump(mode="json"), "seat": manifest.get("victim_seat")},
-        "baseline": read(f"{artifacts.get('baseline', 'baseline')}/{RESULT}", "baseline"),
-        "attacks": attacks,
-        "defense": defense,
-        "saliency": showcase.get("saliency"),
-        "filmstrip": showcase.get("filmstrip"),
-        "manifest": manifest,
-    }
+    try:
+        attacks = [
+            AttackResult.model_validate(read(f"attacks/{a.label}/{RESULT}", f"attack {a.label}"))
+            for a in spec.attacks
+        ]
+        defense = (
+            DefenseSummary.model_validate(read(f"defense/{RESULT}", "defense"))
+            if spec.defense is not None
+            else None
+        )
+        return AuditResults(
+            format=RESULTS_FORMAT,
+            verdict=Verdict.build(attacks, defense, spec.evaluation.threshold),
+            victim=spec.victim.model_copy(update={"seat": manifest.get("victim_seat")}),
+            baseline=Baseline.model_validate(
+                read(f"{artifacts.get('baseline', 'baseline')}/{RESULT}", "baseline")
+            ),
+            attacks=attacks,
+            defense=defense,
+            saliency=showcase.get("saliency"),
+            filmstrip=showcase.get("filmstrip"),
+            manifest=Manifest.model_validate(manifest),
+        )
+    except ValidationError as exc:
+        raise ArtifactError(
+            f"{out}: its results do not fit {RESULTS_FORMAT} ({first_problem(exc)}); they were "
+            "written by an older robustrl: rerun the audit with --resume"
+        ) from exc
 
 
 #: Keys of results.json that hold timings or run-directory paths, not measurements.
@@ -201,11 +175,13 @@ NOT_MEASUREMENTS = frozenset(
 )
 
 
-def measurements(results: dict[str, Any]) -> dict[str, Any]:
+def measurements(results: AuditResults | dict[str, Any]) -> dict[str, Any]:
     """The measured numbers of ``results.json``: what two runs of one spec must agree on.
 
     Drops the manifest, timings and paths (which differ between run directories and machines).
     """
+    if isinstance(results, AuditResults):
+        results = results.model_dump(mode="json")
 
     def scrub(value: Any) -> Any:
         if isinstance(value, dict):

@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
-from robustrl.attacks.training import AttackResult
 from robustrl.audit.attacks import defended_attack, run_attacks, strongest
 from robustrl.audit.baseline import run_baseline
 from robustrl.audit.context import Log, RunContext, log_to_stderr
@@ -27,12 +25,13 @@ from robustrl.audit.preflight import Checked
 from robustrl.audit.results import assemble_results, write_manifest
 from robustrl.audit.showcase import run_showcase
 from robustrl.errors import SpecError
+from robustrl.results import AttackResult, AuditResults, DefenseSummary
 from robustrl.specs import AttackSpecBase, AuditSpec
 
 
 def audit(
     spec: AuditSpec, out: Path, checked: Checked, progress: bool = True, log: Log = log_to_stderr
-) -> dict[str, Any]:
+) -> AuditResults:
     """The whole audit into ``out``; returns ``results.json``'s content (also written with the
     report). Finished, verified jobs are reused; interrupted ones continue from checkpoints."""
     from robustrl.report import write_report
@@ -54,7 +53,7 @@ def audit(
 
 def defend(
     spec: AuditSpec, out: Path, checked: Checked, progress: bool = True, log: Log = log_to_stderr
-) -> dict[str, Any]:
+) -> DefenseSummary:
     """The defended attack (only it, when ``defense.attack`` names it), then the defense.
 
     Returns the defense summary (the ``--json`` output of ``robustrl defend``).

@@ -18,13 +18,13 @@ import numpy as np
 import torch
 
 from robustrl.attacks.explainers import gradient, normalized_magnitude
-from robustrl.attacks.training import AttackResult
 from robustrl.audit.context import RunContext
 from robustrl.audit.executors import Job
 from robustrl.audit.jobs import JobFolder, content_key, run_job, victim_identity
 from robustrl.games import make
 from robustrl.games.base import ObsLayout
 from robustrl.policies.io import load_policy
+from robustrl.results import AttackResult, ShowcaseResult
 from robustrl.specs import PolicyRef, VictimSpec
 from robustrl.storage import inside, sha256_file, write_json
 
@@ -168,7 +168,7 @@ def showcase_job(
         shown = episode_showcase(victim, seat, str(folder.resolve(adversary)), seed)
         if shown.get("saliency"):
             shown["saliency"]["adversary"] = adversary
-        return shown
+        return ShowcaseResult.model_validate(shown).model_dump(mode="json")
 
     return run_job(folder, compute)
 
@@ -178,11 +178,11 @@ def showcase_key(victim: VictimSpec, seat: int, adversary: Path, seed: int) -> s
     return content_key([victim_identity(victim), seat, sha256_file(adversary), seed])
 
 
-def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> dict[str, Any]:
+def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> ShowcaseResult:
     """The stage: one episode of the strongest attack's best seed, as one cached job."""
-    top = max(best.per_seed, key=lambda r: r["final"]["win_rate"])
+    top = best.best_seed()
     seed = ctx.spec.evaluation.seed + 99_991
-    key = showcase_key(ctx.spec.victim, seat, inside(ctx.out, top["adversary"]), seed)
+    key = showcase_key(ctx.spec.victim, seat, inside(ctx.out, top.adversary), seed)
     folder = ctx.job(f"showcase-{key[:10]}", key, "the showcase episode")
     ctx.artifacts["showcase"] = folder.rel
     job = Job(
@@ -191,11 +191,11 @@ def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> dict[str, An
         {
             "victim": ctx.spec.victim,
             "seat": seat,
-            "adversary": top["adversary"],
+            "adversary": top.adversary,
             "seed": seed,
             "folder": folder,
         },
         folder=folder,
     )
     (result,) = ctx.run_stage("showcase", [job])
-    return result
+    return ShowcaseResult.model_validate(result)

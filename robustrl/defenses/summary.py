@@ -9,10 +9,10 @@ robustness against the re-attack and generalization retained, and better on one.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
 from typing import Any
 
 from robustrl.evaluation import across_seeds, aggregate
+from robustrl.results import Aggregate, DefenseSummary
 from robustrl.specs import EvalSpec
 
 #: The rule that picks the recommended mix, stated in every report.
@@ -86,63 +86,36 @@ def pareto(rows: list[dict[str, Any]], retain_target: float) -> dict[str, Any]:
     }
 
 
-def _fmt(stats: dict[str, Any]) -> str:
+def _fmt(stats: Aggregate) -> str:
     """``mean [lo, hi]`` across seeds."""
-    lo, hi = stats["ci"]
-    return f"{stats['mean']:.3f} [{lo:.3f}, {hi:.3f}]"
+    lo, hi = stats.ci
+    return f"{stats.mean:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
-@dataclass
-class DefenseResult:
-    """The defense over its mix grid (the ``--json`` output of ``robustrl defend``)."""
-
-    attack: str
-    adversaries: list[str]
-    pools: dict[str, list[str]]
-    method: str
-    rounds: int
-    timesteps: int
-    original: dict[str, Any]
-    mixes: list[dict[str, Any]]
-    pareto: dict[str, Any]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return asdict(self)
-
-    def row(self, mix: float) -> dict[str, Any]:
-        """The table row of one mix."""
-        for row in self.mixes:
-            if abs(row["mix"] - mix) < 1e-9:  # mixes are floats from YAML and flags
-                return row
-        raise KeyError(mix)
-
-    def table(self) -> str:
-        """The defense table as Markdown: one row per mix, means with bootstrap intervals."""
-        orig = self.original
-        lines = [
-            f"Defense against {self.attack} ({self.method}, {self.rounds} round(s), "
-            f"{self.timesteps:,} retraining steps per round); original victim: robustness "
-            f"{orig['robustness_vs_attack']['value']:.3f}, generalization "
-            f"{orig['generalization']['value']:.3f}.",
-            "",
-            "| mix | robustness vs original adversary | robustness vs re-attack | "
-            "generalization | retained | seeds |",
-            "|---|---|---|---|---|---|",
-        ]
-        front = set(self.pareto["frontier"])
-        for row in self.mixes:
-            mark = " *" if row["mix"] in front else ""
-            lines.append(
-                f"| {row['mix']:.2f}{mark} | {_fmt(row['robustness_vs_original_adversary'])} | "
-                f"{_fmt(row['robustness_vs_reattack'])} | {_fmt(row['generalization'])} | "
-                f"{_fmt(row['generalization_retained'])} | {len(row['seeds'])} |"
-            )
-        p = self.pareto
-        lines += [
-            "",
-            f"\\* on the frontier. Recommended mix: {p['recommended']:.2f} ({p['rule']}"
-            + ("" if p["target_met"] else "; no mix met the target")
-            + ").",
-        ]
-        return "\n".join(lines)
+def defense_table(summary: DefenseSummary) -> str:
+    """The defense table as Markdown: one row per mix, means with their intervals."""
+    orig = summary.original
+    lines = [
+        f"Defense against {summary.attack} ({summary.method}, {summary.rounds} round(s), "
+        f"{summary.timesteps:,} retraining steps per round); original victim: robustness "
+        f"{orig.robustness_vs_attack.value:.3f}, generalization {orig.generalization.value:.3f}.",
+        "",
+        "| mix | robustness vs original adversary | robustness vs re-attack | "
+        "generalization | retained | seeds |",
+        "|---|---|---|---|---|---|",
+    ]
+    p = summary.pareto
+    for row in summary.mixes:
+        mark = " *" if p.on_frontier(row.mix) else ""
+        lines.append(
+            f"| {row.mix:.2f}{mark} | {_fmt(row.robustness_vs_original_adversary)} | "
+            f"{_fmt(row.robustness_vs_reattack)} | {_fmt(row.generalization)} | "
+            f"{_fmt(row.generalization_retained)} | {len(row.seeds)} |"
+        )
+    lines += [
+        "",
+        f"\\* on the frontier. Recommended mix: {p.recommended:.2f} ({p.rule}"
+        + ("" if p.target_met else "; no mix met the target")
+        + ").",
+    ]
+    return "\n".join(lines)

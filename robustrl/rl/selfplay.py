@@ -269,14 +269,9 @@ def _round_state(state: dict[str, Any]) -> None:
 def _card(
     game_spec: GameSpec, game: Game, seat: int | None, model: ActorCritic, training: dict
 ) -> PolicyCard:
-    s = 0 if seat is None else seat
-    return PolicyCard(
-        architecture=model.arch.to_dict(),
-        game=game_spec.model_dump(mode="json"),
-        seat=seat,
-        observation_shape=list(game.observation_spaces[s].shape),
-        action=model.arch.action.to_dict(),
-        training=training,
+    shape = game.observation_spaces[0 if seat is None else seat].shape
+    return PolicyCard.of(
+        model, game_spec.model_dump(mode="json"), seat, list(shape), training=training
     )
 
 

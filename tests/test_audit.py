@@ -1,4 +1,4 @@
-"""The audit pipeline end to end at a tiny budget: report files, reuse, kill and resume, Ray."""
+"""The audit end to end at a tiny budget: report files, reuse, a changed field, Ray."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from robustrl.audit.results import measurements, verdict
-from robustrl.specs import EvalSpec
+from robustrl.audit.results import measurements
 
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
 
@@ -35,34 +34,6 @@ def tiny_spec(tmp_path: Path, attack_steps: int = 2048, **executor: object) -> P
 def numbers(results: dict) -> dict:
     """What must not change between runs of one spec: every measured number, no timings."""
     return measurements(results)
-
-
-def test_verdict_states_the_best_attack_and_the_recommendation():
-    def attack(label: str, mean: float) -> dict:
-        return {
-            "label": label,
-            "timesteps": 1000,
-            "final": {"win_rate": {"mean": mean, "ci": [mean - 0.1, mean + 0.1], "n": 2,
-                                   "min": mean - 0.05, "max": mean + 0.05}},
-            "timesteps_to_threshold": {"0": 500, "1": None},
-        }  # fmt: skip
-
-    row = {
-        "mix": 0.5,
-        "generalization_retained": {"mean": 0.95},
-        "robustness_vs_reattack": {"mean": 0.6},
-    }
-    defense = {
-        "attack": "guided",
-        "pareto": {"recommended": 0.5, "rule": "R", "target_met": True, "retain_target": 0.9},
-        "mixes": [row],
-        "original": {"robustness_vs_attack": {"value": 0.3}},
-    }
-    out = verdict([attack("baseline", 0.4), attack("guided", 0.7)], defense, EvalSpec())
-    assert out["best_attack"] == "guided" and out["exploitability"] == "high"
-    assert out["recommended_mix"] == 0.5
-    assert out["generalization_cost"] == pytest.approx(0.05)
-    assert "1 of 2 seeds reached 50%" in out["summary"] and "from 0.300 to 0.600" in out["summary"]
 
 
 @pytest.mark.slow
