@@ -86,7 +86,7 @@ class CountdownGame(Game):
 @pytest.fixture
 def countdown(monkeypatch: pytest.MonkeyPatch) -> type[CountdownGame]:
     """Make the registry build CountdownGame for the built-in id 'pong'."""
-    monkeypatch.setattr(games, "_import", lambda path: CountdownGame)
+    monkeypatch.setattr(games, "resolve", lambda path: CountdownGame)
     return CountdownGame
 
 

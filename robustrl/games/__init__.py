@@ -8,7 +8,6 @@ An external game is code that robustrl imports and calls, so it needs trust:
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from pydantic import ValidationError
@@ -25,6 +24,7 @@ from robustrl.games.base import (
     StepResult,
     check_actions,
 )
+from robustrl.imports import resolve
 from robustrl.specs import BUILTIN_GAMES, TRUST_CONTEXT_KEY, GameSpec
 
 #: Built-in game id -> "module:class", imported on first use (MuJoCo is not loaded for pong).
@@ -34,14 +34,6 @@ _BUILTIN: dict[str, str] = {
     "sumo": "robustrl.games.mujoco_games:Sumo",
 }
 assert set(_BUILTIN) == set(BUILTIN_GAMES)
-
-
-def _import(path: str) -> Any:
-    module, _, attr = path.partition(":")
-    obj: Any = importlib.import_module(module)
-    for part in attr.split("."):
-        obj = getattr(obj, part)
-    return obj
 
 
 def game_spec(game: str | GameSpec | dict[str, Any], *, trust: bool = False) -> GameSpec:
@@ -76,7 +68,7 @@ def make(
     spec = game_spec(game, trust=trust)
     options = {**spec.kwargs, **kwargs}
     if spec.is_builtin:
-        cls = _import(_BUILTIN[spec.id])
+        cls = resolve(_BUILTIN[spec.id])
         try:
             instance = cls(num_envs=num_envs, **options)
         except TypeError as exc:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import importlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -33,6 +32,7 @@ from pettingzoo.utils.conversions import aec_to_parallel
 
 from robustrl.errors import GameError
 from robustrl.games.base import ONGOING, TIE, WIN_0, WIN_1, Game, ObsLayout, StepResult
+from robustrl.imports import resolve
 
 #: Named observation ranges: one mapping for both seats, or one per seat.
 Slices = Mapping[str, tuple[int, int]] | Sequence[Mapping[str, tuple[int, int]]] | None
@@ -68,24 +68,18 @@ def import_factory(path: str) -> Callable[..., Any]:
             "e.g. 'mpe2.simple_push_v3:parallel_env'"
         )
     try:
-        obj: Any = importlib.import_module(module_name)
+        obj = resolve(path)
     except ImportError as exc:
         raise GameError(
             f"external game {path!r}: cannot import module {module_name!r}: {exc}"
         ) from None
+    except AttributeError as exc:
+        raise GameError(f"external game {path!r}: {exc}") from None
     except Exception as exc:  # a module that fails while importing is still the user's input
         raise GameError(
             f"external game {path!r}: importing module {module_name!r} failed: "
             f"{type(exc).__name__}: {exc}"
         ) from None
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise GameError(
-                f"external game {path!r}: {type(obj).__name__} {getattr(obj, '__name__', obj)!r} "
-                f"has no attribute {part!r}"
-            ) from None
     if not callable(obj):
         raise GameError(f"external game {path!r}: {attr!r} is not callable")
     return obj

@@ -11,7 +11,6 @@ that raises, exits or returns actions that do not fit its seat fails with one er
 
 from __future__ import annotations
 
-import importlib
 import io
 import json
 import zipfile
@@ -28,6 +27,7 @@ from pydantic import ValidationError
 from robustrl.errors import PolicyLoadError, RobustRLError
 from robustrl.games.base import Game
 from robustrl.games.scripted import scripted_player
+from robustrl.imports import resolve
 from robustrl.policies.actor import Actor, ScriptedActor, TorchActor
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.card import PolicyCard
@@ -392,12 +392,8 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
     if not ref.trust:  # python and pickle: the spec validator already insists on trust
         raise PolicyLoadError(f"{ref.ref}: loading it runs code; set 'trust: true'")
     if kind == "python":
-        module_name, _, attr = ref.ref[len("python:") :].partition(":")
         try:
-            obj: Any = importlib.import_module(module_name)
-            for part in attr.split("."):
-                obj = getattr(obj, part)
-            made = obj()
+            made = resolve(ref.ref[len("python:") :])()
         except (KeyboardInterrupt, RobustRLError):
             raise
         except BaseException as exc:  # SystemExit too: a policy's code must not end the process

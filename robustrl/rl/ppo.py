@@ -225,8 +225,9 @@ class PPOTrainer:
     ``ppo_continuous_action.py`` (Huang et al. 2022, "The 37 Implementation Details of Proximal
     Policy Optimization"), with GAE(lambda) advantages (Schulman et al. 2016, "High-Dimensional
     Continuous Control Using Generalized Advantage Estimation") bootstrapped at time limits
-    (Pardo et al. 2018, "Time Limits in Reinforcement Learning"). Constructing a trainer sets
-    torch to one thread, process-wide (``torch.set_num_threads(1)``).
+    (Pardo et al. 2018, "Time Limits in Reinforcement Learning"). Results are bitwise
+    reproducible with one torch thread, which robustrl's entry points set
+    (``robustrl.audit.executors.one_torch_thread``).
 
     :param game: the batched two-player game; its ``num_envs`` must equal ``config.num_envs``.
     :param seat: the seat the learner plays (0 or 1); the opponents play the other one.
@@ -287,7 +288,6 @@ class PPOTrainer:
             )
         if policy.critic is None:
             raise ValueError("PPO needs a critic; use policy.with_fresh_critic() first")
-        torch.set_num_threads(1)
         self.game, self.seat, self.policy, self.opponents = game, seat, policy, opponents
         self.config = config
         self.seed = seed

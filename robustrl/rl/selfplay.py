@@ -20,7 +20,7 @@ from typing import Any
 import torch
 
 from robustrl.errors import RobustRLError
-from robustrl.evaluation import play_match
+from robustrl.evaluation import evaluation_game, play_match
 from robustrl.games import make
 from robustrl.games.base import Game
 from robustrl.games.scripted import scripted_player
@@ -138,7 +138,7 @@ def evaluate_against_scripted(
     game_spec: GameSpec, model: ActorCritic, seat: int, episodes: int, seed: int
 ) -> dict[str, Any]:
     """Win/tie/loss of a policy against every scripted player that fits the game."""
-    game = make(game_spec, num_envs=min(episodes, 100), seed=seed)
+    game = evaluation_game(game_spec, episodes, seed)
     names = ["random", "passive"] + (["tracker"] if game.id == "pong" else [])
     out = {}
     for name in names:
