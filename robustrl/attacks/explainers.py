@@ -10,7 +10,7 @@ not), since the gradient of the batch sum is then the per-sample gradient.
 Captum's ``Saliency(abs=False)``, ``IntegratedGradients`` (method ``gausslegendre``) and
 ``NoiseTunnel(nt_type="smoothgrad")`` are the references the tests compare against.
 
-:func:`importance` computes lambda(t) of Eq. 14 exactly as DESIGN.md states it::
+:func:`importance` computes lambda(t) of Eq. 14 (Wu et al. 2021) as follows::
 
     g~ = |g| / max_i |g_i|              (per sample; a zero attribution stays zero)
     I  = || F(x) - F(x * (g~ * M)) ||_inf

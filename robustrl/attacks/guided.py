@@ -1,6 +1,7 @@
 """The explainability-guided attack (Wu et al. 2021, Algorithm 1) as a PPO extension.
 
-Per iteration (DESIGN.md, "The guided attack"):
+Per iteration (Algorithm 1 of Wu et al. 2021 as robustrl implements it; where it departs from
+the reference code, step 1 says so):
 
 1. The rollout stores the victim's observations ``o_v(t)`` and actions ``a_v(t)`` beside the
    adversary's own data. The "next" of step t is step t+1 of the same environment; it is

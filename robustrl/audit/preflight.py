@@ -209,8 +209,8 @@ def with_overrides(
         if executor == "local":
             settings["address"] = None
         try:
-            chosen = ExecutorSpec.model_validate(settings)
+            executor_spec = ExecutorSpec.model_validate(settings)
         except ValidationError as exc:
             raise SpecError(_flag_problems(exc, "executor")) from exc
-        spec = spec.model_copy(update={"executor": chosen})
+        spec = spec.model_copy(update={"executor": executor_spec})
     return spec
