@@ -524,7 +524,7 @@ def schema(
     ),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Write the JSON Schemas of the spec files and of results.json, or check that they are current."""
+    """Write the JSON Schemas of the spec files and of results.json, or check them."""
     from robustrl.schema import stale_schemas, write_schemas
 
     if check:
