@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import jsonschema
 import pytest
 import yaml
 
 from robustrl.audit.results import measurements
 
+REPO = Path(__file__).resolve().parent.parent
 SMALL = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
 
 
@@ -45,6 +47,9 @@ def test_audit_writes_the_report_and_reuses_finished_jobs(cli, tmp_path: Path):
     for name in ("report.html", "report.md", "results.json", "manifest.json"):
         assert (run / name).is_file(), name
     results = json.loads((run / "results.json").read_text())
+    schema = json.loads((REPO / "schemas" / "results.schema.json").read_text())
+    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(results))
+    assert not errors, errors[0].message  # results.json fits its JSON Schema
     assert first.json()["verdict"] == results["verdict"]
     assert {a["label"] for a in results["attacks"]} == {"baseline", "guided-gradient-l1"}
     assert [row["mix"] for row in results["defense"]["mixes"]] == [0.0, 1.0]
