@@ -193,3 +193,14 @@ def test_a_copied_run_directory_never_reads_the_original(cli, reference, copy: P
     assert measurements(resumed.json()) == expected
     after = {p: p.stat().st_mtime_ns for p in original.rglob("*") if p.is_file()}
     assert after == before
+
+
+def test_a_run_of_an_older_format_is_refused_by_report_with_the_field(cli, copy: Path):
+    """Before attack specs were tagged by method, a baseline attack carried guided fields."""
+    manifest = json.loads((copy / "manifest.json").read_text())
+    manifest["spec"]["attacks"][0]["explainer"] = "gradient"
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    result = cli("report", copy)
+    assert result.code == 2 and "Traceback" not in result.err
+    assert "written by an older robustrl" in result.err
+    assert "attacks[0]" in result.err and "explainer" in result.err
