@@ -26,7 +26,7 @@ from robustrl.games.base import ObsLayout
 from robustrl.policies.io import load_policy
 from robustrl.results import AttackResult, ShowcaseResult
 from robustrl.specs import PolicyRef, VictimSpec
-from robustrl.storage import inside, sha256_file, write_json
+from robustrl.storage import inside, sha256_file
 
 #: Readable names of pong's per-slice features.
 _PONG_PARTS = {"self": "x y vx vy", "opponent": "x y vx vy", "ball": "x y vx vy"}
@@ -64,13 +64,11 @@ def episode_showcase(
     seed: int,
     max_steps: int = 400,
     frames: int = 8,
-    out: str | Path | None = None,
     tries: int = 20,
 ) -> dict[str, Any]:
     """Play one episode (seed ``seed``) of ``adversary`` against the victim; heatmap and frames.
 
-    Returns ``{"saliency": {...} | None, "filmstrip": {...} | None}``; with ``out`` it is also
-    written there as JSON.
+    Returns ``{"saliency": {...} | None, "filmstrip": {...} | None}``.
     """
 
     game = make(victim.game, num_envs=1, seed=seed)
@@ -114,8 +112,6 @@ def episode_showcase(
                 f"every {every} steps; {verdict} after {steps} steps"
             ),
         }
-    if out is not None:
-        write_json(Path(out), result_map)
     return result_map
 
 
