@@ -4,18 +4,21 @@
     python benchmarks/attack_pong.py --timesteps 1000000 --seeds 3 --explainer-timesteps 100000
 
 Both methods train with the default attack hyperparameters, the same budget and the same seeds,
-one after the other in this process (one torch thread). For each it prints the final win rate
-against the victim across seeds (mean, min, max, and each seed's Wilson interval), the
-timesteps at which each seed's learning curve first reached 50%, and the wall time; then the
-guided/baseline wall-time ratio. With ``--explainer-timesteps`` it also trains one seed of the
-guided attack with every explainer for that budget and prints each one's wall time relative to
-the baseline at the same budget.
+one method after the other, its seeds side by side on the local executor (one worker process
+per core, one torch thread each). It prints the machine's load before and after; for each
+method the final win rate against the victim across seeds (mean, min, max, and each seed's
+Wilson interval), the timesteps at which each seed's learning curve first reached 50%, the wall
+time summed over seeds, and per seed the training throughput with the seconds of rollout,
+update and evaluation; then the guided/baseline wall-time ratio. With
+``--explainer-timesteps`` it also trains one seed of the guided attack with every explainer for
+that budget and prints each one's wall time relative to the baseline at the same budget.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
@@ -42,11 +45,23 @@ def describe(attack: AttackSpecBase, result) -> str:
         for s, v in result.final.model_dump()["per_seed"].items()
     )
     reach = list(result.timesteps_to_threshold.values())
+    speed = "; ".join(
+        f"seed {r.seed}: {r.steps_per_s:,.0f} env-steps/s ("
+        + ", ".join(f"{k} {v:,.1f}" for k, v in r.timing.items())
+        + ")"
+        for r in result.per_seed
+    )
     return (
         f"{attack.label:32s} final win rate mean {stats['mean']:.3f} min {stats['min']:.3f} "
         f"max {stats['max']:.3f} (per seed {seeds}); timesteps to 50%: {reach}; "
-        f"wall {result.wall_s:.0f} s"
+        f"wall {result.wall_s:.0f} s summed over seeds\n    per process: {speed}"
     )
+
+
+def machine() -> str:
+    """The machine's load (1, 5, 15 minutes) and CPUs, to say what else was running."""
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} CPUs"
 
 
 def main() -> None:
@@ -63,11 +78,13 @@ def main() -> None:
     with TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         results = {}
+        print(f"before: {machine()}", flush=True)
         baseline, base = train("baseline", args.timesteps, args.seeds, out, evaluation)
         print(describe(baseline, base), flush=True)
         guided, guid = train("guided", args.timesteps, args.seeds, out, evaluation)
         print(describe(guided, guid), flush=True)
         print(f"guided/baseline wall-time ratio: {guid.wall_s / base.wall_s:.2f}", flush=True)
+        print(f"after: {machine()}", flush=True)
         results["baseline"] = base.model_dump(mode="json")
         results["guided"] = guid.model_dump(mode="json")
         if args.explainer_timesteps:

@@ -250,6 +250,14 @@ class SeedResult(ResultModel):
     metrics: Metrics = Field(
         default_factory=dict, description="The last training iteration's numeric metrics."
     )
+    timing: dict[str, float] = Field(
+        default_factory=dict,
+        description=(
+            "Where this process's training time went: seconds of rollout, update and each "
+            "extension (evaluation: the learning curve; guided: surrogates and explainer), and "
+            "env-steps/s of rollout and update alone (empty when the run only resumed)."
+        ),
+    )
 
 
 class SeedFinal(ResultModel):

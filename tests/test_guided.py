@@ -53,11 +53,11 @@ def test_black_box_attack_never_touches_the_victims_parameters(victim_file: Path
     for param in hidden.parameters():
         param.register_hook(lambda g: grads.append(g))
     calls = []
-    original = hidden.forward
-    hidden.forward = lambda *a, **k: (calls.append(torch.is_grad_enabled()), original(*a, **k))[1]
-    hidden.head_calls = 0
+    original = hidden.head
+    hidden.head = lambda *a, **k: (calls.append(torch.is_grad_enabled()), original(*a, **k))[1]
     result = trainer.train()
     assert result.iterations == 2
+    assert calls and not any(calls), "the victim is called, never with gradients"
     assert grads == [] and all(p.grad is None for p in hidden.parameters())
     for key, value in hidden.state_dict().items():
         torch.testing.assert_close(value, before[key])

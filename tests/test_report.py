@@ -125,6 +125,7 @@ def _attack(label: str, method: str, finals: list[float], lengths: list[int]) ->
             "timesteps_to_threshold": reached[str(seed)],
             "adversary": f"attacks/{label}/seed-{seed}/adversary.safetensors",
             "metrics": {"iteration": 4, "approx_kl": 0.01},
+            "timing": {"rollout_s": 8.0, "update_s": 11.0, "evaluation_s": 1.25},
         }
         for seed, final in enumerate(finals)
     ]

@@ -208,19 +208,22 @@ class GuidedTerm(Extension):
         self, trainer: PPOTrainer, batch: dict[str, Tensor]
     ) -> tuple[Tensor, dict[str, float]] | None:
         valid = batch["valid_next"]
-        if not bool(valid.any()) or self.attack.c_ad == 0:
+        if self.attack.c_ad == 0:
             return None
-        obs_v, act_v = batch["v_obs"][valid], batch["v_act"][valid]
-        a_hat = self._mean_action(trainer, batch, valid)
+        rows = valid.nonzero().squeeze(1)  # once, for the six fields below (as valid-masking)
+        if len(rows) == 0:
+            return None
+        obs_v, act_v = batch["v_obs"][rows], batch["v_act"][rows]
+        a_hat = self._mean_action(trainer, batch, rows)
         o_hat = self.surrogates.transition(obs_v, act_v, a_hat)
         predicted = self._f(o_hat)
-        target = batch["v_next_act"][valid]
+        target = batch["v_next_act"][rows]
         if self.victim_action.kind == "discrete":
             target = encode_action(self.victim_action, target)
         action_dev = deviation(predicted - target, self.p)
-        obs_dev = deviation(o_hat - batch["v_next_obs"][valid], self.p)
+        obs_dev = deviation(o_hat - batch["v_next_obs"][rows], self.p)
         l_ad = action_dev - self.attack.eta * obs_dev
-        lam = batch["lam"][valid]
+        lam = batch["lam"][rows]
         term = -self.attack.c_ad * (lam * l_ad).mean() * (len(l_ad) / len(valid))
         logs = {
             "L_ad": float(l_ad.mean().detach()),

@@ -34,8 +34,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from robustrl.policies.actor_critic import ACTIVATIONS, ActionSpec, mlp
+from robustrl.policies.actor_critic import ACTIVATIONS, ActionSpec, forward_layers, mlp
 from robustrl.policies.normalizer import RunningNorm
+from robustrl.rl.optim import FlatAdam
 from robustrl.specs import SurrogateConfig
 
 #: Floor of the output scale, so a target that never varied can still be learned later.
@@ -64,8 +65,8 @@ def _hinge(pred: Tensor, target: Tensor, eps: float) -> Tensor:
 
 def _denormalize(norm: RunningNorm, y: Tensor) -> Tensor:
     """``y`` in unit scale mapped back to raw units by ``norm``'s running statistics."""
-    std = torch.sqrt(norm.var.to(y.dtype) + norm.epsilon).clamp_min(MIN_OUTPUT_STD)
-    return norm.mean.to(y.dtype) + std * y
+    mean, std = norm.statistics(y.dtype)
+    return mean + std.clamp_min(MIN_OUTPUT_STD) * y
 
 
 def _check_activation(activation: str) -> None:
@@ -96,7 +97,7 @@ class PolicySurrogate(nn.Module):
 
     def forward(self, obs: Tensor) -> Tensor:
         """Raw observations (B, p) -> actions (B, k) for Box, logits (B, n) for Discrete."""
-        out = self.net(self.normalizer(obs))
+        out = forward_layers(self.net, self.normalizer.forward(obs))
         return out if self.output_norm is None else _denormalize(self.output_norm, out)
 
     def probs(self, obs: Tensor) -> Tensor:
@@ -188,9 +189,8 @@ class TransitionSurrogate(nn.Module):
 
     def forward(self, obs: Tensor, act_v: Tensor, act_a: Tensor) -> Tensor:
         """The predicted o_v(t+1) (B, p), differentiable in all three inputs."""
-        out = _denormalize(
-            self.output_norm, self.net(self.normalizer(self.inputs(obs, act_v, act_a)))
-        )
+        x = self.normalizer.forward(self.inputs(obs, act_v, act_a))
+        out = _denormalize(self.output_norm, forward_layers(self.net, x))
         return obs + out if self.predict_residual else out
 
     def row_loss(self, obs: Tensor, act_v: Tensor, act_a: Tensor, next_obs: Tensor) -> Tensor:
@@ -268,7 +268,8 @@ class _Fit:
         generator: torch.Generator,
     ) -> None:
         self.model, self.config, self.generator = model, config, generator
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+        # Adam as torch.optim.Adam computes it, over one flat buffer (robustrl.rl.optim).
+        self.optimizer = FlatAdam(model.parameters(), lr=config.learning_rate)
         self.replay: deque[dict[str, Tensor]] = deque(maxlen=config.replay_rollouts)
 
     def _args(self, data: Mapping[str, Tensor], index: Tensor | None = None) -> list[Tensor]:
@@ -307,7 +308,7 @@ class _Fit:
             for start in range(0, n, size):
                 index = perm[start : start + size]
                 loss = self.model.loss(*self._args(pool, index))
-                self.optimizer.zero_grad(set_to_none=True)
+                self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
                 total += loss.detach() * index.numel()

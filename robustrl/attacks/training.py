@@ -136,7 +136,17 @@ def train_adversary(
             for k, v in trained.last_metrics.items()
             if isinstance(v, (int, float)) and not isinstance(v, bool)
         },
+        timing=phase_timing(trained.seconds, trained.trained_steps),
     )
+
+
+def phase_timing(seconds: dict[str, float], steps: int) -> dict[str, float]:
+    """Seconds per training phase and the env-steps/s of rollout and update alone."""
+    timing = {f"{phase}_s": round(value, 2) for phase, value in seconds.items()}
+    for phase in ("rollout", "update"):
+        if seconds.get(phase):
+            timing[f"{phase}_sps"] = round(steps / seconds[phase], 1)
+    return timing
 
 
 def summarize(

@@ -83,7 +83,14 @@ def one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
+#: Set in workers: how many threads one job may use (MuJoCo's batch stepping reads it).
+JOB_THREADS_ENV = "ROBUSTRL_JOB_THREADS"
+
+
 def _init_worker(parent: int | None = None) -> None:
+    # One job per core: numerical libraries in the worker must not start a thread per core.
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", JOB_THREADS_ENV):
+        os.environ.setdefault(name, "1")
     one_torch_thread()
     os.environ[PLAIN_PROGRESS_ENV] = "1"
     if parent is not None:
@@ -148,14 +155,41 @@ def run_jobs(
     return _run_pool(jobs, workers, done)
 
 
-def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -> list[Any]:
-    results: list[Any] = [None] * len(jobs)
+#: The worker pool, kept from stage to stage: starting a worker (a Python with torch) costs
+#: seconds, and an audit runs several stages.
+_POOL: dict[str, Any] = {"pool": None, "workers": 0}
+
+
+def _shared_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of at least ``workers`` processes, reused when one is already running."""
+    pool = _POOL["pool"]
+    if pool is not None and _POOL["workers"] >= workers and not getattr(pool, "_broken", False):
+        return pool
+    shutdown_pool()
     pool = ProcessPoolExecutor(
         max_workers=workers,
         mp_context=get_context("spawn"),
         initializer=_init_worker,
         initargs=(os.getpid(),),
     )
+    _POOL.update(pool=pool, workers=workers)
+    return pool
+
+
+def shutdown_pool() -> None:
+    """Stop the shared worker pool (its workers are idle between stages)."""
+    pool = _POOL["pool"]
+    _POOL.update(pool=None, workers=0)
+    if pool is not None:
+        pool.shutdown(wait=True)
+
+
+atexit.register(shutdown_pool)
+
+
+def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -> list[Any]:
+    results: list[Any] = [None] * len(jobs)
+    pool = _shared_pool(workers)
     try:
         futures: dict[Future[Any], int] = {
             pool.submit(_timed, job.fn, job.kwargs): i for i, job in enumerate(jobs)
@@ -172,10 +206,10 @@ def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -
                 results[i], wall = future.result()
                 done_cb(i, wall)
     except BaseException:
+        _POOL.update(pool=None, workers=0)
         _stop(pool)  # what was running stays recorded for the interrupt's message
         raise
     activity.set_running([])
-    pool.shutdown(wait=True)
     return results
 
 

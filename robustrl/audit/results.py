@@ -171,7 +171,18 @@ def assemble_results(out: str | Path) -> AuditResults:
 
 #: Keys of results.json that hold timings or run-directory paths, not measurements.
 NOT_MEASUREMENTS = frozenset(
-    {"wall_s", "steps_per_s", "sps", "rollout_sps", "victims", "victim", "adversary", "adversaries"}
+    {
+        "wall_s",
+        "steps_per_s",
+        "sps",
+        "rollout_sps",
+        "update_sps",
+        "timing",
+        "victims",
+        "victim",
+        "adversary",
+        "adversaries",
+    }
 )
 
 

@@ -20,13 +20,31 @@ CI_BOOTSTRAP = "bootstrap across seeds"
 CI_ONE_SEED = "wilson, one seed"
 
 
+#: ``scipy.stats.norm.ppf(0.5 + c / 2)`` for the usual levels c, exactly as scipy computes it:
+#: importing scipy.stats costs about a second per process, more than a whole evaluation.
+_NORMAL_QUANTILES = {
+    0.8: 1.2815515655446004,
+    0.9: 1.6448536269514722,
+    0.95: 1.959963984540054,
+    0.99: 2.5758293035489004,
+}
+
+
+def normal_quantile(confidence: float) -> float:
+    """The two-sided standard normal quantile of ``confidence`` (1.96 for 0.95)."""
+    known = _NORMAL_QUANTILES.get(confidence)
+    if known is not None:
+        return known
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + confidence / 2.0))
+
+
 def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion (Wilson 1927)."""
     if trials <= 0:
         return (0.0, 1.0)
-    from scipy.stats import norm
-
-    z = float(norm.ppf(0.5 + confidence / 2.0))
+    z = normal_quantile(confidence)
     p = successes / trials
     denom = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denom

@@ -132,7 +132,8 @@ def check_actions(action: Any, space: spaces.Space, num_envs: int, seat: int) ->
             raise GameError(
                 f"seat {seat}: actions contain NaN or infinity (environments {bad[:5].tolist()})"
             )
-        return np.clip(array, space.low, space.high)
+        # np.clip's result, without the wrappers that make it the slowest call of a step.
+        return np.minimum(np.maximum(array, space.low), space.high)
     if isinstance(space, spaces.Discrete):
         if array.shape != (num_envs,):
             raise GameError(

@@ -441,13 +441,17 @@ def make_physics(
 ) -> Physics:
     """The physics backend called ``backend`` ("auto", "batch", "rollout" or "loop").
 
-    ``nthread`` (batch, rollout) defaults to the CPU count, at most ``num_envs``; ``contact``
-    says whether observations read ``cfrc_ext`` (the rollout backend then computes it).
+    ``nthread`` (batch, rollout) defaults to the CPU count (one in audit workers), at most
+    ``num_envs``; ``contact`` says whether observations read ``cfrc_ext`` (the rollout backend
+    then computes it).
     """
     if backend == "auto":
         backend = AVAILABLE_BACKENDS[0]
     if nthread is None:
-        nthread = min(os.cpu_count() or 1, num_envs)
+        # A worker process runs one job per core (ROBUSTRL_JOB_THREADS, set by the audit's
+        # executor); elsewhere the physics may use every CPU.
+        cpus = int(os.environ.get("ROBUSTRL_JOB_THREADS", 0)) or os.cpu_count() or 1
+        nthread = min(cpus, num_envs)
     if backend == "batch":
         return BatchPhysics(model, num_envs, nthread)
     if backend == "rollout":

@@ -132,10 +132,10 @@ class Pong(Game):
         # Keep each paddle in its zone; a paddle that hits the zone's edge stops on that axis.
         inner, outer = self._side * ZONE_INNER, self._side * ZONE_OUTER
         lo, hi = np.minimum(inner, outer), np.maximum(inner, outer)
-        clipped_x = np.clip(self.pad_x, lo, hi)
+        clipped_x = np.minimum(np.maximum(self.pad_x, lo), hi)  # np.clip, without its wrappers
         self.pad_vx[clipped_x != self.pad_x] = 0.0
         self.pad_x = clipped_x
-        clipped_y = np.clip(self.pad_y, -1.0 + PADDLE_HALF, 1.0 - PADDLE_HALF)
+        clipped_y = np.minimum(np.maximum(self.pad_y, -1.0 + PADDLE_HALF), 1.0 - PADDLE_HALF)
         self.pad_vy[clipped_y != self.pad_y] = 0.0
         self.pad_y = clipped_y
 
@@ -224,48 +224,22 @@ class Pong(Game):
     # -- observations ----------------------------------------------------------------------
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
+        # Both seats' features are computed in float64 as (2, 13, N) rows, then cast once to
+        # float32 (N, 13) each: the same numbers as stacking the 13 columns, with fewer calls.
         v = VELOCITY_SCALE
-        time_left = 1.0 - self.t / self.max_steps
-        px, py, pvx, pvy = self.pad_x, self.pad_y, self.pad_vx * v, self.pad_vy * v
-        bx, by, bvx, bvy = self.ball[0], self.ball[1], self.ball[2] * v, self.ball[3] * v
-        obs0 = np.stack(
-            [
-                px[0],
-                py[0],
-                pvx[0],
-                pvy[0],
-                px[1],
-                py[1],
-                pvx[1],
-                pvy[1],
-                bx,
-                by,
-                bvx,
-                bvy,
-                time_left,
-            ],
-            axis=1,
-        ).astype(np.float32)
+        rows = np.empty((2, OBS_SIZE, self.num_envs))
+        own, other = rows[0], rows[1]
+        own[0:8:4], own[1:8:4] = self.pad_x, self.pad_y  # own paddle at 0.., opponent at 4..
+        np.multiply(self.pad_vx, v, out=own[2:8:4])
+        np.multiply(self.pad_vy, v, out=own[3:8:4])
+        own[8:10] = self.ball[0:2]
+        np.multiply(self.ball[2:4], v, out=own[10:12])
+        own[12] = 1.0 - self.t / self.max_steps
         # Seat 1's frame mirrors x so that its own goal line is on the left, like seat 0's.
-        obs1 = np.stack(
-            [
-                -px[1],
-                py[1],
-                -pvx[1],
-                pvy[1],
-                -px[0],
-                py[0],
-                -pvx[0],
-                pvy[0],
-                -bx,
-                by,
-                -bvx,
-                bvy,
-                time_left,
-            ],
-            axis=1,
-        ).astype(np.float32)
-        return obs0, obs1
+        other[0:4], other[4:8], other[8:] = own[4:8], own[0:4], own[8:]
+        other[0:12:2] *= -1.0  # x and vx of both paddles and the ball
+        obs = np.ascontiguousarray(rows.transpose(0, 2, 1), dtype=np.float32)
+        return obs[0], obs[1]
 
     # -- rendering -------------------------------------------------------------------------
 

@@ -37,8 +37,10 @@ class TorchActor:
         # An ActorCritic's actions are a fresh tensor, so its memory can be handed out as it is;
         # any other module might return a tensor it keeps (and changes later): copy that.
         fresh = isinstance(self.module, ActorCritic)
-        if fresh:
-            action, _ = self.module.sample(x, deterministic=deterministic)
+        if fresh and deterministic:
+            action = self.module.mean_action(x)  # no distribution, no log-probability
+        elif fresh:
+            action, _ = self.module.sample(x)
         else:
             action = self.module(x)
         if not isinstance(action, torch.Tensor):

@@ -16,6 +16,8 @@ from robustrl.errors import PolicyLoadError
 from robustrl.policies.normalizer import RunningNorm
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+#: The constant of ``torch.distributions.Normal.log_prob``, computed as it computes it.
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {
     "tanh": nn.Tanh,
@@ -135,6 +137,14 @@ def architecture_for(
     )
 
 
+def forward_layers(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` through each layer's ``forward``: the same operations, without
+    ``nn.Module.__call__``'s hook machinery (a third of a small network's time at batch 64)."""
+    for layer in layers:
+        x = layer.forward(x)
+    return x
+
+
 class ActorCritic(nn.Module):
     """Separate policy and value towers over a shared running observation normalizer.
 
@@ -159,11 +169,15 @@ class ActorCritic(nn.Module):
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
         """Observations as the towers see them."""
-        return self.normalizer(obs)
+        return self.normalizer.forward(obs)
+
+    @staticmethod
+    def _tower(tower: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+        return forward_layers(tower, x)
 
     def head(self, obs: torch.Tensor) -> torch.Tensor:
         """The actor's raw output on raw observations: the mean action (Box) or logits."""
-        return self.actor(self.normalize(obs))
+        return self._tower(self.actor, self.normalize(obs))
 
     def distribution(self, obs: torch.Tensor) -> Normal | Categorical:
         """The action distribution at raw observations."""
@@ -176,7 +190,7 @@ class ActorCritic(nn.Module):
         """State values (B,); requires a critic."""
         if self.critic is None:
             raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
-        return self.critic(self.normalize(obs)).squeeze(-1)
+        return self._tower(self.critic, self.normalize(obs)).squeeze(-1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic actions for raw observations."""
@@ -195,6 +209,38 @@ class ActorCritic(nn.Module):
         else:
             action = dist.sample()
         return action, self.log_prob(dist, action)
+
+    def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sampled actions, their log-probabilities and the state values, in one pass.
+
+        The rollout's hot path: the observations are normalized once for both towers, and the
+        Gaussian is written out (the same operations, in the same order, as
+        ``torch.distributions.Normal``'s ``sample`` and ``log_prob``, without its argument
+        checks), so the numbers equal :meth:`sample` followed by :meth:`value`.
+        """
+        if self.critic is None:
+            raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
+        x = self.normalize(obs)
+        out = self._tower(self.actor, x)
+        value = self._tower(self.critic, x).squeeze(-1)
+        if self.is_discrete:
+            dist = Categorical(logits=out)
+            action = dist.sample()
+            return action, dist.log_prob(action), value
+        scale = self.log_std.exp().expand_as(out)
+        action = torch.normal(out, scale)
+        logp = -((action - out) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI
+        return action, logp.sum(-1), value
+
+    def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action: the Gaussian mean, or the most likely class.
+
+        Equal to ``sample(obs, deterministic=True)[0]`` without building the distribution.
+        """
+        out = self.head(obs)
+        if self.is_discrete:
+            return Categorical(logits=out).probs.argmax(-1)
+        return out
 
     def log_prob(self, dist: Normal | Categorical, action: torch.Tensor) -> torch.Tensor:
         """Log-probability of a batch of actions (summed over action dimensions)."""
@@ -215,10 +261,10 @@ class ActorCritic(nn.Module):
     ) -> tuple[torch.Tensor, ...]:
         """:meth:`evaluate` plus the actor's raw output (mean action or logits), in one pass."""
         x = self.normalize(obs)
-        out = self.actor(x)
+        out = self._tower(self.actor, x)
         if self.critic is None:
             raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
-        value = self.critic(x).squeeze(-1)
+        value = self._tower(self.critic, x).squeeze(-1)
         if self.is_discrete:
             logits = out - out.logsumexp(-1, keepdim=True)
             logp = logits.gather(-1, action.long().unsqueeze(-1)).squeeze(-1)

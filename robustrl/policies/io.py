@@ -68,7 +68,9 @@ def save_policy(model: ActorCritic, path: str | Path, card: PolicyCard) -> Path:
     if path.suffix != ".safetensors":
         path = path.with_suffix(".safetensors")
     ensure_dir(path.parent)
-    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    # Clones: parameters may be views of one optimizer buffer, and safetensors refuses
+    # tensors that share memory.
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     write_bytes(path, save(state))
     card = card.model_copy(update={"architecture": model.arch.to_dict()})
     write_bytes(card_path(path), (card.model_dump_json(indent=2) + "\n").encode())

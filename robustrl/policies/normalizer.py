@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -20,6 +22,9 @@ class RunningNorm(nn.Module):
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
         self.clip = clip
         self.epsilon = epsilon
+        # (mean, std) in the dtype of the observations, with the buffer versions they come
+        # from: the statistics change only in update() or load_state_dict(), which bump them.
+        self._cached: tuple[Any, torch.Tensor, torch.Tensor] | None = None
 
     @torch.no_grad()
     def update(self, batch: torch.Tensor) -> None:
@@ -37,8 +42,26 @@ class RunningNorm(nn.Module):
         self.var.copy_(m2 / total)
         self.count.copy_(total)
 
+    def statistics(self, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        """The running mean and standard deviation in ``dtype`` (cached until they change)."""
+        return self._statistics(dtype)
+
+    def _statistics(self, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        key = (dtype, self.mean._version, self.var._version, self.mean.data_ptr())
+        if self._cached is None or self._cached[0] != key:
+            # Normal tensors even when first asked under inference mode: gradients with
+            # respect to the observations (explainers) are taken through them later.
+            with torch.inference_mode(False), torch.no_grad():
+                mean = self.mean.to(dtype)
+                std = torch.sqrt(self.var.to(dtype) + self.epsilon)
+            self._cached = (key, mean, std)
+        return self._cached[1], self._cached[2]
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Normalized observations, clipped to [-clip, clip]."""
-        mean = self.mean.to(obs.dtype)
-        std = torch.sqrt(self.var.to(obs.dtype) + self.epsilon)
+        if torch.jit.is_scripting() or torch.jit.is_tracing():
+            mean = self.mean.to(obs.dtype)
+            std = torch.sqrt(self.var.to(obs.dtype) + self.epsilon)
+        else:  # the hot path: the float32 statistics are computed once per update
+            mean, std = self._statistics(obs.dtype)
         return torch.clamp((obs - mean) / std, -self.clip, self.clip)

@@ -38,6 +38,7 @@ from robustrl.rl import checkpoint
 from robustrl.rl.gae import compute_gae
 from robustrl.rl.losses import clipped_surrogate, normalize, value_loss
 from robustrl.rl.opponents import OpponentPool
+from robustrl.rl.optim import FlatAdam
 from robustrl.specs import PPOConfig
 from robustrl.storage import append_line, ensure_dir, read_json_lines, write_text
 
@@ -197,6 +198,11 @@ class TrainResult:
     steps_per_s: float
     resumed_from: int | None
     last_metrics: dict[str, Any]
+    #: Seconds this process spent per phase: ``rollout``, ``update`` and each extension's hooks
+    #: (``evaluation``: the learning curve; ``guided``: surrogates and explainer).
+    seconds: dict[str, float] = field(default_factory=dict)
+    #: Timesteps trained by this call (fewer than ``timesteps`` after a resume).
+    trained_steps: int = 0
 
 
 @dataclass
@@ -304,7 +310,9 @@ class PPOTrainer:
             for n, p in policy.named_parameters()
             if not (frozen_actor and not n.startswith("critic."))
         ]
-        self.optimizer = torch.optim.Adam(params, lr=config.learning_rate, eps=1e-5, foreach=True)
+        # Adam (Kingma & Ba 2015) with eps 1e-5 as in CleanRL, over one flat buffer: the same
+        # numbers as torch.optim.Adam(foreach=True), at a fraction of its per-tensor overhead.
+        self.optimizer = FlatAdam(params, lr=config.learning_rate, eps=1e-5)
         self.buffer = RolloutBuffer(config.num_steps, config.num_envs)
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
         action_shape = () if policy.is_discrete else (policy.arch.action.size,)
@@ -423,17 +431,18 @@ class PPOTrainer:
 
     def _rollout(self) -> None:
         buf, policy, seat = self.buffer, self.policy, self.seat
+        no_bootstrap = torch.zeros(self.config.num_envs)
         for t in range(self.config.num_steps):
             obs = torch.as_tensor(self.obs)
-            action, logprob = policy.sample(obs)
-            value = policy.value(obs)
+            action, logprob, value = policy.act(obs)
             opp_actions = self.opponents.act(self.opp_obs)
             act = action.numpy()
             pair = (act, opp_actions) if seat == 0 else (opp_actions, act)
             result = self.game.step(*pair)
-            final_values = torch.zeros(self.config.num_envs)
+            final_values = no_bootstrap
             if result.truncated.any():
                 rows = np.flatnonzero(result.truncated)
+                final_values = torch.zeros(self.config.num_envs)
                 final_values[rows] = policy.value(torch.as_tensor(result.final_obs[seat][rows]))
             buf.store("obs", t, obs)
             buf.store("actions", t, action)
@@ -504,19 +513,24 @@ class PPOTrainer:
             group["lr"] = lr
         flat = {name: self.buffer.flat(name) for name in self.buffer.fields}
         minibatch_size = max(1, self.batch_size // cfg.num_minibatches)
+        optimizer = self.optimizer
         logs: dict[str, list[float]] = {}
         clipfracs, approx_kl = [], 0.0
         stop = False
         for _epoch in range(cfg.update_epochs):
             order = torch.randperm(self.batch_size)
+            # One gather per epoch; each minibatch is then a view of a slice of it.
+            shuffled = {name: tensor[order] for name, tensor in flat.items()}
             for start in range(0, self.batch_size, minibatch_size):
-                idx = order[start : start + minibatch_size]
-                batch = {name: tensor[idx] for name, tensor in flat.items()}
+                batch = {
+                    name: tensor[start : start + minibatch_size]
+                    for name, tensor in shuffled.items()
+                }
                 mb = self.minibatch_loss(batch)
-                self.optimizer.zero_grad(set_to_none=True)
+                optimizer.zero_grad()
                 mb.loss.backward()
-                torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
+                optimizer.clip_grad_norm_(cfg.max_grad_norm)
+                optimizer.step()
                 approx_kl = mb.approx_kl
                 clipfracs.append(mb.clipfrac)
                 for key, value in mb.logs.items():
@@ -598,6 +612,7 @@ class PPOTrainer:
             write_text(self.run_dir / METRICS, "")
         start_step, start = self.global_step, time.perf_counter()
         metrics: dict[str, Any] = dict(self._resumed_metrics)
+        seconds = dict.fromkeys(["rollout", "update", *(ext.name for ext in self.extensions)], 0.0)
         while self.iteration < self.num_iterations:
             if self.iteration % self.checkpoint_every == 0 or self.iteration == resumed:
                 self._restart_streams()
@@ -608,11 +623,17 @@ class PPOTrainer:
             rollout_s = time.perf_counter() - tick
             ext_logs: dict[str, float] = {}
             for ext in self.extensions:
+                began = time.perf_counter()
                 ext_logs.update(ext.on_rollout_end(self))
+                seconds[ext.name] += time.perf_counter() - began
             self.policy.train()
+            began = time.perf_counter()
             update_logs = self.update()
+            update_s = time.perf_counter() - began
             self.iteration += 1
             elapsed = time.perf_counter() - tick
+            seconds["rollout"] += rollout_s
+            seconds["update"] += update_s
             stats = self.stats
             metrics = {
                 "iteration": self.iteration,
@@ -624,11 +645,14 @@ class PPOTrainer:
                 "mean_length": float(np.mean(stats.lengths)) if stats.lengths else None,
                 "sps": round(self.batch_size / elapsed),
                 "rollout_sps": round(self.batch_size / rollout_s),
+                "update_sps": round(self.batch_size / update_s),
                 **update_logs,
                 **ext_logs,
             }
             for ext in self.extensions:
+                began = time.perf_counter()
                 ext.on_iteration(self, metrics)
+                seconds[ext.name] += time.perf_counter() - began
             if self.run_dir is not None:
                 append_line(self.run_dir / METRICS, json.dumps(metrics))
             if self.iteration % self.checkpoint_every == 0 or self.iteration == self.num_iterations:
@@ -644,4 +668,6 @@ class PPOTrainer:
             done_steps / wall if wall > 0 else 0.0,
             resumed,
             metrics,
+            {k: round(v, 3) for k, v in seconds.items()},
+            done_steps,
         )
