@@ -88,7 +88,7 @@ class FlatAdam:
 
         The same as ``torch.nn.utils.clip_grad_norm_``: per-tensor norms, their norm, one factor.
         """
-        norms = [torch.linalg.vector_norm(p.grad, 2.0) for p in self.params]
+        norms = torch._foreach_norm(self._grad_views, 2.0)  # per-tensor vector_norm, in C++
         total = torch.linalg.vector_norm(torch.stack(norms), 2.0)
         factor = torch.clamp(max_norm / (total + 1e-6), max=1.0)
         self.grad.mul_(factor)

@@ -43,6 +43,8 @@ from robustrl.specs import PPOConfig
 from robustrl.storage import append_line, ensure_dir, read_json_lines, write_text
 
 CHECKPOINT = "checkpoint.pt"
+#: Buffer fields only the rollout's GAE reads; the update's minibatches leave them out.
+ROLLOUT_ONLY = frozenset({"rewards", "final_values", "terminated", "truncated"})
 METRICS = "metrics.jsonl"
 
 
@@ -94,9 +96,10 @@ class Extension:
         """An extra term to minimize on a minibatch, or None; called once per minibatch.
 
         :param trainer: the trainer.
-        :param batch: every buffer field, flattened over (T, N) and indexed by the minibatch,
-            plus ``batch["head"]``, the actor's raw output (mean action or logits) of the PPO
-            loss' own forward pass, through which a term can reach the actor's parameters.
+        :param batch: every buffer field but the rollout-only ones (:data:`ROLLOUT_ONLY`),
+            flattened over (T, N) and indexed by the minibatch, plus ``batch["head"]``, the
+            actor's raw output (mean action or logits) of the PPO loss' own forward pass,
+            through which a term can reach the actor's parameters.
         :return: ``(term, logs)``: a scalar tensor added to the PPO loss, and floats logged
             as ``<name>/<key>`` (averaged over the update's minibatches); or None.
         """
@@ -511,7 +514,9 @@ class PPOTrainer:
         lr = cfg.learning_rate * frac if cfg.anneal_lr else cfg.learning_rate
         for group in self.optimizer.param_groups:
             group["lr"] = lr
-        flat = {name: self.buffer.flat(name) for name in self.buffer.fields}
+        flat = {
+            name: self.buffer.flat(name) for name in self.buffer.fields if name not in ROLLOUT_ONLY
+        }
         minibatch_size = max(1, self.batch_size // cfg.num_minibatches)
         optimizer = self.optimizer
         logs: dict[str, list[float]] = {}
@@ -540,7 +545,7 @@ class PPOTrainer:
                     break
             if stop:
                 break
-        values, returns = flat["values"], flat["returns"]
+        values, returns = flat["values"], flat["returns"]  # unshuffled, for the diagnostics
         var = float(returns.var())
         explained = float("nan") if var == 0 else 1.0 - float((returns - values).var()) / var
         out = {key: float(np.mean(v)) for key, v in logs.items()}
