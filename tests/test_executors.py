@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from robustrl.audit.executors import Job, run_jobs
@@ -29,6 +31,33 @@ def test_pool_and_inline_give_the_same_results_in_order():
     assert [r[0] for r in inline] == [r[0] for r in pooled] == [0, 1, 4, 9, 16]
     assert all(threads == 1 for _, threads in pooled)  # one torch thread per worker
     assert sorted(line.split(" (")[0] for line in logged) == [f"done  square {x}" for x in range(5)]
+
+
+def sleep_for(seconds: float) -> tuple[float, float]:
+    start = time.time()
+    time.sleep(seconds)
+    return start, time.time()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_job_starts_only_after_the_jobs_it_waits_for(workers):
+    jobs = [
+        Job("first", sleep_for, {"seconds": 0.6}),
+        Job("beside", sleep_for, {"seconds": 0.3}),
+        Job("second", sleep_for, {"seconds": 0.1}, after=(0,)),
+        Job("last", sleep_for, {"seconds": 0.1}, after=(1, 2)),
+    ]
+    first, beside, second, last = run_jobs(jobs, ExecutorSpec(workers=workers), log=print)
+    assert second[0] >= first[1]
+    assert last[0] >= max(beside[1], second[1])
+    if workers == 2:  # the job that waits for nothing runs beside the chain
+        assert beside[0] < first[1]
+
+
+def test_waiting_for_a_later_job_is_refused():
+    jobs = [Job("a", sleep_for, {"seconds": 0}, after=(1,)), Job("b", sleep_for, {"seconds": 0})]
+    with pytest.raises(ValueError, match="waits for"):
+        run_jobs(jobs, ExecutorSpec(workers=2), log=print)
 
 
 def test_a_failing_job_raises_its_error():

@@ -156,6 +156,23 @@ def test_a_truncated_hardened_victim_is_noticed_by_report_and_recomputed(
     assert cli("report", copy).code == 0
 
 
+def test_a_run_killed_in_a_re_attack_reuses_the_hardening_it_finished(cli, reference, copy: Path):
+    """The hardening is a job of its own: killed after it, a resume trains only the re-attack."""
+    spec, _, expected = reference
+    job = one(copy, "defense/mix-1.00-seed-0-*")
+    hardened = job / "round-1" / "victim.safetensors"
+    before = hardened.stat().st_mtime_ns
+    (job / "job.json").write_text(
+        json.dumps({**json.loads((job / "job.json").read_text()), "status": "started"})
+    )
+    (job / "result.json").unlink()
+    shutil.rmtree(job / "round-1" / "reattack")
+    resumed = resume(cli, spec, copy)
+    assert hardened.stat().st_mtime_ns == before  # reused, not retrained
+    assert (job / "round-1" / "reattack" / "adversary.safetensors").is_file()
+    assert measurements(resumed.json()) == expected
+
+
 def test_an_edited_stage_summary_or_manifest_is_refused_by_report(cli, copy: Path):
     summary = copy / "attacks" / "baseline" / "result.json"
     summary.write_text(summary.read_text().replace('"mean": 0.0', '"mean": 0.9', 1))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -73,14 +73,23 @@ class RunContext:
 
         activity.set_stage(name)
         stage = Stage(name, len(jobs))
-        found = [job.folder.inspect() if job.folder else Inspection("new") for job in jobs]
+        # Jobs may share a folder (a step run ahead of the job it belongs to): each folder is
+        # inspected and repaired once.
+        inspected: dict[str, Inspection] = {}
+        for job in jobs:
+            if job.folder is not None and job.folder.rel not in inspected:
+                inspected[job.folder.rel] = job.folder.inspect()
+        found = [inspected[j.folder.rel] if j.folder else Inspection("new") for j in jobs]
         reused = [f.state == "done" for f in found]
         stage.reused = sum(reused)
         for job, inspection in zip(jobs, found, strict=True):
             if inspection.state == "done":
                 self.log(f"reuse {job.label} (finished earlier, verified)")
-            elif job.folder is not None:
-                job.folder.repair(inspection, self.log)
+        for rel, inspection in inspected.items():
+            if inspection.state != "done":
+                next(j.folder for j in jobs if j.folder and j.folder.rel == rel).repair(
+                    inspection, self.log
+                )
         self.log(f"stage {name}: {len(jobs)} jobs, {stage.reused} finished earlier")
         watched = [
             WatchedJob(job.label, job.folder.path, total)
@@ -93,7 +102,7 @@ class RunContext:
         with StageDisplay(name, watched, enabled=self.progress and bool(totals)) as display:
             if display.live:  # the table shows progress: the jobs keep quiet
                 jobs = [
-                    Job(j.label, j.fn, {**j.kwargs, "progress": False}, j.cpus, j.folder)
+                    replace(j, kwargs={**j.kwargs, "progress": False})
                     if "progress" in j.kwargs
                     else j
                     for j in jobs
@@ -105,10 +114,19 @@ class RunContext:
             def finished(k: int, wall: float) -> None:
                 display.finished(jobs[todo[k]].label, f"done in {wall:,.0f} s")
 
-            ran = run_jobs([jobs[i] for i in todo], self.spec.executor, self.log, on_done=finished)
+            ran = run_jobs(_pending(jobs, todo), self.spec.executor, self.log, on_done=finished)
         for i, value in zip(todo, ran, strict=True):
             results[i] = value
         stage.wall_s = round(time.perf_counter() - start, 2)
         self.stages.append(stage)
         activity.set_stage(None)
         return results
+
+
+def _pending(jobs: list[Job], todo: list[int]) -> list[Job]:
+    """The jobs at ``todo``, each waiting only for the jobs among them (reused ones are done)."""
+    position = {i: k for k, i in enumerate(todo)}
+    return [
+        replace(jobs[i], after=tuple(position[j] for j in jobs[i].after if j in position))
+        for i in todo
+    ]

@@ -4,10 +4,15 @@ One job per (mix, seed), in a folder keyed by the content of its inputs
 (``defense/mix-0.50-seed-S-KEY``). For ``rounds: K`` the job runs K cycles:
 
 1. harden the victim (from the previous round's weights) on the episode mix
-   (:func:`robustrl.defenses.hardening.harden_round`) and save it as a normal policy;
+   (:func:`robustrl.defenses.hardening.harden_round`) and save it as a normal policy (a
+   content-keyed job of its own, ``round-R``);
 2. train a *fresh* adversary against it with the defended attack's spec and budget (the
    re-attack, itself a content-keyed job nested in the round's folder), which joins the
    adversary pool of the next round.
+
+The stage runs each round's hardening ahead as a separate job that the rest of the chain waits
+for (:func:`hardening_job`), so that three (mix, seed) chains on two cores do not leave one core
+idle while the last chain runs alone; every step seeds itself, so the split changes no number.
 
 The job then measures the final hardened victim: robustness against the original adversaries
 and against its own re-attack (1 - the adversary's win rate), and generalization against the
@@ -17,6 +22,7 @@ names the Pareto frontier and the recommended mix.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +57,8 @@ from robustrl.evaluation.measures import (
 )
 from robustrl.games import make
 from robustrl.policies.actor import TorchActor
-from robustrl.policies.io import load_policy
+from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.io import LoadedPolicy, load_policy
 from robustrl.results import AttackResult, Baseline, DefenseJobResult, DefenseSummary
 from robustrl.specs import AttackSpecBase, PolicyRef, VictimSpec
 from robustrl.storage import inside, sha256_file
@@ -81,7 +88,12 @@ def defense_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str
 def defense_job(
     inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool = True
 ) -> dict[str, Any]:
-    """Harden, re-attack and measure one (mix, seed); reused when finished and verified."""
+    """Harden, re-attack and measure one (mix, seed); reused when finished and verified.
+
+    Every round's hardening and re-attack is a job of its own nested in ``folder``, so the
+    stage may run the first steps ahead as separate jobs (:func:`hardening_job`) and this one
+    reuses them.
+    """
 
     def compute() -> dict[str, Any]:
         measured = _defend(inputs, mix, seed, folder, progress)
@@ -90,31 +102,111 @@ def defense_job(
     return run_job(folder, compute)
 
 
-def _defend(
-    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool
+def hardening_job(
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    folder: JobFolder,
+    round_index: int,
+    progress: bool = True,
 ) -> dict[str, Any]:
-    victim, seat = inputs.victim, inputs.victim_seat
-    with make(victim.game, num_envs=1) as probe:
-        base = load_policy(victim.policy, probe, seat)
-        if base.module is None:
-            raise RobustRLError(
-                f"victim.policy: {victim.policy.ref} is not a trainable network (scripted, "
-                "TorchScript or Python policies cannot be retrained); give a robustrl or SB3 "
-                "policy"
-            )
-        policy = base.module
-        regulars = {
-            ref: load_regular(
-                PolicyRef(ref=ref), probe, victim.game, 1 - seat, "defense.regulars"
-            ).actor
-            for ref in inputs.regulars
+    """The rounds of one (mix, seed) up to round ``round_index``'s hardened victim (earlier
+    rounds reused): a step the stage runs ahead of :func:`defense_job`."""
+    chain = _rounds(inputs, mix, seed, folder, progress, through=round_index)
+    return chain.hardened[-1]
+
+
+@dataclass
+class _Chain:
+    """The rounds of one (mix, seed) as far as they went."""
+
+    hardened: list[dict[str, Any]] = field(default_factory=list)
+    rounds: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _rounds(
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    folder: JobFolder,
+    progress: bool,
+    through: int | None = None,
+) -> _Chain:
+    """Harden and re-attack round after round (each step a reusable job); with ``through``,
+    stop once that round's victim is hardened."""
+    pool = list(inputs.adversaries)  # relative to the run directory
+    chain = _Chain()
+    for r in range(1, inputs.defense.rounds + 1):
+        previous = chain.hardened[-1] if chain.hardened else None
+        hardened = _harden(inputs, mix, seed, r, pool, previous, folder, progress)
+        chain.hardened.append(hardened)
+        if r == through:
+            break
+        reattack = _reattack(
+            inputs, folder.resolve(hardened["victim"]), mix, seed, r, folder, progress
+        )
+        chain.rounds.append(
+            {
+                "round": r,
+                "victim": hardened["victim"],
+                "retrain": hardened["retrain"],
+                "reattack": {
+                    "adversary": reattack["adversary"],
+                    "final": reattack["final"],
+                    "timesteps_to_threshold": reattack["timesteps_to_threshold"],
+                    "curve": reattack["curve"],
+                },
+            }
+        )
+        pool.append(reattack["adversary"])
+    return chain
+
+
+def _harden(
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    round_index: int,
+    pool: list[str],
+    previous: dict[str, Any] | None,
+    folder: JobFolder,
+    progress: bool,
+) -> dict[str, Any]:
+    """Round ``round_index``'s hardened victim, in its own job (``round-R`` of the defense
+    job's folder) keyed by the defense job, the round, and the bytes of the victim it starts
+    from and of the adversary pool."""
+    start = folder.resolve(previous["victim"]) if previous is not None else None
+    key = content_key(
+        {
+            "defense": folder.key,
+            "round": round_index,
+            "start": sha256_file(start) if start is not None else None,
+            "pool": [sha256_file(folder.resolve(p)) for p in pool],
         }
-        pool = list(inputs.adversaries)  # relative to the run directory
-        rounds: list[dict[str, Any]] = []
-        timesteps = 0
-        hardened_path = Path()
-        for r in range(1, inputs.defense.rounds + 1):
-            round_dir = folder.path / f"round-{r}"
+    )
+    what = f"hardening of mix {mix:.2f} seed {seed} round {round_index}"
+    job = folder.child(f"round-{round_index}", key, what)
+    earlier = int(previous["timesteps"]) if previous is not None else 0
+
+    def compute() -> dict[str, Any]:
+        victim, seat = inputs.victim, inputs.victim_seat
+        with make(victim.game, num_envs=1) as probe:
+            base = load_policy(victim.policy, probe, seat)
+            if base.module is None:
+                raise RobustRLError(
+                    f"victim.policy: {victim.policy.ref} is not a trainable network (scripted, "
+                    "TorchScript or Python policies cannot be retrained); give a robustrl or "
+                    "SB3 policy"
+                )
+            policy = base.module
+            if start is not None:  # later rounds go on from the previous round's weights
+                policy = _module(load_policy(PolicyRef(ref=str(start)), probe, seat))
+            regulars = {
+                ref: load_regular(
+                    PolicyRef(ref=ref), probe, victim.game, 1 - seat, "defense.regulars"
+                ).actor
+                for ref in inputs.regulars
+            }
             adversaries = {
                 f"adversary-{i}": load_policy(
                     PolicyRef(ref=str(folder.resolve(p))), probe, 1 - seat
@@ -122,40 +214,47 @@ def _defend(
                 for i, p in enumerate(pool)
             }
             policy, retrained = harden_round(
-                policy, inputs, mix, seed, r, adversaries, regulars, round_dir, progress
+                policy, inputs, mix, seed, round_index, adversaries, regulars, job.path, progress
             )
-            timesteps += retrained.timesteps
-            hardened_path = save_hardened(
+            timesteps = earlier + retrained.timesteps
+            path = save_hardened(
                 policy,
-                round_dir / VICTIM_FILE,
+                job.path / VICTIM_FILE,
                 probe,
                 base.card,
                 inputs,
                 mix,
                 seed,
-                r,
+                round_index,
                 pool,
                 timesteps,
             )
-            reattack = _reattack(inputs, hardened_path, mix, seed, r, folder, progress)
-            rounds.append(
-                {
-                    "round": r,
-                    "victim": folder.relative(hardened_path),
-                    "retrain": retrained.__dict__,
-                    "reattack": {
-                        "adversary": reattack["adversary"],
-                        "final": reattack["final"],
-                        "timesteps_to_threshold": reattack["timesteps_to_threshold"],
-                        "curve": reattack["curve"],
-                    },
-                }
-            )
-            pool.append(reattack["adversary"])
-    hardened = TorchActor(policy, policy.is_discrete)  # the weights just saved as hardened_path
-    last = rounds[-1]["reattack"]["final"]
+        return {
+            "victim": folder.relative(path),
+            "retrain": retrained.__dict__,
+            "timesteps": timesteps,
+        }
+
+    return run_job(job, compute)
+
+
+def _module(loaded: LoadedPolicy) -> ActorCritic:
+    assert loaded.module is not None  # saved by this stage: a robustrl network
+    return loaded.module
+
+
+def _defend(
+    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool
+) -> dict[str, Any]:
+    seat = inputs.victim_seat
+    chain = _rounds(inputs, mix, seed, folder, progress)
+    final = chain.hardened[-1]
+    last = chain.rounds[-1]["reattack"]["final"]
     evaluation = inputs.evaluation
-    with game_for(victim.game, evaluation) as game:
+    with game_for(inputs.victim.game, evaluation) as game:
+        saved = PolicyRef(ref=str(folder.resolve(final["victim"])))
+        policy = _module(load_policy(saved, game, seat))
+        hardened = TorchActor(policy, policy.is_discrete)
         originals = {
             p: load_policy(PolicyRef(ref=str(folder.resolve(p))), game, 1 - seat).actor
             for p in inputs.adversaries
@@ -164,8 +263,8 @@ def _defend(
         return {
             "mix": mix,
             "seed": seed,
-            "victim": folder.relative(hardened_path),
-            "timesteps": timesteps,
+            "victim": final["victim"],
+            "timesteps": final["timesteps"],
             "robustness_vs_original_adversary": robustness(
                 hardened, seat, originals, evaluation, game
             ),
@@ -173,7 +272,7 @@ def _defend(
                 int(last["wins"]), int(last["episodes"]), evaluation.confidence
             ),
             "generalization": generalization(hardened, seat, heldout, evaluation, game),
-            "rounds": rounds,
+            "rounds": chain.rounds,
         }
 
 
@@ -223,7 +322,10 @@ def run_defense(
         defense=defense,
         evaluation=spec.evaluation,
     )
-    jobs, keys = [], []
+    jobs: list[Job] = []
+    totals: list[int] = []
+    finals: list[int] = []
+    keys = []
     for mix in defense.mixes:
         for seed in range(defense.seed, defense.seed + defense.seeds):
             key = defense_key(inputs, mix, seed, ctx.out)
@@ -236,11 +338,24 @@ def run_defense(
                 "folder": folder,
                 "progress": ctx.progress,
             }
-            jobs.append(Job(label, defense_job, kwargs, folder=folder))
+            # Each round's hardening is a job of its own that the next step waits for: the
+            # cores stay busy when there are fewer (mix, seed) chains than twice the cores.
+            for r in range(1, defense.rounds + 1):
+                step = f"hardening mix {mix:.2f} seed {seed}" + (
+                    f" round {r}" if defense.rounds > 1 else ""
+                )
+                after = (len(jobs) - 1,) if r > 1 else ()
+                # In the defense job's folder: once that job is finished, so is this step. The
+                # stage's table follows the whole chain on the defense job's row.
+                hardening = {**kwargs, "round_index": r}
+                jobs.append(Job(step, hardening_job, hardening, folder=folder, after=after))
+                totals.append(0)
+            jobs.append(Job(label, defense_job, kwargs, folder=folder, after=(len(jobs) - 1,)))
+            totals.append(defense.rounds * (defense.timesteps + attack.timesteps))
+            finals.append(len(jobs) - 1)
             keys.append((mix, seed))
-    per_round = defense.timesteps + attack.timesteps
-    totals = [defense.rounds * per_round] * len(jobs)
-    results = ctx.run_stage("defense", jobs, totals)
+    ran = ctx.run_stage("defense", jobs, totals)
+    results = [ran[i] for i in finals]
     original = baseline.regulars.heldout.model_dump(mode="json")
     rows = []
     for mix in defense.mixes:

@@ -2,7 +2,9 @@
 
 A job is a module-level function and its keyword arguments, so it pickles to a worker process or
 a Ray node. Jobs write their artifacts themselves (atomically, in folders keyed by content), so
-the executor only schedules them and collects their return values in submission order. Every
+the executor only schedules them and collects their return values in submission order. A job
+may name jobs that must finish before it starts (``after``): the executor starts each job as soon
+as those are done, so a long chain of steps shares the cores with its neighbours. Every
 worker uses one torch thread: on small networks a second thread costs more than it gives, and
 ``workers`` processes already use the cores.
 """
@@ -33,7 +35,8 @@ class Job:
     """One unit of work: ``fn(**kwargs)``, shown as ``label``.
 
     ``folder`` (optional) is the job's folder: a stage skips a job whose folder holds a
-    finished, verified result (:mod:`robustrl.jobs`).
+    finished, verified result (:mod:`robustrl.jobs`). ``after`` holds the indices (in the list
+    given to :func:`run_jobs`) of earlier jobs that must finish before this one starts.
     """
 
     label: str
@@ -41,6 +44,7 @@ class Job:
     kwargs: dict[str, Any] = field(default_factory=dict)
     cpus: int = 1
     folder: JobFolder | None = None
+    after: tuple[int, ...] = ()
 
 
 #: Seconds between a worker's checks that the process that started it is still alive.
@@ -129,11 +133,15 @@ def run_jobs(
     """Run ``jobs`` where ``executor`` says; their results in the order given.
 
     ``on_done(index, wall_s)`` is called as each job finishes. The first failing job stops the
-    rest (finished ones keep their artifacts) and its error is raised here.
+    rest (finished ones keep their artifacts) and its error is raised here. A job starts only
+    once the jobs in its ``after`` have finished; those must come before it in ``jobs``.
     """
     executor = executor or ExecutorSpec()
     if not jobs:
         return []
+    for i, job in enumerate(jobs):
+        if any(not 0 <= j < i for j in job.after):
+            raise ValueError(f"{job.label}: waits for {job.after}, not all earlier jobs")
 
     def done(i: int, wall: float, where: str = "") -> None:
         log(f"done  {jobs[i].label} ({wall:.1f} s{where})")
@@ -189,22 +197,35 @@ atexit.register(shutdown_pool)
 
 def _run_pool(jobs: Sequence[Job], workers: int, done_cb: Callable[..., None]) -> list[Any]:
     results: list[Any] = [None] * len(jobs)
+    waiting = {i: set(job.after) for i, job in enumerate(jobs)}
     pool = _shared_pool(workers)
+    futures: dict[Future[Any], int] = {}
+    pending: set[Future[Any]] = set()
+
+    def submit_ready() -> None:
+        # In list order: the pool starts queued jobs first come, first served.
+        for i in [i for i, deps in waiting.items() if not deps]:
+            del waiting[i]
+            future = pool.submit(_timed, jobs[i].fn, jobs[i].kwargs)
+            futures[future] = i
+            pending.add(future)
+
     try:
-        futures: dict[Future[Any], int] = {
-            pool.submit(_timed, job.fn, job.kwargs): i for i, job in enumerate(jobs)
-        }
-        pending = set(futures)
+        submit_ready()
         while pending:
             activity.set_running([jobs[futures[f]].label for f in pending if f.running()])
-            done, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+            done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
             for future in done:
+                pending.discard(future)
                 i = futures[future]
                 error = future.exception()
                 if error is not None:
                     raise error
                 results[i], wall = future.result()
                 done_cb(i, wall)
+                for deps in waiting.values():
+                    deps.discard(i)
+            submit_ready()
     except BaseException:
         _POOL.update(pool=None, workers=0)
         _stop(pool)  # what was running stays recorded for the interrupt's message
@@ -255,10 +276,14 @@ def _run_ray(
                 f"{cluster:g}; it would wait forever. Lower cpus_per_job or add nodes"
             )
         remote = ray.remote(_ray_job)
-        refs = [
-            remote.options(num_cpus=max(job.cpus, executor.cpus_per_job)).remote(job.fn, job.kwargs)
-            for job in jobs
-        ]
+        refs: list[Any] = []
+        for job in jobs:
+            # Ray starts a task once the objects among its arguments exist: the jobs it waits for.
+            refs.append(
+                remote.options(num_cpus=max(job.cpus, executor.cpus_per_job)).remote(
+                    job.fn, job.kwargs, *[refs[j] for j in job.after]
+                )
+            )
         index = {ref: i for i, ref in enumerate(refs)}
         results: list[Any] = [None] * len(jobs)
         pending = list(refs)
@@ -281,6 +306,7 @@ def _run_ray(
         raise
 
 
-def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any]) -> tuple[Any, float]:
+def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any], *after: Any) -> tuple[Any, float]:
+    del after  # the results of the jobs this one waited for: only their completion matters
     _init_worker()
     return _timed(fn, kwargs)
