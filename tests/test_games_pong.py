@@ -157,7 +157,8 @@ def test_timeout_is_a_tie():
         result = game.step(np.zeros((4, 2)), np.zeros((4, 2)))
         assert not result.done.any()
     result = game.step(np.zeros((4, 2)), np.zeros((4, 2)))
-    assert result.truncated.all() and not result.terminated.any()
+    # A rule of the game, not a time limit of the learner: terminated, so nothing bootstraps.
+    assert result.terminated.all() and not result.truncated.any()
     assert (result.outcome == TIE).all()
     assert (result.reward[0] == 0).all() and (result.reward[1] == 0).all()
 

@@ -6,7 +6,8 @@ that moves in two dimensions inside its own zone near its goal line. A round is 
 
 * a player wins when the ball crosses the opponent's goal line (the opponent missed it), or when
   the opponent touches the ball twice in a row (a fault: chasing the ball after hitting it);
-* a round that reaches ``max_steps`` is a tie.
+* a round that reaches ``max_steps`` is a tie; it terminates the episode like a win (the time
+  limit is a rule of the game, and the observation shows the time left).
 
 Skill matters because a return depends on how the paddle meets the ball: the offset of the hit
 from the paddle's centre sets the outgoing angle (up to 60 degrees), the paddle's vertical motion
@@ -183,16 +184,18 @@ class Pong(Game):
         outcome[live & (self.ball[0] < -1.0)] = WIN_1
         outcome[live & (self.ball[0] > 1.0)] = WIN_0
 
+        # A round that reaches max_steps is a tie: a rule of the game (the observation shows the
+        # time left), so it terminates the episode and learners do not bootstrap past it.
         self.t += 1
+        outcome[(outcome == ONGOING) & (self.t >= self.max_steps)] = TIE
         terminated = outcome != ONGOING
-        truncated = ~terminated & (self.t >= self.max_steps)
-        outcome[truncated] = TIE
+        truncated = np.zeros(n, dtype=bool)
         reward0[outcome == WIN_0] += 1.0
         reward0[outcome == WIN_1] -= 1.0
         reward1[outcome == WIN_1] += 1.0
         reward1[outcome == WIN_0] -= 1.0
 
-        done = terminated | truncated
+        done = terminated
         if done.any():
             final = self._observe()
             self._serve(done)
