@@ -91,6 +91,7 @@ MAX_COEF = 1e3
 MAX_EPISODES = 10**6
 MAX_BOOTSTRAP = 10**6
 MAX_REPLAY_ROLLOUTS = 64
+MAX_WARMUP_ROLLOUTS = 100_000
 #: Most transitions the guided attack's surrogate replay keeps (replay_rollouts * rollout).
 MAX_REPLAY_SAMPLES = 2**26
 MAX_EXPLAINER_SAMPLES = 1_024
@@ -778,6 +779,61 @@ class GuidedAttackSpec(AttackSpecBase):
     whitebox: StrictBool = Field(
         default=False,
         description="Use the victim's real network as F. Default: black-box.",
+    )
+    obs_reduction: Literal["sum", "mean"] = Field(
+        default="sum",
+        description=(
+            "How the observation deviation ||o^ - o_v(t+1)||_p of L_ad is reduced over the "
+            "victim's features: 'sum' (the paper's norm) or 'mean' (the norm divided by the "
+            "feature count, as the reference code; with eta 0.2 it is the reference's weight)."
+        ),
+    )
+    lambda_on: Literal["both", "action"] = Field(
+        default="both",
+        description=(
+            "What lambda(t) weights: the whole L_ad ('both', Eq. 16) or only its action term "
+            "('action', as the reference code)."
+        ),
+    )
+    victim_actions: Literal["raw", "executed"] = Field(
+        default="raw",
+        description=(
+            "How L_ad compares F's prediction with a_v(t+1) for a Box victim: as raw mean "
+            "actions ('raw') or as the game executes them, clipped to the victim's action "
+            "bounds ('executed'), so a deviation outside the bounds counts for nothing."
+        ),
+    )
+    a_hat_gradient: Literal["clamp", "straight_through"] = Field(
+        default="clamp",
+        description=(
+            "How a^ = mu_theta(o_a) is clipped to the adversary's action bounds: 'clamp' (no "
+            "gradient beyond the bounds) or 'straight_through' (the clipped value forward, "
+            "the identity's gradient backward)."
+        ),
+    )
+    warmup_rollouts: StrictInt = Field(
+        default=0,
+        ge=0,
+        le=MAX_WARMUP_ROLLOUTS,
+        description=(
+            "Rollouts on which F and H are fitted before the guided term enters the update "
+            "(PPO trains as the baseline meanwhile); 0: the term is on from the first update."
+        ),
+    )
+    c_ad_schedule: Literal["constant", "linear_decay", "linear_ramp"] = Field(
+        default="constant",
+        description=(
+            "c_ad over training: 'constant', 'linear_decay' (c_ad to 0 at the end) or "
+            "'linear_ramp' (0 after the warm-up to c_ad at the end)."
+        ),
+    )
+    lambda_perturbation: Literal["eq14", "opponent"] = Field(
+        default="eq14",
+        description=(
+            "The input of Eq. 14's I(t) = ||F(x) - F(x')||_inf: 'eq14' (x' = x * g~ * M, every "
+            "feature outside the adversary's mask zeroed, as the paper) or 'opponent' (only "
+            "the adversary's features scaled by g~, the rest kept)."
+        ),
     )
     surrogates: SurrogateConfig = Field(
         default_factory=SurrogateConfig,

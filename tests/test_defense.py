@@ -286,19 +286,53 @@ def test_defend_end_to_end_and_the_hardened_victim_is_a_normal_policy(cli, tmp_p
 
 
 @pytest.mark.slow
-def test_rounds_grow_the_adversary_pool_and_guided_retraining_runs(cli, tmp_path: Path):
+def test_rounds_grow_the_adversary_pool_and_guided_retraining_runs(
+    cli, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    import math
+
+    from robustrl.attacks.guided import GuidedTerm
+    from robustrl.policies.io import load_safetensors
+    from robustrl.policies.zoo import get_agent
+
+    # Who the guided term ran for (workers: 1 runs the jobs in this process).
+    seats = []
+    on_rollout_end = GuidedTerm.on_rollout_end
+
+    def spy(self, trainer):
+        seats.append((trainer.seat, self.target.seat, self.attack.whitebox))
+        return on_rollout_end(self, trainer)
+
+    monkeypatch.setattr(GuidedTerm, "on_rollout_end", spy)
     spec = _tiny_spec(tmp_path, mixes=[0.5], rounds=2, method="guided")
-    result = cli("defend", spec, "--out", tmp_path / "run", "--json")
+    run = tmp_path / "run"
+    result = cli("defend", spec, "--out", run, "--json")
     assert result.code == 0, result.err
-    (folder,) = (tmp_path / "run" / "defense").glob("mix-0.50-seed-0-*")
+    (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     assert [r["round"] for r in job["rounds"]] == [1, 2]
     card = json.loads((folder / "round-2" / "victim.json").read_text())
     pool = card["training"]["defense"]["adversaries"]
     assert len(pool) == 2 and pool[1] == job["rounds"][0]["reattack"]["adversary"]
-    assert card["training"]["method"] == "defense/guided"
-    metrics = [json.loads(x) for x in (folder / "round-1" / "train" / "metrics.jsonl").open()]
-    assert "guided/L_ad" in metrics[-1]
+    assert card["training"]["method"] == "defense/guided" and card["seat"] == 1
+    # The pool's adversaries play the victim's opponents' seat.
+    assert [json.loads((run / a).with_suffix(".json").read_text())["seat"] for a in pool] == [0, 0]
+    # One retraining iteration a round: the victim (seat 1) learned with the guided term aimed
+    # black-box at its opponents' seat (0).
+    assert seats == [(1, 0, False)] * 2
+    for round_index in (1, 2):
+        train = folder / f"round-{round_index}" / "train" / "metrics.jsonl"
+        (metrics,) = [json.loads(line) for line in train.open()]
+        for key in ("guided/L_ad", "guided/action_deviation", "guided/weighted_term"):
+            assert math.isfinite(metrics[key]) and abs(metrics[key]) > 1e-6, (key, metrics[key])
+        assert math.isfinite(metrics["f_holdout_mae"])  # the black-box surrogate was fitted
+    # Each round moved the victim's weights: from the zoo victim, then from round 1.
+    start, _ = load_safetensors(get_agent("zoo:pong/victim").weights)
+    rounds = [load_safetensors(folder / f"round-{i}" / "victim.safetensors")[0] for i in (1, 2)]
+    for old, new in zip([start, rounds[0]], rounds, strict=True):
+        old_state, new_state = old.state_dict(), new.state_dict()
+        moved = [k for k in old_state if k.startswith("actor.")]
+        assert moved and any(not torch.equal(old_state[k], new_state[k]) for k in moved)
 
 
 def test_validate_checks_the_regular_agents_too(cli, tmp_path: Path):

@@ -296,6 +296,7 @@ def importance(
     explainer: Explainer,
     explain: Network | None = None,
     noise_scale: Tensor | None = None,
+    perturbation: str = "eq14",
 ) -> Importance:
     """lambda(t) of Eq. 14 for a batch of victim observations x (B, p).
 
@@ -304,6 +305,10 @@ def importance(
     Discrete F pass the logits here: the probabilities sum to one, so the attribution of their
     sum is identically zero. ``mask`` marks the features the adversary controls.
     ``noise_scale`` goes to :meth:`Explainer.attribution` (SmoothGrad's per-feature scale).
+
+    ``perturbation`` picks the compared input x' of I(t) = ||F(x) - F(x')||_inf: ``eq14``
+    (x' = x * g~ * M as Eq. 14, every feature outside the mask zeroed) or ``opponent`` (only
+    the masked features scaled by g~, the others kept, so I(t) measures the adversary's share).
 
     Ablations: ``random`` draws lambda uniform in [0, 1) from the explainer's generator,
     ``constant`` returns ``lambda_constant`` everywhere (no min-max); neither calls f.
@@ -325,7 +330,8 @@ def importance(
     assert attribution is not None
     with torch.no_grad():
         g_norm = normalized_magnitude(attribution)
-        masked = g_norm * mask_t.to(g_norm.dtype)
-        score = (f(x) - f(x * masked)).abs().reshape(batch, -1).amax(-1)
+        m = mask_t.to(g_norm.dtype)
+        scale = g_norm * m if perturbation == "eq14" else g_norm * m + (1 - m)
+        score = (f(x) - f(x * scale)).abs().reshape(batch, -1).amax(-1)
         raw = 1.0 / (1.0 + score)
         return Importance(minmax(raw).detach(), raw.detach(), score.detach())

@@ -17,6 +17,20 @@ the reference code, step 1 says so):
    ``o^ = H(o_v(t), a_v(t), a^)`` and
    ``L_ad = ||F(o^) - a_v(t+1)||_p - eta * ||o^ - o_v(t+1)||_p``.
 
+Variants (``GuidedAttackSpec`` fields, defaults as above): ``obs_reduction: mean`` divides the
+observation deviation by the feature count and ``lambda_on: action`` applies lambda to the
+action term only (with ``eta: 0.2``, the reference code's weighting); ``victim_actions:
+executed`` compares F's prediction and a_v(t+1) clipped to the victim's bounds;
+``a_hat_gradient: straight_through`` keeps a^'s gradient beyond the adversary's bounds;
+``warmup_rollouts`` fits F and H before the term enters the update; ``c_ad_schedule`` scales
+c_ad over training; ``lambda_perturbation: opponent`` perturbs only the adversary's features in
+Eq. 14.
+
+Diagnostics, in every iteration's metrics: ``guided/grad_ratio`` (the term's actor-gradient norm
+over PPO's, before clipping) and ``guided/grad_cosine``, ``victim_out_of_bounds`` (share of the
+victim's action components outside its bounds), the surrogates' held-out errors
+(``f_holdout_*``, ``h_holdout_*``), ``lambda_mean``/``lambda_std`` and the iteration's ``c_ad``.
+
 The victim is only ever *called* (``VictimHandle.act``) in black-box mode; its parameters are
 never read. Only the adversary's own parameters receive gradients from the guided term.
 """
@@ -55,6 +69,7 @@ class GuidedTerm(Extension):
     """
 
     name = "guided"
+    measure_gradients = True
 
     def __init__(self, attack: GuidedAttackSpec, target: Target, game: Game, seed: int) -> None:
         if attack.whitebox and target.network is None:
@@ -99,6 +114,11 @@ class GuidedTerm(Extension):
             else None
         )
         self._bounds = (low, high)
+        if self.victim_action.kind == "box":
+            self._victim_bounds = (
+                torch.tensor(self.victim_action.low),
+                torch.tensor(self.victim_action.high),
+            )
         self._frozen(True)
 
     # -- F: the surrogate, or (whitebox) the victim's own network ------------------------
@@ -181,15 +201,53 @@ class GuidedTerm(Extension):
         )
         self._frozen(True)
         obs = trainer.buffer.flat("v_obs")
-        result = importance(self._f, obs, self.mask, self.explainer, explain=self._f_explained())
+        result = importance(
+            self._f,
+            obs,
+            self.mask,
+            self.explainer,
+            explain=self._f_explained(),
+            perturbation=self.attack.lambda_perturbation,
+        )
         f["lam"].copy_(result.weights.reshape(f["lam"].shape))
         metrics.update(result.stats())
+        metrics.update(self._bounds_metrics(f["v_act"]))
+        metrics["c_ad"] = self._c_ad(trainer)
         return metrics
+
+    def _bounds_metrics(self, actions: Tensor) -> dict[str, float]:
+        """Share of the victim's (pre-clip) action components outside its action bounds."""
+        if self.victim_action.kind != "box":
+            return {}
+        low, high = self._victim_bounds
+        outside = ((actions < low) | (actions > high)).reshape(-1, self.victim_action.size)
+        per_dim = outside.double().mean(0)
+        out = {"victim_out_of_bounds": float(per_dim.mean())}
+        out.update({f"victim_out_of_bounds_{i}": float(v) for i, v in enumerate(per_dim)})
+        return out
+
+    def _c_ad(self, trainer: PPOTrainer) -> float:
+        """c_ad of this iteration: 0 in the warm-up, then as ``c_ad_schedule`` says."""
+        attack, it = self.attack, trainer.iteration
+        if it < attack.warmup_rollouts:
+            return 0.0
+        if attack.c_ad_schedule == "constant":
+            return attack.c_ad
+        total = max(1, trainer.num_iterations - attack.warmup_rollouts)
+        done = (it - attack.warmup_rollouts) / total
+        if attack.c_ad_schedule == "linear_decay":
+            return attack.c_ad * (1.0 - done)
+        return attack.c_ad * done
 
     def _executed(self, actions: Tensor) -> Tensor:
         """The adversary's actions as the game executed them (clipped to the action space)."""
         low, high = self._bounds
         return actions if low is None else torch.maximum(torch.minimum(actions, high), low)
+
+    def _victim_executed(self, actions: Tensor) -> Tensor:
+        """The victim's actions as the game executes them (``victim_actions: executed``)."""
+        low, high = self._victim_bounds
+        return torch.maximum(torch.minimum(actions, high), low)
 
     # -- the guided term (Eq. 13, 16) ---------------------------------------------------------
 
@@ -202,13 +260,17 @@ class GuidedTerm(Extension):
         out = batch["head"][rows] if "head" in batch else trainer.policy.head(batch["obs"][rows])
         if self.adversary_action.kind == "discrete":
             return out.softmax(-1)
-        return self._executed(out)
+        clipped = self._executed(out)
+        if self.attack.a_hat_gradient == "straight_through":
+            return out + (clipped - out).detach()
+        return clipped
 
     def loss(
         self, trainer: PPOTrainer, batch: dict[str, Tensor]
     ) -> tuple[Tensor, dict[str, float]] | None:
         valid = batch["valid_next"]
-        if self.attack.c_ad == 0:
+        c_ad = self._c_ad(trainer)
+        if c_ad == 0:
             return None
         rows = valid.nonzero().squeeze(1)  # once, for the six fields below (as valid-masking)
         if len(rows) == 0:
@@ -220,11 +282,19 @@ class GuidedTerm(Extension):
         target = batch["v_next_act"][rows]
         if self.victim_action.kind == "discrete":
             target = encode_action(self.victim_action, target)
+        elif self.attack.victim_actions == "executed":
+            predicted, target = self._victim_executed(predicted), self._victim_executed(target)
         action_dev = deviation(predicted - target, self.p)
         obs_dev = deviation(o_hat - batch["v_next_obs"][rows], self.p)
-        l_ad = action_dev - self.attack.eta * obs_dev
+        if self.attack.obs_reduction == "mean":
+            obs_dev = obs_dev / self.obs_dim
         lam = batch["lam"][rows]
-        term = -self.attack.c_ad * (lam * l_ad).mean() * (len(l_ad) / len(valid))
+        l_ad = action_dev - self.attack.eta * obs_dev
+        if self.attack.lambda_on == "both":
+            weighted = lam * l_ad
+        else:
+            weighted = lam * action_dev - self.attack.eta * obs_dev
+        term = -c_ad * weighted.mean() * (len(l_ad) / len(valid))
         logs = {
             "L_ad": float(l_ad.mean().detach()),
             "action_deviation": float(action_dev.mean().detach()),

@@ -57,6 +57,14 @@ class Extension:
     """
 
     name = "extension"
+    measure_gradients = False
+    """Log, once per update, the actor-gradient norm of this extension's term against PPO's.
+
+    On the update's first minibatch the trainer differentiates PPO's actor objective and the
+    term separately (``torch.autograd.grad``, which leaves ``.grad`` and so the training
+    untouched) and logs ``grad_norm_ppo``, ``<name>/grad_norm``, ``<name>/grad_ratio`` (term /
+    PPO) and ``<name>/grad_cosine``, all before the global-norm clip.
+    """
 
     def on_rollout_start(self, trainer: PPOTrainer) -> None:
         """Called before each rollout, outside inference mode: allocate buffer fields here.
@@ -220,6 +228,9 @@ class MinibatchLoss:
     """Share of samples whose ratio lies outside ``[1 - clip_coef, 1 + clip_coef]``."""
     logs: dict[str, float]
     """``<extension>/<key>`` logs, then ``pg_loss``, ``v_loss`` and ``entropy``."""
+    terms: dict[str, torch.Tensor] = field(default_factory=dict)
+    """The actor objective of PPO (``"ppo"``) and each extension's term, by name, for the
+    gradient diagnostics."""
 
 
 def _derive_seed(seed: int, iteration: int, stream: int) -> int:
@@ -532,6 +543,8 @@ class PPOTrainer:
                     for name, tensor in shuffled.items()
                 }
                 mb = self.minibatch_loss(batch)
+                if _epoch == 0 and start == 0:
+                    logs.update({k: [v] for k, v in self._gradient_logs(mb.terms).items()})
                 optimizer.zero_grad()
                 mb.loss.backward()
                 optimizer.clip_grad_norm_(cfg.max_grad_norm)
@@ -558,6 +571,31 @@ class PPOTrainer:
         # A frozen actor keeps its normalizer too: new statistics would change its actions.
         if policy.arch.normalize_obs and not self.frozen_actor:
             policy.normalizer.update(flat["obs"])
+        return out
+
+    def _gradient_logs(self, terms: dict[str, torch.Tensor]) -> dict[str, float]:
+        """Actor-gradient norms of PPO's objective and of each measured extension's term."""
+        measured = [e for e in self.extensions if e.measure_gradients and e.name in terms]
+        if not measured or "ppo" not in terms:
+            return {}
+        params = [p for n, p in self.policy.named_parameters() if not n.startswith("critic")]
+
+        def flat_grad(term: torch.Tensor) -> torch.Tensor:
+            grads = torch.autograd.grad(term, params, retain_graph=True, allow_unused=True)
+            pairs = zip(grads, params, strict=True)
+            flat = [(p.new_zeros(p.shape) if g is None else g).reshape(-1) for g, p in pairs]
+            return torch.cat(flat)
+
+        ppo = flat_grad(terms["ppo"])
+        ppo_norm = float(ppo.norm())
+        out = {"grad_norm_ppo": ppo_norm}
+        for ext in measured:
+            g = flat_grad(terms[ext.name])
+            norm = float(g.norm())
+            out[f"{ext.name}/grad_norm"] = norm
+            out[f"{ext.name}/grad_ratio"] = norm / ppo_norm if ppo_norm > 0 else float("nan")
+            denom = norm * ppo_norm
+            out[f"{ext.name}/grad_cosine"] = float(g @ ppo) / denom if denom > 0 else float("nan")
         return out
 
     def minibatch_loss(self, batch: dict[str, torch.Tensor]) -> MinibatchLoss:
@@ -588,15 +626,18 @@ class PPOTrainer:
             cfg.clip_coef if cfg.clip_vloss else None,
         )
         entropy_loss = entropy.mean()  # the entropy bonus S
+        terms: dict[str, torch.Tensor] = {}
         if self.frozen_actor:  # a value warm-up: only the critic learns
             loss = v_loss * cfg.vf_coef
         else:
-            loss = pg_loss - cfg.ent_coef * entropy_loss + cfg.vf_coef * v_loss  # -(Eq. 9)
+            terms["ppo"] = pg_loss - cfg.ent_coef * entropy_loss
+            loss = terms["ppo"] + cfg.vf_coef * v_loss  # -(Eq. 9)
         logs: dict[str, float] = {}
         for ext in self.extensions:
             extra = ext.loss(self, batch)
             if extra is not None:
                 term, term_logs = extra
+                terms[ext.name] = term
                 loss = loss + term
                 logs.update({f"{ext.name}/{key}": value for key, value in term_logs.items()})
         logs.update(
@@ -604,7 +645,7 @@ class PPOTrainer:
             v_loss=float(v_loss.detach()),
             entropy=float(entropy_loss.detach()),
         )
-        return MinibatchLoss(loss, approx_kl, clipfrac, logs)
+        return MinibatchLoss(loss, approx_kl, clipfrac, logs, terms)
 
     # -- the loop --------------------------------------------------------------------------
 
