@@ -9,7 +9,10 @@ per core, one torch thread each). It prints the machine's load before and after;
 method the final win rate against the victim across seeds (mean, min, max, and each seed's
 Wilson interval), the timesteps at which each seed's learning curve first reached 50%, the wall
 time summed over seeds, and per seed the training throughput with the seconds of rollout,
-update and evaluation; then the guided/baseline wall-time ratio. With
+update and evaluation; then the guided/baseline wall-time ratio and the paired comparison of
+guided against baseline over the seeds both trained (the one ``robustrl attack`` and the report
+give: the paired differences of final win rate, learning-curve area and timesteps to 50%, each
+with its bootstrap interval and verdict, and the smallest difference the run could detect). With
 ``--explainer-timesteps`` it also trains one seed of the guided attack with every explainer for
 that budget and prints each one's wall time relative to the baseline at the same budget.
 """
@@ -25,6 +28,7 @@ from tempfile import TemporaryDirectory
 import torch
 
 from robustrl.api import attack as run_attacks
+from robustrl.evaluation.paired import compare_attacks
 from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec, parse_attack
 
 VICTIM = VictimSpec(game="pong", policy="zoo:pong/victim", seat=1)
@@ -84,9 +88,13 @@ def main() -> None:
         guided, guid = train("guided", args.timesteps, args.seeds, out, evaluation)
         print(describe(guided, guid), flush=True)
         print(f"guided/baseline wall-time ratio: {guid.wall_s / base.wall_s:.2f}", flush=True)
+        # The product's paired comparison (the attack stage's own function), seed by seed.
+        paired = compare_attacks(guid, base, evaluation.confidence, evaluation.bootstrap_samples)
+        print(paired.sentence(guided.label, evaluation.threshold), flush=True)
         print(f"after: {machine()}", flush=True)
         results["baseline"] = base.model_dump(mode="json")
         results["guided"] = guid.model_dump(mode="json")
+        results["guided_vs_baseline"] = paired.model_dump(mode="json")
         if args.explainer_timesteps:
             small = args.explainer_timesteps
             quick = EvalSpec(episodes=100)

@@ -239,6 +239,11 @@ def attack(
             f"{list(result.timesteps_to_threshold.values())}",
             markup=False,
         )
+        if result.versus_baseline is not None:  # the paired comparison, as the report says it
+            sentence = result.versus_baseline.sentence(
+                result.label, audit_spec.evaluation.threshold
+            )
+            console.print(sentence, markup=False)
 
 
 @app.command()

@@ -20,8 +20,9 @@ Conventions of the data (kept from the dicts these models replace):
 The rules that the audit and the report both apply live here once: which attack is the
 strongest (:func:`strongest`), which seed of an attack is its best (:meth:`AttackResult.best_seed`),
 how mixes compare (:func:`same_mix`), which row a mix is (:meth:`DefenseSummary.row`), the
-exploitability level (:func:`exploitability`) and the verdict with its sentence
-(:meth:`Verdict.build`).
+exploitability level (:func:`exploitability`), the verdict with its sentence
+(:meth:`Verdict.build`) and the sentence of a paired comparison (:meth:`Comparison.sentence`;
+its numbers are computed by :mod:`robustrl.evaluation.paired`).
 
 This module imports nothing of robustrl but :mod:`robustrl.specs`: it sits just above the specs
 in the layers, and the report reads only it and the specs.
@@ -276,6 +277,138 @@ class AttackFinal(ResultModel):
     win_rate: SeedAggregate = Field(description="The final win rate across seeds.")
 
 
+#: The measures of a paired comparison, in the order they are reported.
+PairedMeasure = Literal["final_win_rate", "auc", "timesteps_to_threshold"]
+
+
+class PairedDifference(ResultModel):
+    """One measure of a method against the baseline, paired by training seed.
+
+    Every difference is the method's value minus the baseline's on the same seed; the interval
+    is the percentile bootstrap of their mean over seeds (seeds resampled, both methods' values
+    of a seed together), seeded, so the same results give the same interval.
+    """
+
+    measure: PairedMeasure = Field(description="What is compared.")
+    higher_is_better: bool = Field(
+        description="Whether a larger value is better for the method (false for timesteps)."
+    )
+    n: int = Field(description="Paired seeds.")
+    mean: float = Field(description="Mean paired difference (method minus baseline).")
+    ci: Interval | None = Field(
+        description="Paired bootstrap interval of the mean difference; null with one seed."
+    )
+    per_seed: dict[str, float] = Field(description="Each seed's difference, keyed by the seed.")
+    better: int = Field(description="Seeds where the method did better than the baseline.")
+    worse: int = Field(description="Seeds where the method did worse.")
+    equal: int = Field(description="Seeds where the two were equal.")
+    mde: float | None = Field(
+        description=(
+            "The smallest difference this run could have detected: (t_{1-alpha/2, n-1} + "
+            "t_{power, n-1}) * sd(differences) / sqrt(n); null with fewer than two seeds."
+        )
+    )
+    verdict: str = Field(
+        description=(
+            "'better' or 'worse' when the interval excludes 0, else 'not distinguishable (...)' "
+            "with what this run could have detected."
+        )
+    )
+    censored_method: int | None = Field(
+        description=(
+            "Timesteps to threshold only: the method's paired seeds that never reached the "
+            "threshold, counted as its budget; null for the other measures."
+        )
+    )
+    censored_baseline: int | None = Field(
+        description="Timesteps to threshold only: the same for the baseline; null otherwise."
+    )
+
+    @property
+    def distinguishable(self) -> bool:
+        """Whether the interval excludes 0 (the verdict is 'better' or 'worse')."""
+        return self.verdict in ("better", "worse")
+
+
+class Comparison(ResultModel):
+    """An attack against the run's baseline attack over the training seeds both share."""
+
+    versus: str = Field(description="The label of the baseline attack compared against.")
+    seeds: list[int] = Field(description="The paired seeds: those both attacks trained.")
+    unpaired_seeds: list[int] = Field(
+        description="Seeds that only one of the two attacks trained (left out of every measure)."
+    )
+    confidence: float = Field(description="Level of the intervals (evaluation.confidence).")
+    bootstrap_samples: int = Field(description="Resamples of each paired bootstrap.")
+    power: float = Field(description="The power at which mde is computed.")
+    final_win_rate: PairedDifference | None = Field(
+        description="Final win rate against the victim; null: see absent."
+    )
+    auc: PairedDifference | None = Field(
+        description=(
+            "The learning curve's normalized area: the trapezoid under (timesteps, win rate) "
+            "over the span of timesteps, in [0, 1]; only where both curves of every paired "
+            "seed have the same timesteps. Null: see absent."
+        )
+    )
+    timesteps_to_threshold: PairedDifference | None = Field(
+        description=(
+            "Timesteps until the learning curve first reached the threshold (lower is "
+            "better); a seed that never reached it counts as its attack's budget. Null: see "
+            "absent."
+        )
+    )
+    wall_time_ratio: float | None = Field(
+        description=(
+            "The method's wall time over the baseline's, each summed over the paired seeds; "
+            "null: see absent."
+        )
+    )
+    absent: dict[str, str] = Field(
+        description="Why a measure above is null, keyed by its field name."
+    )
+
+    def sentence(self, label: str, threshold: float) -> str:
+        """The comparison in one sentence, e.g. ``"guided-gradient-l1 vs baseline over 8
+        paired seeds: final win rate -0.056 [-0.141, +0.021], not distinguishable (...)"``.
+
+        ``label`` names the attack compared, ``threshold`` is evaluation.threshold.
+        """
+        n = len(self.seeds)
+        head = f"{label} vs {self.versus} over {n} paired seed{'' if n == 1 else 's'}"
+        if 0 < n <= 8:
+            head += f" ({', '.join(str(s) for s in self.seeds)})"
+        if self.unpaired_seeds:
+            head += f", seeds {', '.join(str(s) for s in self.unpaired_seeds)} unpaired"
+        measures = (
+            ("final win rate", "final_win_rate", "{:+.3f}"),
+            ("learning-curve area", "auc", "{:+.3f}"),
+            (f"timesteps to {threshold:.0%}", "timesteps_to_threshold", "{:+,.0f}"),
+        )
+        parts = [
+            _paired_text(name, getattr(self, key), fmt, self.absent.get(key, "no paired seed"))
+            for name, key, fmt in measures
+        ]
+        if self.wall_time_ratio is not None:
+            parts.append(f"wall time {self.wall_time_ratio:.2f}x the baseline's")
+        return f"{head}: {'; '.join(parts)}."
+
+
+def _paired_text(name: str, diff: PairedDifference | None, fmt: str, why_absent: str) -> str:
+    """One measure of :meth:`Comparison.sentence`: its mean, interval and verdict."""
+    if diff is None:
+        return f"{name} not compared ({why_absent})"
+    text = f"{name} {fmt.format(diff.mean)}"
+    if diff.ci is not None:
+        text += f" [{fmt.format(diff.ci[0])}, {fmt.format(diff.ci[1])}]"
+    if (diff.censored_method or 0) + (diff.censored_baseline or 0) > 0:
+        text += (
+            f" (never reached, counted as the budget: {diff.censored_method} of {diff.n} "
+            f"seeds of the method, {diff.censored_baseline} of the baseline)"
+        )
+    return f"{text}, {diff.verdict}"
+
+
 class AttackResult(ResultModel):
     """An attack over all its seeds (``attacks/LABEL/result.json``)."""
 
@@ -295,6 +428,21 @@ class AttackResult(ResultModel):
         description="Each seed's timesteps to the threshold (null: never), keyed by the seed."
     )
     per_seed: list[SeedResult] = Field(description="Each seed's result, in seed order.")
+    versus_baseline: Comparison | None = Field(
+        default=None,
+        description=(
+            "This attack against the run's baseline attack (the first of method baseline), "
+            "paired by seed; absent for the baseline itself, in a run without one, and in "
+            "results of older robustrl."
+        ),
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        data = handler(self)
+        if isinstance(data, dict) and data.get("versus_baseline", 0) is None:
+            del data["versus_baseline"]
+        return data
 
     @property
     def mean_win_rate(self) -> float:

@@ -1,8 +1,10 @@
 """Stage ``attacks``: every attack x seed against the victim, as one batch of parallel jobs.
 
 Each seed trains in its own content-keyed folder ``attacks/LABEL/seed-S-KEY``
-(:func:`seed_job`); the attack's summary across seeds is ``attacks/LABEL/result.json``. The
-defense's re-attacks are the same jobs, nested in the defense's folders.
+(:func:`seed_job`); the attack's summary across seeds is ``attacks/LABEL/result.json``, which
+carries, for every attack but the baseline, its paired comparison with the run's baseline attack
+(``versus_baseline``, :func:`robustrl.evaluation.paired.attach_comparisons`). The defense's
+re-attacks are the same jobs, nested in the defense's folders.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from robustrl.attacks.training import summarize, train_adversary
 from robustrl.audit.context import RunContext
 from robustrl.audit.executors import Job
 from robustrl.audit.jobs import RESULT, JobFolder, content_key, run_job, victim_identity
+from robustrl.evaluation.paired import attach_comparisons
 from robustrl.results import AttackResult, SeedResult, strongest
 from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec
 
@@ -95,9 +98,12 @@ def run_attacks(ctx: RunContext, attacks: list[AttackSpecBase] | None = None) ->
     summaries = []
     for i, attack in enumerate(attacks):
         seeds = [r for r, owner in zip(results, owners, strict=True) if owner == i]
-        summary = summarize(attack, seeds, spec.evaluation)
+        summaries.append(summarize(attack, seeds, spec.evaluation))
+    # Every summary exists: each attack is compared with the run's baseline, seed by seed.
+    evaluation = spec.evaluation
+    summaries = attach_comparisons(summaries, evaluation.confidence, evaluation.bootstrap_samples)
+    for attack, summary in zip(attacks, summaries, strict=True):
         ctx.write_summary(f"attacks/{attack.label}/{RESULT}", summary.model_dump(mode="json"))
-        summaries.append(summary)
     return summaries
 
 

@@ -173,6 +173,7 @@ def assemble_results(out: str | Path) -> AuditResults:
 NOT_MEASUREMENTS = frozenset(
     {
         "wall_s",
+        "wall_time_ratio",
         "steps_per_s",
         "sps",
         "rollout_sps",

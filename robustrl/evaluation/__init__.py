@@ -1,5 +1,6 @@
 """Evaluation: matches and their outcomes, statistics (Wilson, bootstrap across seeds, the
-one-seed rule, time to threshold), robustness and generalization.
+one-seed rule, time to threshold), paired comparisons of two methods across their seeds,
+robustness and generalization.
 
 Every layer that measures a policy (attacks, defenses, the audit) calls this package; nothing
 else computes an interval or plays an evaluation match.
@@ -17,6 +18,7 @@ from robustrl.evaluation.stats import (
     CI_ONE_SEED,
     across_seeds,
     aggregate,
+    bootstrap_interval,
     first_reaching,
     interquartile_mean,
     wilson_interval,
@@ -29,6 +31,7 @@ __all__ = [
     "MatchResult",
     "across_seeds",
     "aggregate",
+    "bootstrap_interval",
     "evaluate_policies",
     "evaluation_game",
     "first_reaching",

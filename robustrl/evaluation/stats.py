@@ -1,7 +1,8 @@
 """Statistics of evaluations: Wilson intervals per match, aggregates across training seeds.
 
 Across training seeds (the unit of replication, never episodes) :func:`aggregate` reports the
-mean, the interquartile mean, min, max and a bootstrap interval of the mean;
+mean, the interquartile mean, min, max and a bootstrap interval of the mean
+(:func:`bootstrap_interval`, also the paired bootstrap of :mod:`robustrl.evaluation.paired`);
 :func:`across_seeds` adds the one-seed rule (a single seed has no spread to bootstrap: its
 Wilson interval over episodes stands in, labelled). :func:`first_reaching` is sample
 efficiency: the timesteps at which a learning curve first reaches a threshold.
@@ -63,6 +64,34 @@ def interquartile_mean(values: list[float]) -> float:
     return float((weights * x).sum() / weights.sum())
 
 
+def bootstrap_interval(
+    values: Sequence[float], confidence: float = 0.95, samples: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (scipy), seeded.
+
+    Each resample draws ``len(values)`` of the values with replacement: across training seeds,
+    a resample of seeds. Bootstrapping per-seed *differences* of two methods this way is the
+    paired bootstrap (the two methods' values of a seed are drawn together). One value has no
+    spread to resample: its interval is ``(value, value)``. ValueError for no values.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if len(x) == 0:
+        raise ValueError("no values to bootstrap")
+    if len(x) == 1:
+        return (float(x[0]), float(x[0]))
+    from scipy.stats import bootstrap
+
+    res = bootstrap(
+        (x,),
+        np.mean,
+        confidence_level=confidence,
+        n_resamples=samples,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
+    return (float(res.confidence_interval.low), float(res.confidence_interval.high))
+
+
 def aggregate(
     values: list[float], confidence: float = 0.95, samples: int = 10_000, seed: int = 0
 ) -> dict[str, Any]:
@@ -70,20 +99,7 @@ def aggregate(
     x = np.asarray(values, dtype=np.float64)
     if len(x) == 0:
         return {"n": 0, "mean": None, "iqm": None, "min": None, "max": None, "ci": None}
-    if len(x) == 1:
-        ci = [float(x[0]), float(x[0])]
-    else:
-        from scipy.stats import bootstrap
-
-        res = bootstrap(
-            (x,),
-            np.mean,
-            confidence_level=confidence,
-            n_resamples=samples,
-            method="percentile",
-            random_state=np.random.default_rng(seed),
-        )
-        ci = [float(res.confidence_interval.low), float(res.confidence_interval.high)]
+    ci = list(bootstrap_interval(x.tolist(), confidence, samples, seed))
     return {
         "n": len(x),
         "mean": float(x.mean()),

@@ -75,6 +75,10 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
         "manifest": model.manifest_view(results),
         "version": results.manifest.robustrl,
         "format": results.format,
-        "notes": {"attacks": model.ATTACKS_NOTE, "defense": model.DEFENSE_NOTE},
+        "notes": {
+            "attacks": model.ATTACKS_NOTE,
+            "paired": model.PAIRED_NOTE,
+            "defense": model.DEFENSE_NOTE,
+        },
     }
     return _environment().get_template("report.html.j2").render(**context)

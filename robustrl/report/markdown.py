@@ -77,6 +77,9 @@ def render_markdown(
         "",
     ]
     out += table(attacks.table)
+    if attacks.comparisons:
+        out += [model.PAIRED_NOTE, ""]
+        out += [*(f"- {escape(sentence)}" for sentence in attacks.comparisons), ""]
 
     out += ["## Saliency", ""]
     saliency = model.saliency_view(results)

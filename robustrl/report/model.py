@@ -24,6 +24,8 @@ from robustrl.results import (
     RESULTS_FORMAT,
     Aggregate,
     AuditResults,
+    Comparison,
+    PairedDifference,
     RetainedMeasure,
     first_problem,
     seed_order,
@@ -41,6 +43,13 @@ ATTACKS_NOTE = (
     "Final win rate of each attack's adversaries against the victim, evaluated after training: "
     "the mean across seeds with its interval, min–max and interquartile mean (IQM) across "
     "seeds. " + INTERVALS_NOTE
+)
+PAIRED_NOTE = (
+    "Δ columns: each attack against the baseline attack on the training seeds both trained, "
+    "method minus baseline seed by seed, with the paired bootstrap interval of the mean "
+    "difference; AUC is the learning curve's normalized area; a seed that never reached the "
+    "threshold counts as its budget. An interval that includes 0 is not distinguishable, "
+    "whatever the means say."
 )
 DEFENSE_NOTE = (
     "Each mix retrains the victim with PPO, playing each episode against one of the attack's "
@@ -222,6 +231,15 @@ def verdict_view(results: AuditResults) -> VerdictView:
             reach_text(verdict.timesteps_to_threshold, verdict.threshold, verdict.timesteps),
         ),
     ]
+    compared = results.best_attack().versus_baseline
+    if compared is not None:
+        # "Best" is the highest mean; whether it beats the baseline is the paired verdict's.
+        facts.append(
+            (
+                "Best adversary vs baseline",
+                compared.sentence(verdict.best_attack, verdict.threshold),
+            )
+        )
     row = verdict.recommended
     if row is None or results.defense is None:
         facts.append(("Recommended defense", "not run (the audit has no defense stage)"))
@@ -301,49 +319,96 @@ def baseline_view(results: AuditResults) -> BaselineView:
 
 @dataclass
 class AttacksView:
-    """One row per attack method."""
+    """One row per attack method, and one sentence per attack compared with the baseline."""
 
     table: Table
     threshold: float
+    comparisons: list[str] = field(default_factory=list)
+
+
+#: The attack table's paired columns, shown when some attack has a comparison.
+PAIRED_HEADERS = [
+    "Δ final win rate vs baseline [CI]",
+    "Δ AUC vs baseline [CI]",
+    "Δ timesteps to threshold vs baseline [CI]",
+    "Wall-time ratio vs baseline",
+]
+
+
+def paired_cell(diff: PairedDifference | None, timesteps: bool = False) -> Cell:
+    """A paired difference's mean and interval, signed (counts for timesteps), with the
+    censored seeds of a timesteps difference on a second line; a dash when absent."""
+    if diff is None:
+        return MISSING
+
+    def text(value: float) -> str:
+        return f"{value:+,.0f}" if timesteps else signed(value)
+
+    shown = text(diff.mean)
+    if diff.ci is not None:
+        shown += f" [{text(diff.ci[0])}, {text(diff.ci[1])}]"
+    if diff.censored_method is None or diff.censored_baseline is None:
+        return shown
+    censored = f"method {diff.censored_method}, baseline {diff.censored_baseline} of {diff.n}"
+    return [shown, f"{NOT_REACHED}: {censored}"]
+
+
+def paired_cells(comparison: Comparison | None) -> list[Cell]:
+    """The attack table's paired columns of one attack (dashes without a comparison)."""
+    if comparison is None:
+        return [MISSING] * len(PAIRED_HEADERS)
+    ratio = comparison.wall_time_ratio
+    return [
+        paired_cell(comparison.final_win_rate),
+        paired_cell(comparison.auc),
+        paired_cell(comparison.timesteps_to_threshold, timesteps=True),
+        MISSING if ratio is None else f"{ratio:.2f}×",
+    ]
 
 
 def attacks_view(results: AuditResults) -> AttacksView:
-    """The attack table: final win rate across seeds and the cost of each attack."""
-    table = Table(
-        [
-            "Attack",
-            "Method",
-            "Seeds",
-            "Timesteps",
-            "Final win rate [bootstrap CI]",
-            "Min–max",
-            "IQM",
-            "Timesteps to threshold",
-            "Wall time (s)",
-            "Steps/s",
-        ],
-        numeric=[False, False, True, True, True, True, True, True, True, True],
-    )
+    """The attack table: final win rate across seeds and the cost of each attack; with a
+    baseline attack, each other attack's paired differences from it and their sentences."""
+    paired = any(a.versus_baseline is not None for a in results.attacks)
+    headers = [
+        "Attack",
+        "Method",
+        "Seeds",
+        "Timesteps",
+        "Final win rate [bootstrap CI]",
+        "Min–max",
+        "IQM",
+        "Timesteps to threshold",
+        "Wall time (s)",
+        "Steps/s",
+    ]
+    if paired:
+        headers += PAIRED_HEADERS
+    table = Table(headers, numeric=[False, False] + [True] * (len(headers) - 2))
+    threshold = results.verdict.threshold
+    comparisons = []
     for attack in results.attacks:
         final = attack.final.win_rate
         reached = sorted(attack.timesteps_to_threshold.items(), key=lambda kv: seed_order(kv[0]))
         tts = [f"seed {s}: {NOT_REACHED if v is None else count(v)}" for s, v in reached]
-        table.add(
-            [
-                attack.label,
-                attack.method,
-                seeds_text(attack.seeds),
-                count(attack.timesteps),
-                interval(final.mean, final.ci),
-                min_max(final),
-                rate(final.iqm),
-                tts or MISSING,
-                seconds(attack.wall_s),
-                count(attack.steps_per_s),
-            ],
-            "best" if attack.label == results.verdict.best_attack else "",
-        )
-    return AttacksView(table, results.verdict.threshold)
+        cells: list[Cell] = [
+            attack.label,
+            attack.method,
+            seeds_text(attack.seeds),
+            count(attack.timesteps),
+            interval(final.mean, final.ci),
+            min_max(final),
+            rate(final.iqm),
+            tts or MISSING,
+            seconds(attack.wall_s),
+            count(attack.steps_per_s),
+        ]
+        if paired:
+            cells += paired_cells(attack.versus_baseline)
+        table.add(cells, "best" if attack.label == results.verdict.best_attack else "")
+        if attack.versus_baseline is not None:
+            comparisons.append(attack.versus_baseline.sentence(attack.label, threshold))
+    return AttacksView(table, threshold, comparisons)
 
 
 # --- 4. saliency -----------------------------------------------------------------------------
