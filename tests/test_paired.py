@@ -312,7 +312,7 @@ def test_report_says_the_verdict_sentence():
     )
     md = render_markdown(results)
     assert f"- {sentence}" in md  # under the attack table
-    assert f"- **Best adversary vs baseline:** {sentence}" in md  # and in the headline
+    assert f"- **guided-gradient-l1 vs baseline:** {sentence}" in md  # and in the headline
     assert "| Δ final win rate vs baseline [CI] | Δ AUC vs baseline [CI] |" in md
     assert "| +0.018 [+0.000, +0.035] | +0.051 [-0.009, +0.111] |" in md
     page = render_html(results)

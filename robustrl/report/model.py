@@ -231,15 +231,16 @@ def verdict_view(results: AuditResults) -> VerdictView:
             reach_text(verdict.timesteps_to_threshold, verdict.threshold, verdict.timesteps),
         ),
     ]
-    compared = results.best_attack().versus_baseline
-    if compared is not None:
-        # "Best" is the highest mean; whether it beats the baseline is the paired verdict's.
-        facts.append(
-            (
-                "Best adversary vs baseline",
-                compared.sentence(verdict.best_attack, verdict.threshold),
+    # "Best" is the highest mean; whether an attack beats the baseline is the paired verdict's,
+    # given for every compared attack whichever mean is highest.
+    for attack in results.attacks:
+        if attack.versus_baseline is not None:
+            facts.append(
+                (
+                    f"{attack.label} vs {attack.versus_baseline.versus}",
+                    attack.versus_baseline.sentence(attack.label, verdict.threshold),
+                )
             )
-        )
     row = verdict.recommended
     if row is None or results.defense is None:
         facts.append(("Recommended defense", "not run (the audit has no defense stage)"))

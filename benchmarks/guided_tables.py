@@ -1,0 +1,122 @@
+"""The README's guided-attack tables, from finished attack runs (issue #14).
+
+    robustrl attack recipes/pong/attack-ablations.yaml --out runs/ablations-victim
+    python benchmarks/guided_tables.py recipes/pong/attack-ablations.yaml runs/ablations-victim \
+        --save benchmarks/results/guided/ablations-victim.json
+
+For each attack of the recipe, in its order, it reads the run's ``attacks/LABEL/result.json``
+(written by the attack stage, with its paired comparison against the run's baseline) and prints
+one markdown row: the final win rate across seeds (mean and bootstrap interval), the paired
+differences against the baseline in final win rate and learning-curve AUC (mean and paired
+bootstrap interval, with the smallest difference the run could detect), the timesteps to 50%
+per seed ("-" where a seed never reached it), the wall-time ratio, and the verdict. ``--save``
+writes the same numbers, with the command, as a small JSON file. It reads results only; every
+number is the attack stage's own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from robustrl.results import AttackResult
+from robustrl.specio import load_spec
+
+
+def _interval(ci: Any, fmt: str = "{:+.3f}") -> str:
+    return "" if ci is None else f" [{fmt.format(ci[0])}, {fmt.format(ci[1])}]"
+
+
+def _difference(diff: Any) -> str:
+    if diff is None:
+        return "n/a"
+    mde = "" if diff.mde is None else f" (mde {diff.mde:.3f})"
+    return f"{diff.mean:+.3f}{_interval(diff.ci)}{mde}"
+
+
+def _verdict(diff: Any) -> str:
+    if diff is None:
+        return ""
+    return diff.verdict.split(" (")[0]
+
+
+def row(result: AttackResult) -> str:
+    """One markdown row of the table."""
+    stats = result.final.win_rate
+    reach = "; ".join(
+        "-" if v is None else f"{v / 1e6:.2f}M" for v in result.timesteps_to_threshold.values()
+    )
+    comparison = result.versus_baseline
+    if comparison is None:
+        cells = ["", "", "", ""]
+    else:
+        final, auc = comparison.final_win_rate, comparison.auc
+        ratio = comparison.wall_time_ratio
+        cells = [
+            _difference(final),
+            _difference(auc),
+            "" if ratio is None else f"{ratio:.2f}",
+            f"{_verdict(final)} / {_verdict(auc)}",
+        ]
+    head = f"{stats.mean:.3f}{_interval(stats.ci, '{:.3f}')}"
+    return f"| {result.label} | {head} | {cells[0]} | {cells[1]} | {reach} | {cells[2]} | {cells[3]} |"
+
+
+HEADER = (
+    "| attack | final win rate, mean [95% CI] | Δ final vs baseline [95% CI] (mde) "
+    "| Δ AUC vs baseline [95% CI] (mde) | timesteps to 50% per seed | wall ratio "
+    "| verdict (final / AUC) |\n|---|---|---|---|---|---|---|"
+)
+
+
+def compact(result: AttackResult) -> dict[str, Any]:
+    """The numbers the tables use, small enough to commit."""
+    return {
+        "label": result.label,
+        "method": result.method,
+        "seeds": result.seeds,
+        "timesteps": result.timesteps,
+        "wall_s": result.wall_s,
+        "final_win_rate": {str(s): v.win_rate for s, v in result.final.per_seed.items()},
+        "final_win_rate_across_seeds": result.final.win_rate.model_dump(mode="json"),
+        "timesteps_to_threshold": result.timesteps_to_threshold,
+        "versus_baseline": None
+        if result.versus_baseline is None
+        else result.versus_baseline.model_dump(mode="json"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("recipe", type=Path)
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--save", type=Path)
+    args = parser.parse_args(argv)
+    spec = load_spec(args.recipe)
+    results = []
+    for attack in spec.attacks:
+        path = args.run / "attacks" / attack.label / "result.json"
+        if not path.exists():
+            print(f"{attack.label}: no result yet ({path})", file=sys.stderr)
+            continue
+        results.append(AttackResult.model_validate_json(path.read_text()))
+    print(f"victim {spec.victim.policy}, {args.run}\n")
+    print(HEADER)
+    for result in results:
+        print(row(result))
+    if args.save:
+        args.save.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "command": f"robustrl attack {args.recipe} --out {args.run}",
+            "victim": str(spec.victim.policy),
+            "attacks": [compact(r) for r in results],
+        }
+        args.save.write_text(json.dumps(payload, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+# yaml-language-server: $schema=../../schemas/audit.schema.json
+#
+# Issue #14 against the stronger victim: the attacks of recipes/pong/attack-ablations.yaml, plus
+# the paper's Experiment I (the gradient explainer of guided-paper against random and constant
+# lambda) and Experiment III (the white-box F against the black-box surrogate), all on the same
+# 8 seeds at 1M timesteps. Run (about 70 min on 2 cores):
+#   robustrl attack recipes/pong/attack-ablations-strong.yaml --out runs/ablations-strong
+victim:
+  game: pong
+  seat: 1
+  policy: zoo:pong/victim-strong
+attacks:
+  - {name: baseline, method: baseline, timesteps: 1_000_000, seeds: 8}
+  # Eq. 13 and 16 as the paper writes them: the observation term summed over the 13 features
+  # with eta 1, lambda on the whole L_ad, raw victim means, a^ clamped.
+  - {name: guided-paper, method: guided, timesteps: 1_000_000, seeds: 8}
+  # Experiment I: lambda from no explanation at all.
+  - {name: guided-random-lambda, method: guided, explainer: random, timesteps: 1_000_000, seeds: 8}
+  - {name: guided-constant-lambda, method: guided, explainer: constant, timesteps: 1_000_000, seeds: 8}
+  # Experiment III: F is the victim's own network.
+  - {name: guided-whitebox, method: guided, whitebox: true, timesteps: 1_000_000, seeds: 8}
+  # The reference code's weighting: the mean over features, eta 0.2, lambda on the action term.
+  - name: guided-reference
+    method: guided
+    obs_reduction: mean
+    eta: 0.2
+    lambda_on: action
+    timesteps: 1_000_000
+    seeds: 8
+  # Deviations of the victim's executed (clipped) actions only.
+  - {name: guided-executed, method: guided, victim_actions: executed, timesteps: 1_000_000, seeds: 8}
+  # a^ keeps its gradient beyond the adversary's bounds.
+  - name: guided-straight-through
+    method: guided
+    a_hat_gradient: straight_through
+    timesteps: 1_000_000
+    seeds: 8
+  # F and H fitted on 8 rollouts (3 epochs each) before the term enters the update.
+  - name: guided-warmup
+    method: guided
+    warmup_rollouts: 8
+    surrogates: {epochs: 3}
+    timesteps: 1_000_000
+    seeds: 8
+  # lambda from perturbing only the adversary's features (the rest of the observation kept).
+  - {name: guided-opponent-lambda, method: guided, lambda_perturbation: opponent, timesteps: 1_000_000, seeds: 8}
+  # c_ad decays linearly to 0: the term steers early, PPO alone finishes.
+  - {name: guided-decay, method: guided, c_ad_schedule: linear_decay, timesteps: 1_000_000, seeds: 8}
+  # Every change above but the decay, together.
+  - name: guided-combined
+    method: guided
+    obs_reduction: mean
+    eta: 0.2
+    lambda_on: action
+    victim_actions: executed
+    a_hat_gradient: straight_through
+    warmup_rollouts: 8
+    surrogates: {epochs: 3}
+    lambda_perturbation: opponent
+    timesteps: 1_000_000
+    seeds: 8
+defense: null

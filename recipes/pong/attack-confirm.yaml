@@ -1,0 +1,13 @@
+# yaml-language-server: $schema=../../schemas/audit.schema.json
+#
+# Issue #14: the defaults chosen on seeds 0-7 (recipes/pong/attack-ablations.yaml), re-measured
+# on fresh training seeds 1000-1007 that no choice looked at. Run:
+#   robustrl attack recipes/pong/attack-confirm.yaml --out runs/confirm-victim
+victim:
+  game: pong
+  seat: 1
+  policy: zoo:pong/victim
+attacks:
+  - {name: baseline, method: baseline, timesteps: 1_000_000, seed: 1000, seeds: 8}
+  - {name: guided-paper, method: guided, timesteps: 1_000_000, seed: 1000, seeds: 8}
+defense: null
