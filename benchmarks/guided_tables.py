@@ -62,7 +62,7 @@ def row(result: AttackResult) -> str:
             f"{_verdict(final)} / {_verdict(auc)}",
         ]
     head = f"{stats.mean:.3f}{_interval(stats.ci, '{:.3f}')}"
-    return f"| {result.label} | {head} | {cells[0]} | {cells[1]} | {reach} | {cells[2]} | {cells[3]} |"
+    return "| " + " | ".join([result.label, head, cells[0], cells[1], reach, *cells[2:]]) + " |"
 
 
 HEADER = (
