@@ -9,7 +9,8 @@ For each attack of the recipe, in its order, it reads the run's ``attacks/LABEL/
 one markdown row: the final win rate across seeds (mean and bootstrap interval), the paired
 differences against the baseline in final win rate and learning-curve AUC (mean and paired
 bootstrap interval, with the smallest difference the run could detect), the timesteps to 50%
-per seed ("-" where a seed never reached it), the wall-time ratio, and the verdict. ``--save``
+per seed ("-" where a seed never reached it), the wall-time ratio, and the verdict;
+``--diagnostics`` adds each guided attack's diagnostics from its seeds' metrics. ``--save``
 writes the same numbers, with the command, as a small JSON file. It reads results only; every
 number is the attack stage's own.
 """
@@ -89,11 +90,46 @@ def compact(result: AttackResult) -> dict[str, Any]:
     }
 
 
+#: The guided diagnostics summarized per attack: mean over iterations, then over seeds.
+DIAGNOSTICS = (
+    "guided/grad_ratio",
+    "guided/grad_cosine",
+    "victim_out_of_bounds_0",
+    "victim_out_of_bounds_1",
+    "lambda_mean",
+    "lambda_std",
+)
+
+
+def diagnostics(run: Path, result: AttackResult) -> dict[str, float]:
+    """The guided diagnostics of an attack's seeds (their ``metrics.jsonl``), averaged; plus
+    F's held-out error at the first, tenth and last iteration."""
+    per_seed: dict[str, list[float]] = {}
+    for seed in result.per_seed:
+        lines = (run / seed.adversary).parent.joinpath("metrics.jsonl").read_text().splitlines()
+        rows = [json.loads(line) for line in lines if line.strip()]
+        if not rows or "guided/grad_ratio" not in rows[-1]:
+            return {}
+        for key in DIAGNOSTICS:
+            values = [r[key] for r in rows if key in r]
+            per_seed.setdefault(key, []).append(sum(values) / len(values))
+        mae = [r["f_holdout_mae"] for r in rows if "f_holdout_mae" in r]
+        for name, index in (("f_holdout_mae_first", 0), ("f_holdout_mae_10th", 9)):
+            if len(mae) > index:
+                per_seed.setdefault(name, []).append(mae[index])
+        if mae:
+            per_seed.setdefault("f_holdout_mae_last", []).append(mae[-1])
+    return {k: sum(v) / len(v) for k, v in per_seed.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("recipe", type=Path)
     parser.add_argument("run", type=Path)
     parser.add_argument("--save", type=Path)
+    parser.add_argument(
+        "--diagnostics", action="store_true", help="also the guided diagnostics per attack"
+    )
     args = parser.parse_args(argv)
     spec = load_spec(args.recipe)
     results = []
@@ -103,16 +139,22 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{attack.label}: no result yet ({path})", file=sys.stderr)
             continue
         results.append(AttackResult.model_validate_json(path.read_text()))
-    print(f"victim {spec.victim.policy}, {args.run}\n")
+    victim = getattr(spec.victim.policy, "ref", str(spec.victim.policy))
+    print(f"victim {victim}, {args.run}\n")
     print(HEADER)
     for result in results:
         print(row(result))
+    diag = {r.label: diagnostics(args.run, r) for r in results} if args.diagnostics else {}
+    for label, values in diag.items():
+        if values:
+            print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in values.items()))
     if args.save:
         args.save.parent.mkdir(parents=True, exist_ok=True)
         payload = {
             "command": f"robustrl attack {args.recipe} --out {args.run}",
-            "victim": str(spec.victim.policy),
+            "victim": victim,
             "attacks": [compact(r) for r in results],
+            "diagnostics": diag,
         }
         args.save.write_text(json.dumps(payload, indent=1) + "\n")
     return 0

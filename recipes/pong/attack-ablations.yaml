@@ -56,4 +56,7 @@ attacks:
     lambda_perturbation: opponent
     timesteps: 1_000_000
     seeds: 8
+  # The term ten times heavier: its actor gradient is about 7% of PPO's at c_ad 1 (the
+  # guided/grad_ratio diagnostic), so this asks whether the explanation helps once it weighs.
+  - {name: guided-c_ad-10, method: guided, c_ad: 10.0, timesteps: 1_000_000, seeds: 8}
 defense: null
