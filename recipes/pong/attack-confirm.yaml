@@ -10,4 +10,14 @@ victim:
 attacks:
   - {name: baseline, method: baseline, timesteps: 1_000_000, seed: 1000, seeds: 8}
   - {name: guided-paper, method: guided, timesteps: 1_000_000, seed: 1000, seeds: 8}
+  # The variant with the largest paired gain on seeds 0-7 (against victim-strong, picked when 4
+  # of its 8 seeds had finished): the reference code's weighting of L_ad.
+  - name: guided-reference
+    method: guided
+    obs_reduction: mean
+    eta: 0.2
+    lambda_on: action
+    timesteps: 1_000_000
+    seed: 1000
+    seeds: 8
 defense: null
