@@ -20,4 +20,13 @@ attacks:
     timesteps: 1_000_000
     seed: 1000
     seeds: 8
+  # The variant with the largest paired gain on seeds 0-7 against victim-strong once all 8 of
+  # its seeds had finished: F and H fitted on 8 rollouts (3 epochs each) before the term enters.
+  - name: guided-warmup
+    method: guided
+    warmup_rollouts: 8
+    surrogates: {epochs: 3}
+    timesteps: 1_000_000
+    seed: 1000
+    seeds: 8
 defense: null
