@@ -10,7 +10,9 @@ one markdown row: the final win rate across seeds (mean and bootstrap interval),
 differences against the baseline in final win rate and learning-curve AUC (mean and paired
 bootstrap interval, with the smallest difference the run could detect), the timesteps to 50%
 per seed ("-" where a seed never reached it), the wall-time ratio, and the verdict;
-``--diagnostics`` adds each guided attack's diagnostics from its seeds' metrics. ``--save``
+``--diagnostics`` adds each guided attack's diagnostics from its seeds' metrics, and ``--pair A
+B`` the paired comparison of two attacks of the run (``compare_attacks``, as the stage compares
+each attack with the baseline). ``--save``
 writes the same numbers, with the command, as a small JSON file. It reads results only; every
 number is the attack stage's own.
 """
@@ -23,6 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robustrl.evaluation.paired import compare_attacks
 from robustrl.results import AttackResult
 from robustrl.specio import load_spec
 
@@ -128,6 +131,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path)
     parser.add_argument("--save", type=Path)
     parser.add_argument(
+        "--pair",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("A", "B"),
+        help="also compare attack A with attack B, paired over their seeds (repeatable)",
+    )
+    parser.add_argument(
         "--diagnostics", action="store_true", help="also the guided diagnostics per attack"
     )
     args = parser.parse_args(argv)
@@ -148,6 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     for label, values in diag.items():
         if values:
             print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in values.items()))
+    by_label = {r.label: r for r in results}
+    pairs = {}
+    for a, b in args.pair:
+        comparison = compare_attacks(
+            by_label[a], by_label[b], spec.evaluation.confidence, spec.evaluation.bootstrap_samples
+        )
+        pairs[f"{a} vs {b}"] = comparison.model_dump(mode="json")
+        print(comparison.sentence(a, spec.evaluation.threshold))
     if args.save:
         args.save.parent.mkdir(parents=True, exist_ok=True)
         payload = {
@@ -155,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
             "victim": victim,
             "attacks": [compact(r) for r in results],
             "diagnostics": diag,
+            "pairs": pairs,
         }
         args.save.write_text(json.dumps(payload, indent=1) + "\n")
     return 0
