@@ -61,6 +61,24 @@ def deviation(x: Tensor, p: float) -> Tensor:
     return torch.linalg.vector_norm(x.reshape(len(x), -1), ord=p, dim=-1)
 
 
+Bounds = tuple[Tensor, Tensor] | None
+
+
+def _box_bounds(action: ActionSpec) -> Bounds:
+    """(low, high) of a Box action space as tensors; None for a Discrete one."""
+    if action.kind != "box":
+        return None
+    return torch.tensor(action.low), torch.tensor(action.high)
+
+
+def _clip(actions: Tensor, bounds: Bounds) -> Tensor:
+    """``actions`` clipped to ``bounds`` (unchanged without bounds)."""
+    if bounds is None:
+        return actions
+    low, high = bounds
+    return torch.maximum(torch.minimum(actions, high), low)
+
+
 class GuidedTerm(Extension):
     """PPO plus ``c_ad * lambda(t) * L_ad(t)``: the guided adversary's extension.
 
@@ -105,20 +123,8 @@ class GuidedTerm(Extension):
             whitebox=attack.whitebox,
             seed=seed,
         )
-        low = (
-            torch.tensor(self.adversary_action.low) if self.adversary_action.kind == "box" else None
-        )
-        high = (
-            torch.tensor(self.adversary_action.high)
-            if self.adversary_action.kind == "box"
-            else None
-        )
-        self._bounds = (low, high)
-        if self.victim_action.kind == "box":
-            self._victim_bounds = (
-                torch.tensor(self.victim_action.low),
-                torch.tensor(self.victim_action.high),
-            )
+        self._bounds = _box_bounds(self.adversary_action)
+        self._victim_bounds = _box_bounds(self.victim_action)
         self._frozen(True)
 
     # -- F: the surrogate, or (whitebox) the victim's own network ------------------------
@@ -217,7 +223,7 @@ class GuidedTerm(Extension):
 
     def _bounds_metrics(self, actions: Tensor) -> dict[str, float]:
         """Share of the victim's (pre-clip) action components outside its action bounds."""
-        if self.victim_action.kind != "box":
+        if self._victim_bounds is None:
             return {}
         low, high = self._victim_bounds
         outside = ((actions < low) | (actions > high)).reshape(-1, self.victim_action.size)
@@ -241,13 +247,11 @@ class GuidedTerm(Extension):
 
     def _executed(self, actions: Tensor) -> Tensor:
         """The adversary's actions as the game executed them (clipped to the action space)."""
-        low, high = self._bounds
-        return actions if low is None else torch.maximum(torch.minimum(actions, high), low)
+        return _clip(actions, self._bounds)
 
     def _victim_executed(self, actions: Tensor) -> Tensor:
         """The victim's actions as the game executes them (``victim_actions: executed``)."""
-        low, high = self._victim_bounds
-        return torch.maximum(torch.minimum(actions, high), low)
+        return _clip(actions, self._victim_bounds)
 
     # -- the guided term (Eq. 13, 16) ---------------------------------------------------------
 

@@ -533,7 +533,7 @@ class PPOTrainer:
         logs: dict[str, list[float]] = {}
         clipfracs, approx_kl = [], 0.0
         stop = False
-        for _epoch in range(cfg.update_epochs):
+        for epoch in range(cfg.update_epochs):
             order = torch.randperm(self.batch_size)
             # One gather per epoch; each minibatch is then a view of a slice of it.
             shuffled = {name: tensor[order] for name, tensor in flat.items()}
@@ -543,7 +543,7 @@ class PPOTrainer:
                     for name, tensor in shuffled.items()
                 }
                 mb = self.minibatch_loss(batch)
-                if _epoch == 0 and start == 0:
+                if epoch == 0 and start == 0:  # once per update: the gradient diagnostics
                     logs.update({k: [v] for k, v in self._gradient_logs(mb.terms).items()})
                 optimizer.zero_grad()
                 mb.loss.backward()
