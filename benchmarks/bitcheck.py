@@ -3,12 +3,14 @@
     PYTHONPATH=/path/to/older/checkout python benchmarks/bitcheck.py reference.json   # writes
     python benchmarks/bitcheck.py reference.json                                      # compares
 
-Trains, in this process with one torch thread, a baseline and a guided adversary (3 PPO
-iterations against the shipped pong victim, evaluated every iteration) and a short self-play
-agent, and records the sha256 of each saved network, the learning curves, the final evaluations
-and the last iteration's training metrics (timings left out). Given a file that does not exist
-it writes the record there; given an existing one it prints ``IDENTICAL`` or ``DIFFERENT`` with
-what differs, and exits 1 when different.
+Trains, in this process with one torch thread, a baseline, a guided, an IMAP (policy coverage)
+and an APL adversary (3 PPO iterations each against the shipped pong victim, evaluated every
+iteration) and a short self-play agent, and records the sha256 of each saved network, the
+learning curves, the final evaluations and the last iteration's training metrics (timings left
+out). Given a file that does not exist it writes the record there; given an existing one it
+prints ``IDENTICAL`` or ``DIFFERENT`` with what differs, and exits 1 when different. A record
+holds for the machine it was made on (MKL picks its kernels by CPU model): make the reference
+with the older checkout on the machine that runs the check.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ def record(work: Path) -> dict[str, Any]:
 
     victim = VictimSpec(game="pong", policy="zoo:pong/victim", seat=1)
     out: dict[str, Any] = {}
-    for method in ("baseline", "guided"):
+    for method in ("baseline", "guided", "imap", "apl"):
         settings: dict[str, Any] = {
             "method": method,
             "timesteps": 8192 * 3,
@@ -76,7 +78,11 @@ def main() -> None:
         print(f"reference written: {args.reference}")
         return
     then = json.loads(args.reference.read_text())
-    differ = [name for name in sorted(set(now) | set(then)) if now.get(name) != then.get(name)]
+    # A record from before a method existed does not hold it: compare what both hold.
+    missing = sorted(set(now) - set(then))
+    if missing:
+        print("not in the reference (not compared): " + ", ".join(missing))
+    differ = [name for name in sorted(then) if now.get(name) != then.get(name)]
     print("IDENTICAL" if not differ else "DIFFERENT: " + ", ".join(differ))
     sys.exit(1 if differ else 0)
 

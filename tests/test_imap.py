@@ -20,6 +20,7 @@ from robustrl.attacks.imap import (
     Rollout,
     StateCoverageBonus,
     bias_reduction_step,
+    k_smallest,
 )
 from robustrl.attacks.registry import attack_for
 from robustrl.attacks.training import train_adversary
@@ -104,6 +105,52 @@ def test_policy_coverage_is_higher_away_from_the_past_policies_states():
     novel = bonus.coverage.score(_novel(gen, (256,)))
     print(f"coverage familiar {familiar.mean():.3f} novel {novel.mean():.3f}")
     assert float(novel.min()) > float(familiar.max())
+
+
+@pytest.mark.parametrize(
+    ("k", "width", "ties"),
+    [
+        (10, 4096, False),
+        (10, 4096, True),
+        (1, 4096, True),
+        (64, 4096, False),
+        (65, 4096, False),
+        (10, 4000, True),
+        (10, 640, False),
+        (3, 100, False),
+        (10, 10, False),
+    ],
+)
+def test_k_smallest_equals_topk_bit_for_bit(k: int, width: int, ties: bool):
+    gen = torch.Generator().manual_seed(k * 7 + width)
+    d2 = torch.rand(300, width, generator=gen) * 50
+    if ties:  # repeated states (episode starts) make equal distances
+        d2 = d2.round()
+        d2[:, ::3] = d2[:, :1]
+    expected = d2.topk(k, dim=-1, largest=False, sorted=False).values
+    got = k_smallest(d2, k)
+    assert torch.equal(got, expected)
+    # the means the bonus takes: equal bits, not only close
+    assert torch.equal(got.sqrt().mean(-1), expected.sqrt().mean(-1))
+
+
+def test_policy_coverage_scores_as_a_full_topk_search_does():
+    """The two-stage search changes no score: a plain reference computation, block by block."""
+    gen = torch.Generator().manual_seed(3)
+    coverage = ParticleCoverage(DIM, k=10, size=4096, generator=torch.Generator().manual_seed(0))
+    states = torch.randn(6000, DIM, generator=gen) * 2
+    states[::5] = states[0]  # duplicates in the cache, as resets give
+    coverage.normalizer.update(states)
+    coverage.add(states)
+    queries = torch.randn(1000, DIM, generator=gen)
+    reference = coverage.normalizer.forward(coverage.cache)
+    expected = []
+    for block in coverage.normalizer.forward(queries).split(512):  # the earlier blocks
+        d2 = torch.addmm(reference.square().sum(-1), block, reference.T, alpha=-2.0)
+        d2 += block.square().sum(-1, keepdim=True)
+        nearest = d2.topk(10, dim=-1, largest=False, sorted=False).values
+        expected.append(torch.log1p(nearest.clamp_min(0.0).sqrt().mean(-1)))
+    assert torch.equal(coverage.score(queries), torch.cat(expected))
 
 
 def test_the_coverage_cache_is_a_uniform_sample_of_every_rollout():

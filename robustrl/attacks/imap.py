@@ -106,8 +106,10 @@ from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import ImapAttackSpec
 
 #: Rows of the query block in the k-nearest-neighbour search (a block of distances is
-#: ``KNN_BLOCK x coverage_cache`` floats).
-KNN_BLOCK = 512
+#: ``KNN_BLOCK x coverage_cache`` floats, written into one reused buffer).
+KNN_BLOCK = 256
+#: Cache rows per group of the two-stage selection in :func:`k_smallest`.
+KNN_GROUP = 64
 #: RND clips its normalized observations to this range (Burda et al. 2019).
 RND_CLIP = 5.0
 
@@ -134,6 +136,31 @@ class RandomNetworkDistillation(nn.Module):
         z = self.normalizer.forward(x)
         error = forward_layers(self.predictor, z) - forward_layers(self.target, z)
         return error.square().mean(-1)
+
+
+def k_smallest(d2: Tensor, k: int) -> Tensor:
+    """The ``k`` smallest values of each row of ``d2`` (B, n), ascending, as ``topk`` gives them.
+
+    ``topk`` over a 4,096-wide row copies and heap-sorts the whole row; here the row is cut into
+    groups of :data:`KNN_GROUP`, the ``k`` groups with the smallest minima are kept, and ``topk``
+    runs over their ``k * KNN_GROUP`` values only. Exact: the k-th smallest group minimum bounds
+    the k-th smallest value from above, so every value left out is at least as large as the k
+    that are kept (an equal value left out changes no value). For ``k * 64 <= width`` torch's
+    CPU ``topk`` returns its values sorted even with ``sorted=False`` (it partially sorts), and
+    the candidates keep that regime, so the values come in the same order as over the full row
+    and their mean is bit for bit the same (``tests/test_imap.py`` checks both).
+    """
+    rows, width = d2.shape
+    groups = -(-width // KNN_GROUP)
+    if groups <= k or k * 64 > width:  # nothing to leave out, or topk does not sort: as is
+        return d2.topk(k, dim=-1, largest=False, sorted=False).values
+    pad = groups * KNN_GROUP - width
+    padded = torch.nn.functional.pad(d2, (0, pad), value=float("inf")) if pad else d2
+    grouped = padded.view(rows, groups, KNN_GROUP)
+    best = grouped.amin(-1).topk(k, dim=-1, largest=False, sorted=False).indices
+    candidates = grouped.gather(1, best.unsqueeze(-1).expand(rows, k, KNN_GROUP))
+    flat = candidates.reshape(rows, k * KNN_GROUP)
+    return flat.topk(k, dim=-1, largest=False, sorted=True).values
 
 
 class ParticleCoverage:
@@ -166,14 +193,18 @@ class ParticleCoverage:
             return torch.zeros(len(x))
         queries = self.normalizer.forward(x)
         ref_sq = reference.square().sum(-1)
-        out = []
-        for block in queries.split(KNN_BLOCK):
+        # One distance buffer for every block: a fresh 4 MB tensor per block costs page faults.
+        buffer = torch.empty(min(KNN_BLOCK, len(queries)), len(reference))
+        out = torch.empty(len(queries))
+        for start in range(0, len(queries), KNN_BLOCK):
+            block = queries[start : start + KNN_BLOCK]
+            d2 = buffer[: len(block)]
             # ||q - r||^2 = ||q||^2 + ||r||^2 - 2 q.r: one matrix product per block.
-            d2 = torch.addmm(ref_sq, block, reference.T, alpha=-2.0)
+            torch.addmm(ref_sq, block, reference.T, alpha=-2.0, out=d2)
             d2 += block.square().sum(-1, keepdim=True)
-            nearest = d2.topk(k, dim=-1, largest=False, sorted=False).values
-            out.append(torch.log1p(nearest.clamp_min(0.0).sqrt().mean(-1)))
-        return torch.cat(out)
+            nearest = k_smallest(d2, k)
+            torch.log1p(nearest.clamp_min(0.0).sqrt().mean(-1), out=out[start : start + len(block)])
+        return out
 
     @torch.no_grad()
     def add(self, x: Tensor) -> None:
