@@ -6,6 +6,9 @@ budgets of Wu et al. 2021 (Section 6): 8 seeds, 4M timesteps on pong and 20M on 
 games; when the file names no attacks, it runs the whole portfolio, every method of
 :data:`~robustrl.specs.ATTACK_SPEC_TYPES` with its default settings, all on the same seeds and
 budget so that each is paired with the baseline. A file's own ``attacks:`` list is kept as it is.
+Its defense is the population defense (``method: population``, :data:`PAPER_DEFENSE`): rounds
+of PFSP-weighted hardening against a growing population of fresh re-attacks, each round guarded
+by ``retain_target``, beside the same mix grid (mix 0.0 is the regulars-only control).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ PROFILES: tuple[Profile, ...] = ("quick", "paper")
 
 _PAPER_TIMESTEPS = {"pong": 4_000_000}
 _PAPER_TIMESTEPS_MUJOCO = 20_000_000
+#: The paper profile's defense method and rounds (its budgets follow the attack's).
+PAPER_DEFENSE: dict[str, Any] = {"method": "population", "rounds": 3, "population_seeds": 2}
 
 
 def profile_defaults(profile: Profile, game_id: str | None) -> dict[str, Any]:
@@ -33,7 +38,12 @@ def profile_defaults(profile: Profile, game_id: str | None) -> dict[str, Any]:
         timesteps = _PAPER_TIMESTEPS.get(game_id or "", _PAPER_TIMESTEPS_MUJOCO)
         return {
             "attack": {"timesteps": timesteps, "seeds": 8, "eval_every": timesteps // 40},
-            "defense": {"timesteps": timesteps, "seeds": 3, "mixes": [0.0, 0.25, 0.5, 0.75, 1.0]},
+            "defense": {
+                **PAPER_DEFENSE,
+                "timesteps": timesteps,
+                "seeds": 3,
+                "mixes": [0.0, 0.25, 0.5, 0.75, 1.0],
+            },
             "evaluation": {"episodes": 1000},
         }
     raise ValueError(f"unknown profile {profile!r}; expected one of {', '.join(PROFILES)}")

@@ -542,6 +542,16 @@ class RetrainRecord(ResultModel):
     last_metrics: Metrics = Field(description="The last training iteration's numeric metrics.")
 
 
+def _omit_none(data: Any, keys: Sequence[str]) -> Any:
+    """``data`` without the ``keys`` whose value is None (fields added later: results written
+    before them, and methods that do not have them, keep their exact keys)."""
+    if isinstance(data, dict):
+        for key in keys:
+            if key in data and data[key] is None:
+                del data[key]
+    return data
+
+
 class ReattackRecord(ResultModel):
     """The fresh adversary trained against one round's hardened victim."""
 
@@ -551,15 +561,191 @@ class ReattackRecord(ResultModel):
         description="Timesteps to the threshold; null: never."
     )
     curve: list[CurvePoint] = Field(description="Its learning curve.")
+    seed: int | None = Field(
+        default=None,
+        description=(
+            "Its training seed (method population, and the attack stage's seeds against the "
+            "original victim); absent: the defense seed."
+        ),
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), ("seed",))
+
+
+class MetaRecord(ResultModel):
+    """Method population: a round's meta-distribution over the population."""
+
+    solver: Literal["pfsp", "uniform"] = Field(description="defense.meta.")
+    floor: float = Field(description="defense.meta_floor.")
+    episodes: int = Field(description="Episodes each member played against the victim.")
+    members: list[str] = Field(description="The population, relative to the run directory.")
+    win_rates: list[float] = Field(
+        description="Each member's win rate against the victim the round started from."
+    )
+    weights: list[float] = Field(
+        description=(
+            "Each member's share of the adversaries' episodes: pfsp (p + floor)^2 normalized, "
+            "or uniform."
+        )
+    )
+
+
+#: Fields of a round that only method population has.
+_POPULATION_ROUND_FIELDS = (
+    "reattack",
+    "reattacks",
+    "meta",
+    "held_in",
+    "held_in_original",
+    "held_in_retained",
+    "generalization",
+    "rolled_back",
+    "defender_timesteps",
+    "attacker_timesteps",
+)
 
 
 class DefenseRound(ResultModel):
-    """One round of a defense job: harden, then re-attack."""
+    """One round of a defense job: harden, then re-attack (method population: meta weights,
+    harden, guard, then several fresh re-attacks)."""
 
     round: int = Field(description="The round, from 1.")
     victim: str = Field(description="The round's hardened victim, relative to the run directory.")
     retrain: RetrainRecord = Field(description="The retraining.")
-    reattack: ReattackRecord = Field(description="The re-attack.")
+    reattack: ReattackRecord | None = Field(
+        default=None,
+        description="The re-attack (methods ppo and guided; absent for method population).",
+    )
+    reattacks: list[ReattackRecord] | None = Field(
+        default=None,
+        description=(
+            "Method population: the round's fresh re-attacks, one per seed (empty when the "
+            "round was rolled back)."
+        ),
+    )
+    meta: MetaRecord | None = Field(
+        default=None, description="Method population: the round's meta-distribution."
+    )
+    held_in: WinCount | None = Field(
+        default=None,
+        description=(
+            "Method population: the round's victim against the training regulars (the guard's "
+            "measure); absent without training regulars."
+        ),
+    )
+    held_in_original: float | None = Field(
+        default=None, description="Method population: the original victim's held-in win rate."
+    )
+    held_in_retained: float | None = Field(
+        default=None, description="Method population: held_in / held_in_original."
+    )
+    generalization: WinCount | None = Field(
+        default=None,
+        description="Method population: the round's victim against the held-out regulars.",
+    )
+    rolled_back: bool | None = Field(
+        default=None,
+        description=(
+            "Method population: the guard rolled the round back (held-in generalization below "
+            "retain_target times the original's): its victim was discarded and the rounds "
+            "stopped."
+        ),
+    )
+    defender_timesteps: int | None = Field(
+        default=None,
+        description="Method population: the round's victim's retraining steps over all rounds.",
+    )
+    attacker_timesteps: int | None = Field(
+        default=None, description="Method population: the round's re-attack steps, all seeds."
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), _POPULATION_ROUND_FIELDS)
+
+    def all_reattacks(self) -> list[ReattackRecord]:
+        """The round's re-attacks, whatever the method (none for a rolled-back round)."""
+        if self.reattacks is not None:
+            return list(self.reattacks)
+        return [] if self.reattack is None else [self.reattack]
+
+
+MedianKind = Literal["reached", "lower_bound", "not_reached"]
+
+
+class ReattackCost(ResultModel):
+    """Exploitability of a victim: what fresh re-attacks (the defended attack's spec and
+    budget) needed to beat it, over their seeds (``defenses.summary.exploitability_of``)."""
+
+    threshold: float = Field(description="The win rate that counts as reached.")
+    budget: int = Field(description="Each re-attack's training budget, in timesteps.")
+    n: int = Field(description="Re-attack seeds.")
+    timesteps_to_threshold: dict[str, int | None] = Field(
+        description=(
+            "Each re-attack's timesteps to the threshold (null: not reached within the budget, "
+            "censored), keyed by the defense seed, or 'defense seed/re-attack seed' for method "
+            "population (the attack seed alone for the original victim)."
+        )
+    )
+    reached: int = Field(description="Re-attacks that reached the threshold.")
+    reached_share: float = Field(description="reached / n.")
+    median_timesteps: float | None = Field(
+        description=(
+            "Median timesteps to the threshold, censored re-attacks counted as the budget; "
+            "null without re-attacks."
+        )
+    )
+    median_kind: MedianKind = Field(
+        description=(
+            "reached: fewer than half censored; lower_bound: exactly half (the median leans on "
+            "the budget: at least this); not_reached: more than half censored (more than the "
+            "budget)."
+        )
+    )
+    final_win_rate: SeedAggregate = Field(
+        description="The re-attacks' final win rates against the victim, across seeds."
+    )
+    final_per_seed: dict[str, Estimate] = Field(
+        description="Each re-attack's final win rate, keyed as timesteps_to_threshold."
+    )
+
+    def median_text(self) -> str:
+        """``"1,234,567"``, ``"≥ 1,000,000"`` or ``"> 1,000,000"`` (the budget)."""
+        if self.median_timesteps is None:
+            return "—"
+        if self.median_kind == "not_reached":
+            return f"> {self.budget:,}"
+        sign = "≥ " if self.median_kind == "lower_bound" else ""
+        return f"{sign}{round(self.median_timesteps):,}"
+
+
+class DefenseRoundSummary(ResultModel):
+    """One round of a mix across its seeds."""
+
+    round: int = Field(description="The round, from 1.")
+    seeds: list[int] = Field(description="The defense seeds whose chain reached this round.")
+    rolled_back: int = Field(description="Seeds whose round was rolled back (method population).")
+    exploitability: ReattackCost | None = Field(
+        description="The round's re-attacks (null: none, every seed's round rolled back)."
+    )
+    generalization: Aggregate | None = Field(
+        description=(
+            "The round's kept victims against the held-out regulars, across seeds (null where "
+            "none was measured: a ppo or guided round before the last, or every seed's round "
+            "rolled back)."
+        )
+    )
+    generalization_retained: Aggregate | None = Field(
+        description="generalization / the original victim's, across seeds."
+    )
+    defender_timesteps: float = Field(
+        description="Mean retraining steps of the round's victims over all rounds so far."
+    )
+    attacker_timesteps: float = Field(
+        description="Mean re-attack steps of the round per defense seed (all its re-attacks)."
+    )
 
 
 class DefenseJobResult(ResultModel):
@@ -567,7 +753,12 @@ class DefenseJobResult(ResultModel):
 
     mix: float = Field(description="The adversaries' share of training opponents.")
     seed: int = Field(description="The retraining seed.")
-    victim: str = Field(description="The final hardened victim, relative to the run directory.")
+    victim: str = Field(
+        description=(
+            "The final hardened victim, relative to the run directory (method population with "
+            "its first round rolled back: the original victim's policy reference)."
+        )
+    )
     timesteps: int = Field(description="Retraining timesteps over all rounds.")
     robustness_vs_original_adversary: RobustnessVsAdversaries = Field(
         description="Against the original attack's adversaries."
@@ -577,6 +768,34 @@ class DefenseJobResult(ResultModel):
     )
     generalization: PooledWinRate = Field(description="Against the held-out regular agents.")
     rounds: list[DefenseRound] = Field(description="Each round.")
+    final_round: int | None = Field(
+        default=None,
+        description=(
+            "Method population: the round whose victim is final (the last one not rolled "
+            "back; 0: the original victim)."
+        ),
+    )
+    final_reattacks: list[ReattackRecord] | None = Field(
+        default=None,
+        description=(
+            "Method population: the re-attacks of the final victim (with round 0, the attack "
+            "stage's seeds against the original)."
+        ),
+    )
+    defender_timesteps: int | None = Field(
+        default=None,
+        description="Method population: retraining steps of every round, rolled back included.",
+    )
+    attacker_timesteps: int | None = Field(
+        default=None, description="Method population: re-attack steps of every round."
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(
+            handler(self),
+            ("final_round", "final_reattacks", "defender_timesteps", "attacker_timesteps"),
+        )
 
 
 class DefenseRow(ResultModel):
@@ -600,6 +819,29 @@ class DefenseRow(ResultModel):
     victims: dict[str, str] = Field(
         description="Each seed's hardened victim, relative to the run directory."
     )
+    exploitability: ReattackCost | None = Field(
+        default=None,
+        description=(
+            "The final victims' exploitability: their re-attacks' timesteps to the threshold "
+            "and final win rates, over every seed (absent in results of older robustrl)."
+        ),
+    )
+    rounds: list[DefenseRoundSummary] | None = Field(
+        default=None,
+        description="Each round across seeds (absent in results of older robustrl).",
+    )
+    versus_regulars_only: PairedDifference | None = Field(
+        default=None,
+        description=(
+            "The final re-attacks' mean win rate per defense seed minus mix 0.0's (retraining "
+            "on regular agents only) on the same seed, paired bootstrap (lower is better for "
+            "the defender); absent for mix 0.0 itself and without a mix 0.0."
+        ),
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), ("exploitability", "rounds", "versus_regulars_only"))
 
 
 class ParetoPoint(ResultModel):
@@ -644,6 +886,29 @@ class DefenseOriginal(ResultModel):
     generalization: WinCount = Field(
         description="Its win rate against the held-out regular agents."
     )
+    exploitability: ReattackCost | None = Field(
+        default=None,
+        description=(
+            "The defended attack's seeds against it, as the re-attacks of a defense are "
+            "measured (absent in results of older robustrl)."
+        ),
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), ("exploitability",))
+
+
+class PopulationSettings(ResultModel):
+    """Method population's settings, as the defense ran them."""
+
+    population_seeds: int = Field(description="Fresh re-attack seeds per round.")
+    meta: Literal["pfsp", "uniform"] = Field(description="The meta-distribution's rule.")
+    meta_episodes: int = Field(description="Episodes per member for the meta win rates.")
+    meta_floor: float = Field(description="The PFSP floor.")
+    anchor_coef: float = Field(description="The anchor's weight (0: none).")
+    retain_target: float = Field(description="The guard's share of held-in generalization.")
+    seed_rule: str = Field(description="How the fresh re-attack seeds are chosen.")
 
 
 class DefensePools(ResultModel):
@@ -667,6 +932,13 @@ class DefenseSummary(ResultModel):
     original: DefenseOriginal = Field(description="The original victim.")
     mixes: list[DefenseRow] = Field(description="One row per mix, in the spec's order.")
     pareto: ParetoSummary = Field(description="The frontier and the recommendation.")
+    population: PopulationSettings | None = Field(
+        default=None, description="Method population's settings (absent for other methods)."
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), ("population",))
 
     def row(self, mix: float) -> DefenseRow:
         """The row of ``mix`` (compared with :func:`same_mix`); KeyError if there is none."""

@@ -37,6 +37,7 @@ from pydantic import (
     TypeAdapter,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -1217,7 +1218,16 @@ class AttackSchema(RootModel[AttackSpec]):  # type: ignore[valid-type]
     """One attack entry of a spec (the JSON Schema's root: any attack method)."""
 
 
-DefenseMethod = Literal["ppo", "guided"]
+DefenseMethod = Literal["ppo", "guided", "population"]
+#: How the population defense weighs its adversaries in a round (:class:`DefenseSpec`).
+MetaSolver = Literal["pfsp", "uniform"]
+#: The population defense's fields: ignored by methods ppo and guided, and left out of their
+#: job keys (:meth:`DefenseSpec.key_fields`).
+POPULATION_FIELDS = ("population_seeds", "meta", "meta_episodes", "meta_floor", "anchor_coef")
+#: Bounds of the population defense: rounds and fresh seeds per round fit the re-attack seed
+#: rule (:meth:`DefenseSpec.population_seed`).
+MAX_POPULATION_ROUNDS = 10
+MAX_POPULATION_SEEDS = 100
 
 
 class DefenseSpec(StrictModel):
@@ -1225,6 +1235,12 @@ class DefenseSpec(StrictModel):
 
     In each episode an environment's opponent is an adversary with probability ``mix`` and a
     regular agent otherwise; ``mix: 1.0`` is the paper's Experiment V.
+
+    ``method: population`` hardens against a growing population instead: each round weighs the
+    population by prioritized fictitious self-play (``meta``), retrains (optionally anchored to
+    the original victim's actions, ``anchor_coef``), rolls the round back when its held-in
+    generalization falls below ``retain_target`` of the original's, and re-attacks the hardened
+    victim with ``population_seeds`` fresh seeds whose adversaries join the population.
     """
 
     mixes: list[Probability] = Field(
@@ -1247,7 +1263,12 @@ class DefenseSpec(StrictModel):
         default=0, ge=0, le=MAX_SEED, description="First retraining seed (at most 2**31 - 1)."
     )
     method: DefenseMethod = Field(
-        default="ppo", description="ppo (plain retraining) or guided (retrain with Algorithm 1)."
+        default="ppo",
+        description=(
+            "ppo (plain retraining), guided (retrain with Algorithm 1) or population (rounds "
+            "against a growing population of fresh adversaries, weighted by meta, with the "
+            "retain_target guard)."
+        ),
     )
     rounds: StrictInt = Field(
         default=1,
@@ -1290,9 +1311,126 @@ class DefenseSpec(StrictModel):
         le=1,
         description=(
             "Share of the original generalization a recommended mix must keep; among those "
-            "the most robust against the re-attack is recommended."
+            "the most robust against the re-attack is recommended. With method population, "
+            "also the guard: a round whose held-in generalization (win rate against the "
+            "training regulars) falls below retain_target times the original victim's is "
+            "rolled back and ends the rounds."
         ),
     )
+    population_seeds: StrictInt = Field(
+        default=2,
+        ge=1,
+        le=MAX_POPULATION_SEEDS,
+        description=(
+            "Method population: fresh re-attack seeds per round (at most 100), each a new "
+            "adversary trained with the defended attack's spec and budget, seed "
+            "defense_seed * 1000 + round * 100 + j (j = 0 .. population_seeds - 1)."
+        ),
+    )
+    meta: MetaSolver = Field(
+        default="pfsp",
+        description=(
+            "Method population: the weights of the population members in a round. pfsp "
+            "(prioritized fictitious self-play, Vinyals et al. 2019): member i gets "
+            "(p_i + meta_floor)^2, normalized, p_i its win rate against the current victim; "
+            "uniform: equal weights (the ablation). The adversaries' share of episodes stays mix."
+        ),
+    )
+    meta_episodes: StrictInt = Field(
+        default=50,
+        ge=1,
+        le=MAX_EPISODES,
+        description=(
+            "Method population: episodes each population member plays against the current "
+            "victim (fixed seeds) to measure its win rate for pfsp."
+        ),
+    )
+    meta_floor: StrictFloat = Field(
+        default=0.05,
+        ge=0,
+        le=1,
+        description=(
+            "Method population: added to every win rate before squaring, so that a member the "
+            "victim already beats keeps some weight."
+        ),
+    )
+    anchor_coef: StrictFloat = Field(
+        default=0.0,
+        ge=0,
+        le=MAX_COEF,
+        description=(
+            "Method population: weight of a penalty toward the original victim's actions "
+            "during retraining: anchor_coef * mean ||mu(o) - mu_0(o)||^2 for Box actions, "
+            "anchor_coef * KL(pi_0(.|o) || pi(.|o)) for Discrete; 0 turns it off."
+        ),
+    )
+
+    # Added with method population; at these values they are left out of digest(), and for
+    # methods ppo and guided (which ignore them) out of the job keys (key_fields).
+    digest_neutral: ClassVar[dict[str, Any]] = {
+        "population_seeds": 2,
+        "meta": "pfsp",
+        "meta_episodes": 50,
+        "meta_floor": 0.05,
+        "anchor_coef": 0.0,
+    }
+
+    @model_serializer(mode="wrap")
+    def _omit_unused(self, handler: Any) -> Any:
+        # Methods ppo and guided ignore the population's fields: at their neutral values they
+        # are left out, so a spec (and a manifest, and results.json) of those methods reads and
+        # writes exactly as before the fields existed.
+        data = handler(self)
+        if isinstance(data, dict) and self.method != "population":
+            for name, before in self.digest_neutral.items():
+                if name in data and getattr(self, name) == before:
+                    del data[name]
+        return data
+
+    def key_fields(self) -> dict[str, Any]:
+        """The spec as the defense's job keys hold it: the population fields left out for
+        methods ppo and guided (which ignore them), and at their neutral values
+        (:attr:`digest_neutral`) for population, so that keys made before they existed stay."""
+        data = self.model_dump(mode="json")
+        for name, before in self.digest_neutral.items():
+            if self.method != "population" or getattr(self, name) == before:
+                data.pop(name, None)
+        return data
+
+    @staticmethod
+    def population_seed(defense_seed: int, round_index: int, j: int) -> int:
+        """The seed of method population's ``j``-th fresh re-attack in round ``round_index``
+        (from 1) of retraining seed ``defense_seed``: ``defense_seed * 1000 + round * 100 +
+        j``; distinct for every (seed, round, j) within the bounds of rounds (10) and
+        population_seeds (100)."""
+        return defense_seed * 1_000 + round_index * 100 + j
+
+    def population_seeds_of(self, defense_seed: int) -> list[int]:
+        """Every fresh re-attack seed of one retraining seed, over all rounds."""
+        return [
+            self.population_seed(defense_seed, r, j)
+            for r in range(1, self.rounds + 1)
+            for j in range(self.population_seeds)
+        ]
+
+    @model_validator(mode="after")
+    def _population_bounds(self) -> DefenseSpec:
+        if self.method != "population":
+            return self
+        if self.rounds > MAX_POPULATION_ROUNDS:
+            raise ValueError(
+                f"rounds: method population runs at most {MAX_POPULATION_ROUNDS} rounds (its "
+                f"re-attack seeds are seed * 1000 + round * 100 + j), not {self.rounds}"
+            )
+        last = self.population_seed(
+            self.seed + self.seeds - 1, self.rounds, self.population_seeds - 1
+        )
+        if last > MAX_SEED:
+            raise ValueError(
+                f"seed: method population's last re-attack seed (seed * 1000 + round * 100 + j) "
+                f"would be {last:,}, above the largest seed {MAX_SEED:,}; lower seed or seeds"
+            )
+        return self
 
     @field_validator("mixes")
     @classmethod
@@ -1480,6 +1618,24 @@ class AuditSpec(StrictModel):
                 raise ValueError(
                     f"defense.attack: no attack is labelled {_short(self.defense.attack)}; "
                     f"the spec's attacks are {', '.join(labels)}"
+                )
+        return self
+
+    @model_validator(mode="after")
+    def _population_seeds_are_fresh(self) -> AuditSpec:
+        defense = self.defense
+        if defense is None or defense.method != "population":
+            return self
+        fresh = set()
+        for s in range(defense.seed, defense.seed + defense.seeds):
+            fresh.update(defense.population_seeds_of(s))
+        for i, attack in enumerate(self.attacks):
+            shared = sorted(fresh & set(range(attack.seed, attack.seed + attack.seeds)))
+            if shared:
+                raise ValueError(
+                    f"attacks[{i}].seed: the attack's seeds include {shared[0]:,}, a seed that "
+                    "defense method population keeps for its fresh re-attacks (defense seed * "
+                    "1000 + round * 100 + j); start the attack's seeds elsewhere"
                 )
         return self
 

@@ -2,7 +2,9 @@
 
 In a round the victim is retrained (from the previous round's weights) with PPO, or with the
 guided attack's term (``method: guided``, Algorithm 1 turned around), each episode against an
-adversary from the pool with probability ``mix`` and against a regular training agent otherwise.
+adversary from the pool with probability ``mix`` and against a regular training agent otherwise
+(``method: population`` weighs the pool's adversaries by its meta-distribution and may add the
+anchor term, :mod:`robustrl.defenses.population`).
 The round's victim is saved as a normal policy whose card records the defense. The audit's
 defense stage runs the rounds of one (mix, seed), each followed by a fresh re-attack, and
 measures what the hardened victim kept (:mod:`robustrl.audit.defense`).
@@ -45,6 +47,14 @@ class DefenseInputs:
     heldout: tuple[str, ...]
     defense: DefenseSpec
     evaluation: EvalSpec
+    #: Method population's guard: the original victim's win rate against the training
+    #: regulars (the baseline's); None: measured by the job. Not part of any key: it follows
+    #: from the victim, the regulars and the evaluation, which are.
+    held_in_original: float | None = None
+    #: Method population: the defended attack's seeds against the original victim (each a
+    #: re-attack record with its seed), the final victim's re-attacks when round 1 is rolled
+    #: back. Not part of any key (they follow from the adversaries, which are).
+    original_reattacks: tuple[dict[str, Any], ...] = ()
 
 
 def mix_folder(mix: float) -> str:
@@ -83,13 +93,27 @@ def harden_round(
     regulars: Mapping[str, Actor],
     out: Path,
     progress: bool = True,
+    adversary_weights: Sequence[float] | None = None,
+    extensions: Sequence[Extension] = (),
 ) -> tuple[ActorCritic, RetrainResult]:
     """Retrain ``policy`` for one round against ``mix`` adversaries / ``1 - mix`` regulars.
 
-    Each adversary gets weight ``mix / len(adversaries)``, each regular agent
-    ``(1 - mix) / len(regulars)``; the run's checkpoints land in ``out``.
+    Each adversary gets weight ``mix / len(adversaries)`` (or ``mix * adversary_weights[i]``,
+    the population defense's meta-distribution, which sums to 1), each regular agent
+    ``(1 - mix) / len(regulars)``; the run's checkpoints land in ``out``. ``extensions`` are
+    loss terms added to the method's own (the population defense's anchor).
     """
-    entries = [(name, actor, mix / len(adversaries)) for name, actor in adversaries.items()]
+    if adversary_weights is None:  # exactly as before the population defense existed
+        entries = [(name, actor, mix / len(adversaries)) for name, actor in adversaries.items()]
+    else:
+        if len(adversary_weights) != len(adversaries):
+            raise ValueError(
+                f"{len(adversary_weights)} adversary weights for {len(adversaries)} adversaries"
+            )
+        entries = [
+            (name, actor, mix * float(w))
+            for (name, actor), w in zip(adversaries.items(), adversary_weights, strict=True)
+        ]
     if regulars:
         entries += [(name, actor, (1.0 - mix) / len(regulars)) for name, actor in regulars.items()]
     label = f"defense mix {mix:.2f} seed {seed}" + (
@@ -107,7 +131,7 @@ def harden_round(
         warmup_steps=inputs.defense.value_warmup_steps,
         progress=progress,
         label=label,
-        extensions=retraining_extensions(inputs, inputs.victim.game, seed),
+        extensions=[*retraining_extensions(inputs, inputs.victim.game, seed), *extensions],
     )
 
 
@@ -142,7 +166,7 @@ def save_hardened(
                 "base_victim": inputs.victim.policy.ref,
                 "adversaries": list(adversaries),
                 "regulars": list(inputs.regulars),
-                "spec": inputs.defense.model_dump(mode="json"),
+                "spec": inputs.defense.key_fields(),
             },
             "previous": base_card.training if base_card is not None else None,
         },

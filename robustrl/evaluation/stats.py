@@ -131,6 +131,22 @@ def across_seeds(
     return stats
 
 
+def censored_median(values: Sequence[int | None], budget: float) -> tuple[float | None, str]:
+    """The median of timesteps to a threshold with each censored value (None: not reached
+    within the budget) counted as ``budget``, and its kind: ``"reached"`` (fewer than half
+    censored), ``"lower_bound"`` (exactly half: the median leans on the budget) or
+    ``"not_reached"`` (more than half: the median is beyond the budget). ``(None,
+    "not_reached")`` for no values."""
+    if not values:
+        return None, "not_reached"
+    filled = sorted(budget if v is None else v for v in values)
+    n = len(filled)
+    middle = filled[(n - 1) // 2 : n // 2 + 1]  # one value (odd n) or the two middle ones
+    censored = sum(v is None for v in values)
+    kind = "reached" if 2 * censored < n else "not_reached" if 2 * censored > n else "lower_bound"
+    return float(sum(middle) / len(middle)), kind
+
+
 def first_reaching(curve: Sequence[dict[str, float]], threshold: float) -> int | None:
     """Timesteps of the first curve point at or above ``threshold`` (sample efficiency)."""
     for point in curve:

@@ -4,7 +4,8 @@ Every renderer takes an :class:`~robustrl.results.AuditResults` (or a mapping, v
 one first: one that does not fit is an ArtifactError naming its source and the first field).
 ``report.html`` is one self-contained file (inline CSS, inline SVG plots, PNG frames as data
 URIs, no JavaScript, no external URL); ``report.md`` carries the same text and tables, with the
-learning curves and the time to exploit as SVG files beside it (:data:`FIGURES`); and
+learning curves, the time to exploit and the defense's exploitability as SVG files beside it
+(:data:`FIGURES`); and
 ``results.json`` is the results, pretty-printed. Sections whose stage did not run
 (``defense``, ``saliency``, ``filmstrip`` set to null) say "not run".
 """
@@ -102,7 +103,7 @@ def _figures(results: AuditResults) -> dict[str, str]:
     found = {}
     for key in FIGURES:
         try:
-            svg = figure_file(key, results.attacks, results.verdict.threshold)
+            svg = figure_file(key, results.attacks, results.verdict.threshold, results.defense)
         except Exception as exc:  # a bad plot must not lose the rest of an audit's report
             log.warning("report plot %s failed: %s", key, exc, exc_info=True)
             continue

@@ -73,6 +73,11 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
         "heatmap": _plot(plots.saliency_svg, results.saliency) if saliency.ran else Plot(),
         "defense": defense,
         "frontier": _plot(plots.frontier_svg, results.defense) if defense.ran else Plot(),
+        "defense_exploit": (
+            _plot(plots.exploitability_svg, results.defense)
+            if defense.exploitability is not None
+            else Plot()
+        ),
         "filmstrip": model.filmstrip_view(results),
         "manifest": model.manifest_view(results),
         "version": results.manifest.robustrl,
@@ -82,6 +87,7 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
             "paired": model.PAIRED_NOTE,
             "defense": model.DEFENSE_NOTE,
             "exploit": model.EXPLOIT_NOTE,
+            "exploitability": model.EXPLOITABILITY_NOTE,
         },
     }
     return _environment().get_template("report.html.j2").render(**context)

@@ -127,6 +127,21 @@ def render_markdown(
             out += [f"**Recommendation rule:** {escape(defense.rule)}.", ""]
         if defense.target:
             out += [f"**{escape(defense.target)}**", ""]
+        if defense.exploitability is not None:
+            out += ["### Defense exploitability", ""]
+            if defense.exploitability_verdict:
+                out += [f"**{escape(defense.exploitability_verdict)}**", ""]
+            out += [escape(model.EXPLOITABILITY_NOTE), ""]
+            out += table(defense.exploitability)
+            out += _figure(
+                figures,
+                "defense_exploitability",
+                "Defense exploitability",
+                "Re-attack final win rate and generalization kept against rounds and the "
+                "defender's training steps:",
+            )
+            if defense.rounds is not None:
+                out += table(defense.rounds)
         for name, pool in defense.pools:
             items = ", ".join(f"`{escape(p)}`" for p in pool) or "empty"
             out += [f"- **{escape(name)}:** {items}"]

@@ -36,7 +36,10 @@ from robustrl.results import (
     Aggregate,
     AuditResults,
     Comparison,
+    DefenseRow,
+    DefenseSummary,
     PairedDifference,
+    ReattackCost,
     RetainedMeasure,
     first_problem,
     seed_order,
@@ -70,6 +73,16 @@ DEFENSE_NOTE = (
     "of the original victim's generalization that a mix keeps. Values are means across seeds. "
     + INTERVALS_NOTE
     + " The retained ratio of a single seed has no interval."
+)
+
+EXPLOITABILITY_NOTE = (
+    "Exploitability: fresh adversaries trained against each final victim with the defended "
+    "attack's spec and budget (the original victim's row: the attack's own seeds). Median "
+    "timesteps to the threshold count a re-attack that never reached it as the budget: ≥ when "
+    "the median leans on such a seed, > budget when more than half never reached it. The "
+    "re-attack win rate is the mean across re-attack seeds with its bootstrap interval; Δ is "
+    "each mix against mix 0.00 (regular agents only) paired by defense seed (lower is better "
+    "for the defender)."
 )
 
 #: A table cell: one line of text, or several lines shown one below the other.
@@ -268,6 +281,13 @@ def verdict_view(results: AuditResults) -> VerdictView:
                 f"victim against a fresh {attack} adversary",
             ),
         ]
+        if row.exploitability is not None:
+            facts.append(
+                (
+                    "Exploitability after defense",
+                    exploitability_sentence(results.defense, row, verdict.threshold),
+                )
+            )
     return VerdictView(verdict.summary, verdict.exploitability, facts)
 
 
@@ -623,6 +643,111 @@ class DefenseView:
     target: str | None
     pools: list[tuple[str, list[str]]]
     adversaries: list[str]
+    exploitability: Table | None = None
+    exploitability_verdict: str | None = None
+    rounds: Table | None = None
+
+
+def _cost_cells(cost: ReattackCost | None, threshold: float) -> list[Cell]:
+    """Median timesteps, seeds reaching the threshold and final win rate of a re-attack cost."""
+    if cost is None:
+        return [MISSING, MISSING, MISSING]
+    rate_ = cost.final_win_rate
+    return [
+        cost.median_text(),
+        f"{cost.reached}/{cost.n} ({percent(cost.reached_share, 0)})",
+        interval(rate_.mean, rate_.ci),
+    ]
+
+
+def exploitability_sentence(defense: DefenseSummary, row: DefenseRow, threshold: float) -> str:
+    """ "a fresh re-attack needs X (vs Y against the original) timesteps to 50% at Z% of
+    generalization" for ``row``."""
+    after = row.exploitability
+    before = defense.original.exploitability
+    x = after.median_text() if after is not None else MISSING
+    y = before.median_text() if before is not None else MISSING
+    kept = percent(row.generalization_retained.mean, 0)
+    return (
+        f"Mix {mix_label(row.mix)}: a fresh re-attack needs {x} (vs {y} against the original) "
+        f"timesteps to {threshold_text(threshold)} at {kept} of generalization."
+    )
+
+
+def exploitability_table(defense: DefenseSummary, threshold: float) -> Table:
+    """The Defense exploitability table: the original victim, then each mix."""
+    goal = threshold_text(threshold)
+    table = Table(
+        [
+            "Victim",
+            f"Re-attack median timesteps to {goal}",
+            f"Seeds reaching {goal}",
+            "Re-attack final win rate [CI]",
+            "Generalization kept",
+            "Δ re-attack win rate vs mix 0.00 [CI]",
+        ],
+        numeric=[False, True, True, True, True, True],
+    )
+    table.add(
+        [
+            "original",
+            *_cost_cells(defense.original.exploitability, threshold),
+            percent(1.0),
+            MISSING,
+        ],
+        "original",
+    )
+    for row in defense.mixes:
+        diff = row.versus_regulars_only
+        cells = paired_cell(diff)
+        if diff is not None:
+            cells = [cells if isinstance(cells, str) else cells[0], diff.verdict]
+        table.add(
+            [
+                f"mix {mix_label(row.mix)}",
+                *_cost_cells(row.exploitability, threshold),
+                percent(row.generalization_retained.mean),
+                cells,
+            ],
+            "recommended" if defense.pareto.is_recommended(row.mix) else "",
+        )
+    return table
+
+
+def rounds_table(defense: DefenseSummary) -> Table | None:
+    """Exploitability and generalization per round and mix; None without round summaries."""
+    if not any(row.rounds for row in defense.mixes):
+        return None
+    table = Table(
+        [
+            "Mix",
+            "Round",
+            "Defender timesteps (cumulative)",
+            "Re-attack median timesteps",
+            "Re-attack final win rate [CI]",
+            "Generalization kept",
+            "Rolled back",
+        ],
+        numeric=[True, True, True, True, True, True, True],
+    )
+    for row in defense.mixes:
+        for summary in row.rounds or []:
+            cost = summary.exploitability
+            retained_ = summary.generalization_retained
+            table.add(
+                [
+                    mix_label(row.mix),
+                    str(summary.round),
+                    count(summary.defender_timesteps),
+                    cost.median_text() if cost is not None else MISSING,
+                    MISSING
+                    if cost is None
+                    else interval(cost.final_win_rate.mean, cost.final_win_rate.ci),
+                    MISSING if retained_ is None else percent(retained_.mean),
+                    f"{summary.rolled_back}/{len(summary.seeds)}",
+                ]
+            )
+    return table
 
 
 def defense_view(results: AuditResults) -> DefenseView:
@@ -693,7 +818,36 @@ def defense_view(results: AuditResults) -> DefenseView:
         ("Training pool", defense.pools.training),
         ("Held-out pool", defense.pools.heldout),
     ]
-    return DefenseView(True, table, facts, pareto.rule, target, pools, defense.adversaries)
+    threshold = results.verdict.threshold
+    population = defense.population
+    if population is not None:
+        facts += [
+            ("Fresh re-attack seeds per round", str(population.population_seeds)),
+            (
+                "Meta-distribution",
+                f"{population.meta} (floor {population.meta_floor:g}, "
+                f"{count(population.meta_episodes)} episodes per member)",
+            ),
+            ("Anchor to the original victim", f"{population.anchor_coef:g}"),
+            ("Guard", f"roll back below {percent(population.retain_target, 0)} of held-in"),
+        ]
+    explain = None
+    sentence = None
+    if any(row.exploitability is not None for row in defense.mixes):
+        explain = exploitability_table(defense, threshold)
+        sentence = exploitability_sentence(defense, defense.recommended_row(), threshold)
+    return DefenseView(
+        True,
+        table,
+        facts,
+        pareto.rule,
+        target,
+        pools,
+        defense.adversaries,
+        exploitability=explain,
+        exploitability_verdict=sentence,
+        rounds=rounds_table(defense),
+    )
 
 
 # --- 6. filmstrip ----------------------------------------------------------------------------

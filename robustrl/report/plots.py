@@ -24,7 +24,7 @@ from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
-from matplotlib.ticker import FuncFormatter
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from robustrl.report.model import mix_label
 from robustrl.report.portfolio import exploit_curve, threshold_text
@@ -184,12 +184,21 @@ def learning_curves_svg(
 FIGURES: dict[str, str] = {
     "learning_curves": "report-learning-curves.svg",
     "time_to_exploit": "report-time-to-exploit.svg",
+    "defense_exploitability": "report-defense-exploitability.svg",
 }
 
 
-def figure_file(key: str, attacks: Sequence[AttackResult], threshold: float) -> str | None:
-    """The text of the :data:`FIGURES` file ``key`` (standalone SVG) for these attacks; None
-    when the plot has nothing to draw. KeyError for an unknown key."""
+def figure_file(
+    key: str,
+    attacks: Sequence[AttackResult],
+    threshold: float,
+    defense: DefenseSummary | None = None,
+) -> str | None:
+    """The text of the :data:`FIGURES` file ``key`` (standalone SVG) for these attacks (and
+    the defense, for ``defense_exploitability``); None when the plot has nothing to draw.
+    KeyError for an unknown key."""
+    if key == "defense_exploitability":
+        return None if defense is None else exploitability_svg(defense, standalone=True)
     draw = {"learning_curves": learning_curves_svg, "time_to_exploit": time_to_exploit_svg}[key]
     return draw(attacks, threshold, standalone=True)
 
@@ -349,6 +358,74 @@ def frontier_svg(defense: DefenseSummary) -> str | None:
         ax.set_ylabel("robustness vs re-attack")
         ax.set_title("Robustness vs generalization, one point per defense mix")
         return _svg(fig, "frontier")
+
+
+def _exploitability_series(
+    defense: DefenseSummary,
+) -> list[
+    tuple[str, list[float], list[float], list[float], list[tuple[float, float]], list[float]]
+]:
+    """Per mix: label, rounds, cumulative defender steps, re-attack win rate means, their
+    interval half-widths and generalization kept, each starting at the original victim."""
+    original = defense.original.exploitability
+    series = []
+    for row in defense.mixes:
+        rounds = [0.0] if original is not None else []
+        steps = [0.0] if original is not None else []
+        rates = [original.final_win_rate.mean] if original is not None else []
+        errors = [_errors(original.final_win_rate, rates[0])] if original is not None else []
+        kept = [1.0] if original is not None else []
+        for summary in row.rounds or []:
+            cost = summary.exploitability
+            if cost is None:
+                continue
+            retained_ = summary.generalization_retained
+            rounds.append(float(summary.round))
+            steps.append(summary.defender_timesteps)
+            rates.append(cost.final_win_rate.mean)
+            errors.append(_errors(cost.final_win_rate, cost.final_win_rate.mean))
+            kept.append(retained_.mean if retained_ is not None else math.nan)
+        if len(rounds) > (1 if original is not None else 0):
+            series.append((f"mix {mix_label(row.mix)}", rounds, steps, rates, errors, kept))
+    return series
+
+
+def exploitability_svg(defense: DefenseSummary, standalone: bool = False) -> str | None:
+    """Exploitability (the fresh re-attacks' final win rate, solid, with its interval) and
+    generalization kept (dashed) against rounds (left) and against the defender's cumulative
+    training steps (right), one color per mix; round 0 is the original victim. None when no
+    mix has a round with re-attacks. ``standalone``: the text of an SVG file."""
+    series = _exploitability_series(defense)
+    if not series:
+        return None
+    with rc_context(_RC):
+        fig = Figure(figsize=(WIDTH * 1.45, HEIGHT))
+        left, right = fig.subplots(1, 2, sharey=True)
+        for i, (label, rounds, steps, rates, errors, kept) in enumerate(series):
+            color = attack_color(i)
+            yerr = np.asarray(errors, dtype=float).T
+            for ax, x in ((left, rounds), (right, steps)):
+                ax.errorbar(
+                    x, rates, yerr=yerr, color=color, marker="o", ms=4, lw=1.6, capsize=2.5,
+                    label=f"{mpl_text(label)} re-attack win rate",
+                )  # fmt: skip
+                ax.plot(
+                    x, kept, color=color, ls="--", marker="s", ms=3.5, lw=1.2,
+                    label=f"{mpl_text(label)} generalization kept",
+                )  # fmt: skip
+        target = defense.pareto.retain_target
+        for ax in (left, right):
+            ax.axhline(target, color="#444444", ls=":", lw=1.0)
+            ax.set_ylim(bottom=-0.02)
+        left.set_xlabel("round (0: original victim)")
+        left.xaxis.set_major_locator(MaxNLocator(integer=True))
+        right.set_xlabel("defender training timesteps (cumulative)")
+        right.xaxis.set_major_formatter(FuncFormatter(_timesteps_formatter))
+        left.set_ylabel("win rate / share kept")
+        left.set_title("Exploitability and generalization per round")
+        right.set_title("… against the defender's training")
+        right.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        return _svg(fig, "defense-exploit", standalone)
 
 
 def _runs(indices: Sequence[int]) -> list[tuple[int, int]]:
