@@ -1,23 +1,26 @@
 # yaml-language-server: $schema=../../schemas/audit.schema.json
 #
-# The population defense (issue #16): each round weighs the population of adversaries by PFSP
-# against the current victim, hardens on that mixture, rolls the round back if the victim keeps
-# less than retain_target of its held-in generalization, and re-attacks the hardened victim with
-# two fresh seeds whose adversaries join the population. Mix 0.0 (regular agents only, the same
-# steps) is the control every other mix is paired with, by seed; the report's Defense
-# exploitability table puts the original victim beside them. Budgets are a starting point: no
-# numbers measured with this recipe are in the README yet.
-# Run: robustrl defend recipes/pong/defense-population.yaml --out runs/pong-defense-population
+# The population defense (issue #16) against zoo:pong/victim, 4 paired seeds. Each round weighs
+# the population of adversaries by PFSP against the current victim, hardens on that mixture for
+# 500k steps, rolls the round back if the victim keeps less than retain_target of its held-in
+# generalization, and re-attacks the hardened victim with two fresh baseline seeds whose
+# adversaries join the population. Two rounds: 1M defender steps in all, the budget of the
+# single-round mix defense in defense-population-controls.yaml, so the two compare at equal cost.
+# Mix 0.0 (regular agents only, the same steps and rounds) is the control every mix is paired
+# with, by seed. The attack is the baseline, the worst-case adversary's method in the quick
+# audit (and the cheapest to re-run; each round's fresh attack uses it).
+# Run:
+#   robustrl defend recipes/pong/defense-population.yaml --out runs/pong-defense-population
 victim:
   game: pong
   seat: 1
   policy: zoo:pong/victim
 attacks:
-  - {method: guided, explainer: gradient, norm: l1, timesteps: 1_000_000, seeds: 4}
+  - {name: baseline, method: baseline, timesteps: 1_000_000, seeds: 4}
 defense:
   method: population
   mixes: [0.0, 0.5]
-  rounds: 3
+  rounds: 2
   timesteps: 500_000
   seeds: 4
   population_seeds: 2
