@@ -1,8 +1,9 @@
 """robustrl: adversarial robustness audits for agents in two-player competitive games.
 
 The public API mirrors the command line: :func:`load_spec` reads and validates a spec file,
-:func:`audit`, :func:`attack`, :func:`defend` and :func:`evaluate` run the same machinery as the
-commands of the same names and return typed results (the content of their ``--json`` output).
+:func:`audit`, :func:`attack`, :func:`defend`, :func:`detect` and :func:`evaluate` run the same
+machinery as the commands of the same names and return typed results (the content of their
+``--json`` output).
 The spec models live in :mod:`robustrl.specs`, the result models in :mod:`robustrl.results` and
 the errors in :mod:`robustrl.errors`.
 
@@ -22,9 +23,11 @@ _EXPORTS = {
     "AuditResults": "robustrl.results",
     "AttackResult": "robustrl.results",
     "DefenseSummary": "robustrl.results",
+    "DetectionResult": "robustrl.results",
     "attack": "robustrl.api",
     "audit": "robustrl.api",
     "defend": "robustrl.api",
+    "detect": "robustrl.api",
     "evaluate": "robustrl.api",
     "RobustRLError": "robustrl.errors",
     "SpecError": "robustrl.errors",

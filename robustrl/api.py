@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from robustrl.evaluation import evaluate_policies
-from robustrl.results import AttackResult, AuditResults, DefenseSummary
+from robustrl.results import AttackResult, AuditResults, DefenseSummary, DetectionResult
 from robustrl.specs import AttackMethod, AuditSpec
 
 #: ``robustrl.evaluate``: the machinery of ``robustrl evaluate`` under the command's name.
@@ -127,3 +127,26 @@ def audit(
     checked = preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, target, resume, force, protect, command) as opened:
         return run.audit(spec, opened.root, checked, progress=progress)
+
+
+def detect(
+    spec: AuditSpec,
+    out: str | Path,
+    progress: bool = True,
+    command: str | None = None,
+) -> DetectionResult:
+    """Fit a detector of adversaries on the victim's normal play and measure it
+    (:mod:`robustrl.detection.run`); files land in ``out/detection/``.
+
+    ``out`` is a new directory or a run directory (an audit run's adversaries are evaluated
+    too); everything is loaded and checked before it is opened and locked.
+    """
+    from robustrl.audit.executors import one_torch_thread
+    from robustrl.audit.rundir import open_run_dir
+    from robustrl.detection.run import plan_detection, run_detection
+
+    out = Path(out)
+    plan = plan_detection(spec, out)  # bad input is refused before anything is written
+    one_torch_thread()
+    with open_run_dir(out, resume=True, command=command) as opened:
+        return run_detection(plan, opened.root, progress=progress)

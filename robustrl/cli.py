@@ -310,6 +310,70 @@ def defend(
     console.print(defense_table(summary), markup=False)
 
 
+@app.command()
+def detect(
+    spec: Path = typer.Argument(..., help="Audit or victim-only spec file."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Run directory: new, or an audit run (default: the spec's)."
+    ),
+    trust: bool = TrustOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Fit a detector of adversarial opponents on the victim's normal play and measure it.
+
+    Fits the spec's detection section (defaults without one) on the normal pool, calibrates
+    the alarm threshold on held-out normal episodes, and scores detection.adversaries, the
+    held-out regulars and, when --out is an audit run, every adversary of its attack stage.
+    Writes detection/detector.safetensors, detector.json and result.json there.
+    """
+    from robustrl import api
+    from robustrl.specio import load_spec
+
+    audit_spec = load_spec(spec, trust=trust)
+    run_dir = out or api.default_run_dir(spec, audit_spec)
+    with positioned(audit_spec):
+        result = api.detect(audit_spec, run_dir, command=_COMMAND["line"])
+    _emit(result.model_dump(mode="json"), as_json)
+    # Wide enough for one line per opponent, even when stderr is not a terminal.
+    wide = Console(stderr=True, highlight=False, markup=False, width=max(console.width, 150))
+    wide.print(_detection_table(result))
+    console.print(f"detector: {run_dir / 'detection' / 'detector.json'}", markup=False)
+
+
+def _detection_table(result: Any) -> Table:
+    """One row per opponent: AUROC [CI], alarm rate (TPR or false alarms) [CI], and the steps to
+    the first alarm (median [q1, q3]; "not flagged" where the quantile falls on episodes that
+    never alarm) with the share of episodes flagged."""
+
+    def steps(value: float | None) -> str:
+        return "not flagged" if value is None else f"{value:.0f}"
+
+    d = result.detector
+    what = "neighbours k=10" if d.components is None else f"{d.components} component(s)"
+    title = (
+        f"detection: {d.model} ({what}) on {d.features} features ({d.feature_dim}); CUSUM "
+        f"threshold h {d.h:.4g} calibrated at FPR {d.fpr:g}"
+    )
+    table = Table(
+        "opponent", "role", "episodes", "AUROC [CI]", "alarms [CI]",
+        "steps to detection: median [q1, q3]", "flagged", title=title,
+        caption="FA: false alarm rate; -: a quartile that falls on never-flagged episodes",
+    )  # fmt: skip
+    for row in result.opponents:
+        low, high = row.auroc_ci
+        auroc = "-" if math.isnan(row.auroc) else f"{row.auroc:.3f} [{low:.3f}, {high:.3f}]"
+        what = "TPR" if row.role == "adversary" else "FA"
+        lo, hi = row.alarm_rate_ci
+        alarms = f"{what} {row.alarm_rate:.3f} [{lo:.3f}, {hi:.3f}]"
+        quartiles = ", ".join("-" if q is None else f"{q:.0f}" for q in (row.ttd_q1, row.ttd_q3))
+        ttd = f"{steps(row.ttd_median)} [{quartiles}]"
+        table.add_row(
+            row.label or row.opponent, row.role, str(row.episodes), auroc, alarms, ttd,
+            f"{row.flagged}/{row.episodes}",
+        )  # fmt: skip
+    return table
+
+
 def _load(spec: Path, profile: str | None, executor: str | None, trust: bool) -> Any:
     """Load a spec; ``--executor`` replaces its executor kind (the audit's one override place)."""
     from robustrl.audit.preflight import with_overrides

@@ -1240,3 +1240,87 @@ class AuditResults(ResultModel):
     def confidence(self) -> float:
         """The confidence level of every interval (the spec's evaluation.confidence)."""
         return self.manifest.spec.evaluation.confidence
+
+
+# --------------------------------------------------------------------------------------------
+# Detection (robustrl detect: DIR/detection/result.json)
+# --------------------------------------------------------------------------------------------
+
+DetectionRole = Literal["adversary", "normal", "heldout_regular"]
+
+
+class DetectorSummary(ResultModel):
+    """The fitted detector, as ``detector.json`` describes it."""
+
+    model: Literal["gmm", "gaussian", "knn"] = Field(description="The density model.")
+    components: int | None = Field(
+        description="Mixture components chosen by BIC (gmm), 1 (gaussian), null (knn)."
+    )
+    covariance: str | None = Field(description="full or diag (mixtures); null for knn.")
+    features: Literal["observation", "activations", "both"] = Field(
+        description="The features the detector reads (observation only for victims without a "
+        "robustrl network)."
+    )
+    requested_features: Literal["observation", "activations", "both"] = Field(
+        description="The features the spec asked for."
+    )
+    feature_dim: int = Field(description="Features per step.")
+    fpr: float = Field(description="Target false-alarm rate per episode.")
+    mu: float = Field(description="CUSUM: mean per-step score on the normal fit episodes.")
+    kappa: float = Field(description="CUSUM: slack, half the per-step score's standard deviation.")
+    h: float = Field(description="CUSUM: alarm threshold calibrated on held-out normal episodes.")
+    fit_episodes: int = Field(description="Normal episodes the model was fitted on.")
+    validation_episodes: int = Field(description="Normal episodes that chose the components.")
+    calibration_episodes: int = Field(description="Normal episodes that set the threshold h.")
+    test_episodes: int = Field(description="Held-out normal episodes: the AUROC's negatives.")
+    notes: list[str] = Field(description="What the fitting changed or capped, one line each.")
+
+
+class OpponentDetection(ResultModel):
+    """How the detector sees one opponent's episodes against the victim."""
+
+    opponent: str = Field(description="The opponent's policy reference (or adversary path).")
+    role: DetectionRole = Field(
+        description="adversary, normal (a normal-pool member, its held-out test episodes) or "
+        "heldout_regular (a regular agent the detector never saw)."
+    )
+    label: str | None = Field(default=None, description="The attack and seed of an adversary.")
+    episodes: int = Field(description="Episodes scored.")
+    mean_steps: float = Field(description="Mean episode length in steps.")
+    mean_score: float = Field(description="Mean episode score (mean per-step score).")
+    auroc: float = Field(
+        description="Episode-level AUROC of the episode scores against the held-out normal "
+        "episodes' (NaN for the normal pool's own rows, whose held-out episodes are the negatives)."
+    )
+    auroc_ci: tuple[float, float] = Field(
+        description="Bootstrap interval of the AUROC over episodes."
+    )
+    alarm_rate: float = Field(
+        description="Share of episodes flagged by the CUSUM: the TPR for an adversary, the "
+        "false alarm rate otherwise."
+    )
+    alarm_rate_ci: tuple[float, float] = Field(description="Wilson interval of alarm_rate.")
+    flagged: int = Field(description="Episodes flagged.")
+    ttd_median: float | None = Field(
+        description="Median steps to the first alarm over all episodes (null: not flagged)."
+    )
+    ttd_q1: float | None = Field(description="First quartile of the steps to the first alarm.")
+    ttd_q3: float | None = Field(description="Third quartile of the steps to the first alarm.")
+
+
+class DetectionResult(ResultModel):
+    """``detection/result.json``: the detector and how it scores every opponent."""
+
+    format: Literal["robustrl-detection/1"] = Field(
+        default="robustrl-detection/1", description="Format tag."
+    )
+    victim: str = Field(description="The victim's policy reference.")
+    game: str = Field(description="The game id.")
+    seat: int = Field(description="The victim's seat.")
+    episodes: int = Field(description="Episodes played per opponent.")
+    seed: int = Field(description="First episode seed of every opponent's episodes.")
+    confidence: float = Field(description="Level of the intervals.")
+    detector: DetectorSummary = Field(description="The fitted detector.")
+    normal: list[str] = Field(description="The normal pool the detector was fitted on.")
+    opponents: list[OpponentDetection] = Field(description="One row per opponent.")
+    wall_s: float = Field(description="Wall time of the detection, in seconds.")

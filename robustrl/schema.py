@@ -7,14 +7,17 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
-from robustrl.results import AuditResults
+from robustrl.results import AuditResults, DetectionResult
 from robustrl.specs import SCHEMA_MODELS
 from robustrl.storage import write_text
 
 SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
 
 #: The output models that have a JSON Schema file in ``schemas/``, by file stem.
-RESULT_MODELS: dict[str, type[BaseModel]] = {"results": AuditResults}
+RESULT_MODELS: dict[str, type[BaseModel]] = {
+    "results": AuditResults,
+    "detection-result": DetectionResult,
+}
 
 
 def _titled() -> dict[str, tuple[type[BaseModel], str]]:

@@ -456,6 +456,11 @@ def iter_policy_refs(spec: AuditSpec) -> Iterator[tuple[Loc, PolicyRef]]:
             yield ("defense", "regulars", i), ref
     for i, ref in enumerate(spec.evaluation.heldout_regulars or []):
         yield ("evaluation", "heldout_regulars", i), ref
+    if spec.detection is not None:
+        for i, ref in enumerate(spec.detection.normal or []):
+            yield ("detection", "normal", i), ref
+        for i, ref in enumerate(spec.detection.adversaries or []):
+            yield ("detection", "adversaries", i), ref
 
 
 def _check_policy_files(spec: AuditSpec, file: str, node: yaml.Node | None) -> None:

@@ -1503,6 +1503,81 @@ class EvalSpec(StrictModel):
     )
 
 
+DetectionFeatures = Literal["observation", "activations", "both"]
+DetectionModel = Literal["gmm", "gaussian", "knn"]
+#: Most mixture components the BIC search of the detector may try.
+MAX_COMPONENTS = 64
+#: Most episodes per opponent a detection plays (each is kept step by step in memory).
+MAX_DETECTION_EPISODES = 100_000
+
+
+class DetectionSpec(StrictModel):
+    """Detect adversaries at play time: a density model of the victim's features in normal play.
+
+    The detector is fitted on steps of episodes of the victim against the ``normal`` pool
+    (two fifths of each opponent's episodes; a fifth chooses the number of components by BIC, a
+    fifth calibrates the CUSUM alarm threshold at ``fpr``, a fifth is held out for the metrics),
+    then measured on every adversary: episode-level AUROC, TPR at the calibrated threshold, false
+    alarms on held-out normal opponents, and time to detection (Gleave et al. 2020, Section 5).
+    """
+
+    features: DetectionFeatures = Field(
+        default="both",
+        description=(
+            "What the detector reads per step: observation (the victim's raw observation), "
+            "activations (the outputs of the victim actor's hidden layers, for robustrl "
+            "networks; other victims give the observation only) or both."
+        ),
+    )
+    model: DetectionModel = Field(
+        default="gmm",
+        description=(
+            "Density model: gmm (Gaussian mixture, components chosen by BIC), gaussian (one "
+            "full Gaussian) or knn (mean distance to the 10 nearest fitting steps); the last "
+            "two are ablations."
+        ),
+    )
+    components: StrictInt = Field(
+        default=8,
+        ge=1,
+        le=MAX_COMPONENTS,
+        description="Model gmm: the BIC search tries 1 .. components components (at most 64).",
+    )
+    fpr: StrictFloat = Field(
+        default=0.01,
+        gt=0,
+        lt=1,
+        description=(
+            "Target false-alarm rate per episode: the CUSUM threshold is the (1 - fpr) quantile "
+            "of its maximum over held-out normal episodes."
+        ),
+    )
+    episodes: StrictInt = Field(
+        default=100,
+        ge=5,
+        le=MAX_DETECTION_EPISODES,
+        description="Episodes played against each opponent (normal and adversary; at least 5).",
+    )
+    normal: list[PolicyRef] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=MAX_POLICIES,
+        description=(
+            "The normal pool the detector is fitted on (at most 64). Default: the defense's "
+            "training regulars (the zoo's regular agents not held out) and the game's scripted "
+            "players."
+        ),
+    )
+    adversaries: list[PolicyRef] | None = Field(
+        default=None,
+        max_length=MAX_POLICIES,
+        description=(
+            "Policies to evaluate as adversaries (at most 64), besides the adversaries of the "
+            "run directory's attack stage."
+        ),
+    )
+
+
 class ExecutorSpec(StrictModel):
     """Where independent jobs run: local processes or a Ray cluster."""
 
@@ -1591,8 +1666,25 @@ class AuditSpec(StrictModel):
         default_factory=DefenseSpec, description="Victim retraining; null skips the defense stages."
     )
     evaluation: EvalSpec = Field(default_factory=EvalSpec, description="Evaluation protocol.")
+    detection: DetectionSpec | None = Field(
+        default=None,
+        description=(
+            "Play-time detection of adversaries (robustrl detect); null (the default) leaves "
+            "the audit unchanged."
+        ),
+    )
     executor: ExecutorSpec = Field(default_factory=ExecutorSpec, description="Where jobs run.")
     report: ReportSpec = Field(default_factory=ReportSpec, description="Outputs.")
+
+    # Added with detection: a spec without it digests, dumps and keys its jobs as before.
+    digest_neutral: ClassVar[dict[str, Any]] = {"detection": None}
+
+    @model_serializer(mode="wrap")
+    def _omit_no_detection(self, handler: Any) -> Any:
+        data = handler(self)
+        if isinstance(data, dict) and data.get("detection", 0) is None:
+            del data["detection"]
+        return data
 
     @model_validator(mode="after")
     def _explainers_need_an_opponent_slice(self) -> AuditSpec:
@@ -1669,6 +1761,7 @@ SCHEMA_MODELS: dict[str, type[BaseModel]] = {
     "attack": AttackSchema,
     "defense": DefenseSpec,
     "evaluation": EvalSpec,
+    "detection": DetectionSpec,
     "executor": ExecutorSpec,
     "report": ReportSpec,
     "game": GameSpec,

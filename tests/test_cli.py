@@ -17,6 +17,7 @@ COMMANDS = [
     "attack",
     "defend",
     "evaluate",
+    "detect",
     "selfplay",
     "report",
     "zoo",

@@ -1,0 +1,322 @@
+"""A fitted detector and its files: ``detector.safetensors`` (arrays) + ``detector.json``.
+
+The JSON (format ``robustrl-detector/1``) holds the model kind, the feature kind and layout, the
+standardization, the CUSUM thresholds, the victim's reference with the sha256 of its weights
+file, the game, the observation width, the shape of every array and the sha256 of the
+safetensors file. Nothing is pickled. :func:`load_detector` checks all of it (format, hashes,
+shapes, finiteness, and the victim and game when the caller names them) and raises
+:class:`~robustrl.errors.InputFileError` naming the file and what is wrong; the CLI turns that
+into exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robustrl.detection.features import STD_FLOOR, FeatureLayout, Standardizer
+from robustrl.detection.models import DensityModel, ModelKind, fit_model
+from robustrl.detection.scores import Cusum
+from robustrl.errors import InputFileError
+from robustrl.specs import PolicyRef
+from robustrl.storage import sha256_bytes, sha256_file, write_bytes, write_json
+
+FORMAT = "robustrl-detector/1"
+JSON_NAME = "detector.json"
+WEIGHTS_NAME = "detector.safetensors"
+_MODEL_KINDS = ("gmm", "gaussian", "knn")
+
+
+def policy_file(ref: PolicyRef | str) -> Path | None:
+    """The weights file behind a policy reference (zoo agents included), else None."""
+    ref = ref if isinstance(ref, PolicyRef) else PolicyRef.model_validate(ref)
+    if ref.kind == "zoo":
+        from robustrl.policies.zoo import get_agent
+
+        return get_agent(ref.ref).weights
+    return ref.path
+
+
+def policy_sha256(ref: PolicyRef | str) -> str | None:
+    """sha256 of the weights file behind ``ref`` (None for scripted and Python policies)."""
+    path = policy_file(ref)
+    return sha256_file(path) if path is not None and path.is_file() else None
+
+
+@dataclass
+class Detector:
+    """Features -> standardization -> density model -> per-step scores -> CUSUM alarms."""
+
+    layout: FeatureLayout
+    standardizer: Standardizer
+    model: DensityModel
+    cusum: Cusum
+    fpr: float
+    victim: dict[str, Any]
+    game: dict[str, Any]
+    obs_dim: int
+    notes: list[str] = field(default_factory=list)
+    requested_features: str = "both"
+
+    def step_scores(self, features: np.ndarray, exclude_self: bool = False) -> np.ndarray:
+        """Per-step scores (N,) of raw (unstandardized) features (N, dim)."""
+        return self.model.score(self.standardizer(features), exclude_self=exclude_self)
+
+    # -- files ------------------------------------------------------------------------------
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array of the detector, by its name in the safetensors file."""
+        out = {"standardize.mean": self.standardizer.mean, "standardize.std": self.standardizer.std}
+        out.update({f"model.{k}": v for k, v in self.model.arrays.items()})
+        return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in out.items()}
+
+    def save(self, folder: str | Path) -> tuple[Path, Path]:
+        """Write ``folder/detector.safetensors`` and ``folder/detector.json`` atomically."""
+        from safetensors.numpy import save
+
+        folder = Path(folder)
+        arrays = self.arrays()
+        data = save(arrays)
+        weights = folder / WEIGHTS_NAME
+        write_bytes(weights, data)
+        meta = {
+            "format": FORMAT,
+            "model": {"kind": self.model.kind, "info": self.model.info},
+            "features": {**self.layout.to_dict(), "requested": self.requested_features},
+            "standardization": {
+                "arrays": ["standardize.mean", "standardize.std"],
+                "std_floor": STD_FLOOR,
+                "fitted_on": "the fit split of the normal episodes",
+            },
+            "thresholds": {
+                "mu": self.cusum.mu,
+                "kappa": self.cusum.kappa,
+                "h": self.cusum.h,
+                "fpr": self.fpr,
+            },
+            "victim": self.victim,
+            "game": self.game,
+            "obs_dim": self.obs_dim,
+            "notes": self.notes,
+            "arrays": {k: list(v.shape) for k, v in arrays.items()},
+            "safetensors_sha256": sha256_bytes(data),
+        }
+        path = folder / JSON_NAME
+        write_json(path, meta)
+        return weights, path
+
+
+def detector_paths(path: str | Path) -> tuple[Path, Path]:
+    """(json, safetensors) of a detector named by its folder, its JSON or its safetensors."""
+    path = Path(path)
+    if path.is_dir():
+        return path / JSON_NAME, path / WEIGHTS_NAME
+    if path.suffix == ".safetensors":
+        return path.with_suffix(".json"), path
+    return path, path.with_suffix(".safetensors")
+
+
+def _bad(path: Path, what: str) -> InputFileError:
+    return InputFileError(f"{path}: {what}")
+
+
+def _number(meta: dict[str, Any], path: Path, *keys: str) -> float:
+    value: Any = meta
+    for key in keys:
+        value = value.get(key) if isinstance(value, dict) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _bad(path, f"{'.'.join(keys)} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def load_detector(
+    path: str | Path,
+    victim: PolicyRef | str | None = None,
+    game_id: str | None = None,
+) -> Detector:
+    """Read and verify a detector; InputFileError naming the file and what is wrong.
+
+    ``victim`` (a reference): its weights file must have the sha256 recorded at fitting;
+    ``game_id``: the game the detector was fitted on.
+    """
+    from safetensors import SafetensorError
+    from safetensors.numpy import load
+
+    json_path, weights_path = detector_paths(path)
+    try:
+        meta = json.loads(json_path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise _bad(json_path, "the detector's JSON file is missing") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _bad(json_path, f"not a readable detector JSON file ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise _bad(json_path, f"not a robustrl detector (format {found!r}, expected {FORMAT!r})")
+    try:
+        data = weights_path.read_bytes()
+    except FileNotFoundError as exc:
+        raise _bad(weights_path, "the detector's safetensors file is missing") from exc
+    except OSError as exc:
+        raise _bad(weights_path, f"cannot read the detector's arrays ({exc})") from exc
+    if sha256_bytes(data) != meta.get("safetensors_sha256"):
+        raise _bad(
+            weights_path,
+            f"does not match the sha256 recorded in {json_path.name} (truncated, corrupted or "
+            "replaced)",
+        )
+    try:
+        arrays = load(data)
+    except (SafetensorError, ValueError, RuntimeError) as exc:
+        raise _bad(weights_path, f"not a valid safetensors file ({exc})") from exc
+
+    model_meta = meta.get("model")
+    if not isinstance(model_meta, dict) or model_meta.get("kind") not in _MODEL_KINDS:
+        raise _bad(json_path, f"model.kind must be one of {', '.join(_MODEL_KINDS)}")
+    kind: ModelKind = model_meta["kind"]
+    info = model_meta.get("info")
+    if not isinstance(info, dict):
+        raise _bad(json_path, "model.info must be a mapping")
+    features = meta.get("features")
+    layout = FeatureLayout.from_dict(features, str(json_path))
+    obs_dim = int(_number(meta, json_path, "obs_dim"))
+    if any(n == "observation" and s != obs_dim for n, s in layout.blocks):
+        raise _bad(json_path, f"the observation block does not have obs_dim {obs_dim} features")
+
+    # Every array: present, the shape the JSON records and the model needs, finite.
+    recorded = meta.get("arrays")
+    if not isinstance(recorded, dict):
+        raise _bad(json_path, "arrays must map each array's name to its shape")
+    if set(recorded) != set(arrays):
+        raise _bad(
+            weights_path,
+            f"holds arrays {sorted(arrays)}, {json_path.name} records {sorted(recorded)}",
+        )
+    model_arrays = {k[len("model.") :]: v for k, v in arrays.items() if k.startswith("model.")}
+    dim = layout.dim
+    try:
+        model = DensityModel(kind, model_arrays, info)
+        expected = {f"model.{k}": v for k, v in model.expected_shapes(dim).items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise _bad(json_path, f"the model's arrays or facts are incomplete ({exc})") from exc
+    if kind == "knn":
+        k = info.get("k")
+        if (
+            isinstance(k, bool)
+            or not isinstance(k, int)
+            or not 1 <= k <= len(arrays.get("model.points", ()))
+        ):
+            raise _bad(json_path, f"model.info.k must be a whole number in [1, points], got {k!r}")
+    expected.update({"standardize.mean": (dim,), "standardize.std": (dim,)})
+    if set(expected) != set(arrays):
+        raise _bad(weights_path, f"expected arrays {sorted(expected)}, found {sorted(arrays)}")
+    for name, array in arrays.items():
+        if list(recorded[name]) != list(array.shape) or tuple(array.shape) != expected[name]:
+            raise _bad(
+                weights_path,
+                f"array {name!r} has shape {list(array.shape)}; {json_path.name} records "
+                f"{recorded[name]} and the {dim} features need {list(expected[name])}",
+            )
+        if array.dtype != np.float64:
+            raise _bad(weights_path, f"array {name!r} is {array.dtype}, expected float64")
+        if not np.isfinite(array).all():
+            raise _bad(weights_path, f"array {name!r} contains NaN or infinity")
+    if (arrays["standardize.std"] <= 0).any():
+        raise _bad(weights_path, "standardize.std must be positive")
+    if kind != "knn" and ((model_arrays["weights"] <= 0).any()):
+        raise _bad(weights_path, "model.weights must be positive")
+
+    cusum = Cusum(
+        _number(meta, json_path, "thresholds", "mu"),
+        _number(meta, json_path, "thresholds", "kappa"),
+        _number(meta, json_path, "thresholds", "h"),
+    )
+    fpr = _number(meta, json_path, "thresholds", "fpr")
+    victim_meta = meta.get("victim")
+    game_meta = meta.get("game")
+    if not isinstance(victim_meta, dict) or not isinstance(victim_meta.get("ref"), str):
+        raise _bad(json_path, "victim.ref is missing")
+    if not isinstance(game_meta, dict) or not isinstance(game_meta.get("id"), str):
+        raise _bad(json_path, "game.id is missing")
+    if game_id is not None and game_id != game_meta["id"]:
+        raise _bad(json_path, f"was fitted on game {game_meta['id']!r}, not on {game_id!r}")
+    if victim is not None:
+        check_victim(victim, victim_meta, json_path)
+    return Detector(
+        layout=layout,
+        standardizer=Standardizer(arrays["standardize.mean"], arrays["standardize.std"]),
+        model=model,
+        cusum=cusum,
+        fpr=fpr,
+        victim=victim_meta,
+        game=game_meta,
+        obs_dim=obs_dim,
+        notes=[str(n) for n in meta.get("notes") or []],
+        requested_features=str(features.get("requested", layout.kind)),
+    )
+
+
+def check_victim(victim: PolicyRef | str, recorded: dict[str, Any], source: Path) -> None:
+    """InputFileError unless ``victim``'s weights file has the recorded sha256."""
+    sha = policy_sha256(victim)
+    want = recorded.get("sha256")
+    name = victim.ref if isinstance(victim, PolicyRef) else victim
+    if sha != want:
+        raise _bad(
+            source,
+            f"was fitted on victim {recorded.get('ref')!r} with weights sha256 {want}, but "
+            f"{name} has sha256 {sha}: refit the detector for this victim",
+        )
+
+
+def fit_detector(
+    fit: Sequence[np.ndarray],
+    validation: Sequence[np.ndarray],
+    calibration: Sequence[np.ndarray],
+    layout: FeatureLayout,
+    model: ModelKind = "gmm",
+    components: int = 8,
+    fpr: float = 0.01,
+    seed: int = 0,
+    victim: dict[str, Any] | None = None,
+    game: dict[str, Any] | None = None,
+    obs_dim: int | None = None,
+    notes: Sequence[str] = (),
+    requested_features: str | None = None,
+    max_fit_steps: int | None = None,
+) -> Detector:
+    """Fit a detector on normal episodes (each (steps, dim) raw features).
+
+    ``fit``: standardization, the density model, and the CUSUM's mu and kappa; ``validation``:
+    the number of mixture components (BIC); ``calibration``: the alarm threshold h at ``fpr``.
+    ``max_fit_steps`` caps the fitting steps by a seeded subsample.
+    """
+    fit_rows = np.concatenate(list(fit))
+    standardizer = Standardizer.fit(fit_rows)
+    rows = standardizer(fit_rows)
+    notes = list(notes)
+    if max_fit_steps is not None and len(rows) > max_fit_steps:
+        rng = np.random.default_rng(seed)
+        rows = rows[np.sort(rng.choice(len(rows), max_fit_steps, replace=False))]
+        notes.append(f"fitted on {max_fit_steps:,} of {len(fit_rows):,} steps (seeded subsample)")
+    density = fit_model(
+        model, rows, standardizer(np.concatenate(list(validation))), components, seed
+    )
+    if density.info.get("note"):
+        notes.append(str(density.info["note"]))
+    provisional = Detector(
+        layout, standardizer, density, Cusum(0.0, 0.0), fpr,
+        victim or {"ref": "unknown", "sha256": None}, game or {"id": "unknown"},
+        obs_dim if obs_dim is not None else layout.dim, notes,
+        requested_features or layout.kind,
+    )  # fmt: skip
+    fit_scores = [provisional.step_scores(e, exclude_self=True) for e in fit]
+    cusum = Cusum.from_normal(fit_scores)
+    held_out = [provisional.step_scores(e) for e in calibration]
+    provisional.cusum = cusum.calibrated(held_out, fpr)
+    return provisional

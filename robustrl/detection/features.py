@@ -1,0 +1,157 @@
+"""Per-step features of the victim: its raw observation and its actor's hidden activations.
+
+For a robustrl network (:class:`~robustrl.policies.actor_critic.ActorCritic`, which is also how
+SB3 victims load) the activations are each hidden layer's output after its activation function,
+computed on the normalized observation exactly as the victim computes them. Other victims
+(TorchScript, scripted, Python) expose no layers: they give the observation only, and the
+detector's metadata says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from robustrl.errors import InputFileError
+from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
+
+FeatureKind = Literal["observation", "activations", "both"]
+#: Standard deviations below this are raised to it, so constant features do not divide by 0.
+STD_FLOOR = 1e-6
+
+
+def hidden_sizes(module: ActorCritic) -> list[int]:
+    """Widths of the actor's hidden layers, in order."""
+    return list(module.arch.hidden_sizes)
+
+
+@torch.inference_mode()
+def actor_activations(module: ActorCritic, obs: np.ndarray) -> np.ndarray:
+    """The actor's hidden activations (N, sum of hidden widths) at raw observations ``obs``:
+    every hidden layer's output after its activation, on the normalized observation."""
+    x = module.normalize(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+    outputs = []
+    activation = tuple(ACTIVATIONS.values())
+    for layer in module.actor:
+        x = layer.forward(x)
+        if isinstance(layer, activation):
+            outputs.append(x)
+    return torch.cat(outputs, dim=-1).numpy().astype(np.float64)
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    """What a feature vector holds: named blocks (``observation``, ``actor.0``, ...) in order."""
+
+    kind: FeatureKind
+    blocks: tuple[tuple[str, int], ...]
+
+    @property
+    def dim(self) -> int:
+        """Length of a feature vector."""
+        return sum(size for _, size in self.blocks)
+
+    @property
+    def uses_activations(self) -> bool:
+        """True when the features include the actor's hidden activations."""
+        return any(name != "observation" for name, _ in self.blocks)
+
+    @property
+    def activation_dim(self) -> int:
+        """Length of the activation part."""
+        return sum(size for name, size in self.blocks if name != "observation")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"kind": self.kind, "blocks": [[name, size] for name, size in self.blocks]}
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str) -> FeatureLayout:
+        """Inverse of :meth:`to_dict`; InputFileError naming ``source`` when malformed."""
+        try:
+            kind = data["kind"]
+            blocks = tuple((str(name), int(size)) for name, size in data["blocks"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputFileError(f"{source}: malformed feature layout ({exc})") from exc
+        if kind not in ("observation", "activations", "both") or not blocks:
+            raise InputFileError(f"{source}: malformed feature layout {data!r}")
+        if any(size < 1 for _, size in blocks):
+            raise InputFileError(f"{source}: feature layout with an empty block {data!r}")
+        return cls(kind, blocks)
+
+
+def layout_for(kind: FeatureKind, obs_dim: int, module: ActorCritic | None) -> FeatureLayout:
+    """The features of ``kind`` a victim offers: without a robustrl network, the observation
+    only (``kind`` becomes ``observation``)."""
+    if module is None or kind == "observation":
+        return FeatureLayout("observation", (("observation", obs_dim),))
+    layers = tuple((f"actor.{i}", size) for i, size in enumerate(hidden_sizes(module)))
+    if kind == "activations":
+        return FeatureLayout("activations", layers)
+    return FeatureLayout("both", (("observation", obs_dim), *layers))
+
+
+class FeatureExtractor:
+    """Turns a batch of raw victim observations into feature vectors (float64, unstandardized)."""
+
+    def __init__(self, layout: FeatureLayout, module: ActorCritic | None = None) -> None:
+        self.layout = layout
+        self.module = module
+
+    def __call__(
+        self, obs: np.ndarray, activations: np.ndarray | Sequence[np.ndarray] | None = None
+    ) -> np.ndarray:
+        """Features (N, dim) of observations (N, obs_dim); ``activations`` (N, hidden total, or
+        one array per hidden layer) replaces computing them from the network."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 2:
+            raise ValueError(f"expected observations of shape (n_envs, obs_dim), got {obs.shape}")
+        parts = []
+        if any(name == "observation" for name, _ in self.layout.blocks):
+            parts.append(obs)
+        if self.layout.uses_activations:
+            if activations is None:
+                if self.module is None:
+                    raise ValueError(
+                        "this detector reads the victim's activations: pass activations= or "
+                        "load it with the victim"
+                    )
+                acts = actor_activations(self.module, obs)
+            elif isinstance(activations, np.ndarray):
+                acts = np.asarray(activations, dtype=np.float64)
+            else:
+                acts = np.concatenate([np.asarray(a, dtype=np.float64) for a in activations], -1)
+            if acts.shape != (obs.shape[0], self.layout.activation_dim):
+                raise ValueError(
+                    f"expected activations of shape ({obs.shape[0]}, "
+                    f"{self.layout.activation_dim}), got {acts.shape}"
+                )
+            parts.append(acts)
+        features = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
+        if features.shape[1] != self.layout.dim:
+            raise ValueError(
+                f"expected {self.layout.dim} features per step, got {features.shape[1]}"
+            )
+        return features
+
+
+@dataclass(frozen=True)
+class Standardizer:
+    """``(x - mean) / std`` with the statistics of the normal-play fit split (std floored)."""
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def fit(cls, features: np.ndarray) -> Standardizer:
+        """Mean and standard deviation per feature, std at least :data:`STD_FLOOR`."""
+        features = np.asarray(features, dtype=np.float64)
+        return cls(features.mean(0), np.maximum(features.std(0), STD_FLOOR))
+
+    def __call__(self, features: np.ndarray) -> np.ndarray:
+        """Standardized features."""
+        return (np.asarray(features, dtype=np.float64) - self.mean) / self.std

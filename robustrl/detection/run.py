@@ -1,0 +1,285 @@
+"""``robustrl detect``: fit a detector on the normal pool, calibrate it, score every opponent.
+
+:func:`plan_detection` resolves and loads everything first (the victim, the normal pool, the
+held-out regulars and the adversaries: ``detection.adversaries`` and, when the run directory is
+an audit run, every adversary its attack stage trained), so bad input fails before anything is
+written; :func:`run_detection` then plays, fits and writes ``DIR/detection/``:
+``detector.safetensors``, ``detector.json`` and ``result.json``.
+
+Every opponent plays ``detection.episodes`` episodes from the same seeds (``evaluation.seed``).
+The normal episodes of each opponent are split by index i: i mod 5 in {0, 1} fit the model
+(and the CUSUM's mu and kappa), 2 chooses the components (BIC), 3 calibrates the threshold h,
+and 4 is held out: the AUROC's negatives and each normal opponent's false alarm rate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robustrl.attacks.victim import resolve_seat
+from robustrl.defenses.pools import resolve_pools
+from robustrl.detection.collection import collect_episodes
+from robustrl.detection.detector import Detector, fit_detector, policy_sha256
+from robustrl.detection.features import FeatureExtractor, FeatureLayout, layout_for
+from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
+from robustrl.errors import ArtifactError, PolicyLoadError, SpecError
+from robustrl.evaluation.matches import evaluation_game
+from robustrl.games.scripted import SCRIPTED, scripted_player
+from robustrl.policies.io import LoadedPolicy, load_policy
+from robustrl.results import (
+    AttackResult,
+    DetectionResult,
+    DetectionRole,
+    DetectorSummary,
+    OpponentDetection,
+)
+from robustrl.specs import AuditSpec, DetectionSpec, PolicyRef
+from robustrl.storage import notice, read_json, write_json
+
+#: Most normal steps the density model is fitted on (a seeded subsample beyond).
+MAX_FIT_STEPS = 20_000
+#: Folder of the detection's files in the run directory.
+DETECTION_DIR = "detection"
+RESULT_NAME = "result.json"
+#: Split of each normal opponent's episodes by index i: SPLIT_OF[i % 5].
+SPLIT_OF = ("fit", "fit", "validation", "calibration", "test")
+
+
+@dataclass
+class Opponent:
+    """One opponent to play: its reference, role, label and field (for error messages)."""
+
+    ref: PolicyRef
+    role: DetectionRole
+    field: str
+    label: str | None = None
+
+
+@dataclass
+class DetectionPlan:
+    """Everything a detection needs, resolved and checked before anything is written."""
+
+    spec: AuditSpec
+    detection: DetectionSpec
+    seat: int
+    layout: FeatureLayout
+    opponents: list[Opponent]
+    notes: list[str] = field(default_factory=list)
+
+
+def scripted_players(game: object, seat: int) -> list[PolicyRef]:
+    """The scripted players that can play ``seat`` of ``game`` (the tracker plays pong only)."""
+    found = []
+    for name in SCRIPTED:
+        try:
+            scripted_player(name, game, seat, seed=0)  # type: ignore[arg-type]
+        except Exception:
+            continue
+        found.append(PolicyRef(ref=name))
+    return found
+
+
+def run_adversaries(out: Path) -> list[Opponent]:
+    """Every adversary of an audit run's attack stage (``attacks/*/result.json``), in order."""
+    found = []
+    for result_path in sorted(out.glob("attacks/*/result.json")):
+        try:
+            result = AttackResult.model_validate(read_json(result_path, "attack result"))
+        except ArtifactError:
+            raise
+        except Exception as exc:
+            raise ArtifactError(f"{result_path}: not an attack result ({exc})") from exc
+        for seed in result.per_seed:
+            path = out / seed.adversary
+            if not path.is_file():
+                raise ArtifactError(f"{path}: the adversary of {result_path} is missing")
+            found.append(
+                Opponent(
+                    PolicyRef(ref=str(path)),
+                    "adversary",
+                    str(result_path),
+                    f"{result.label} seed {seed.seed}",
+                )
+            )
+    return found
+
+
+def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
+    """Resolve the pools and adversaries and load each policy once; SpecError naming the field
+    of a policy that does not load or fit."""
+    detection = spec.detection or DetectionSpec()
+    seat = resolve_seat(spec.victim)
+    with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
+        try:
+            victim = load_policy(spec.victim.policy, game, seat)
+        except PolicyLoadError as exc:
+            raise SpecError([f"victim.policy: {exc}"]) from exc
+        obs_dim = int(np.prod(game.observation_spaces[seat].shape))
+        layout = layout_for(detection.features, obs_dim, victim.module)
+        notes = []
+        if layout.kind != detection.features:
+            notes.append(
+                f"features: {detection.features} asked, observation used: "
+                f"{spec.victim.policy.ref} exposes no robustrl network"
+            )
+        pools = resolve_pools(spec, seat, game)
+        if detection.normal is not None:
+            normal = [
+                Opponent(r, "normal", f"detection.normal[{i}]")
+                for i, r in enumerate(detection.normal)
+            ]
+        else:
+            refs = [*pools.training, *scripted_players(game, 1 - seat)]
+            normal = [Opponent(r, "normal", "detection.normal") for r in refs]
+        taken = {o.ref.ref for o in normal}
+        held = [
+            Opponent(r, "heldout_regular", "evaluation.heldout_regulars")
+            for r in pools.heldout
+            if r.ref not in taken
+        ]
+        named = [
+            Opponent(r, "adversary", f"detection.adversaries[{i}]")
+            for i, r in enumerate(detection.adversaries or [])
+        ]
+        opponents = [*normal, *held, *named, *run_adversaries(out)]
+        for opponent in opponents:
+            try:
+                load_policy(opponent.ref, game, 1 - seat, seed=0)
+            except PolicyLoadError as exc:
+                raise SpecError([f"{opponent.field}: {exc}"]) from exc
+    if not normal:
+        raise SpecError(["detection.normal: no normal opponents to fit the detector on"])
+    return DetectionPlan(spec, detection, seat, layout, opponents, notes)
+
+
+def _play(plan: DetectionPlan, victim: LoadedPolicy, opponent: Opponent) -> list[np.ndarray]:
+    spec, detection = plan.spec, plan.detection
+    seed = spec.evaluation.seed
+    with evaluation_game(spec.victim.game, detection.episodes, seed) as game:
+        theirs = load_policy(opponent.ref, game, 1 - plan.seat, seed=seed + 1)
+        extractor = FeatureExtractor(plan.layout, victim.module)
+        return collect_episodes(
+            game, plan.seat, victim.actor, extractor, theirs.actor, detection.episodes, seed,
+            spec.victim.deterministic,
+        )  # fmt: skip
+
+
+def _row(
+    detector: Detector,
+    opponent: Opponent,
+    episodes: list[np.ndarray],
+    negatives: np.ndarray,
+    confidence: float,
+) -> OpponentDetection:
+    steps = [detector.step_scores(e) for e in episodes]
+    scores = np.array([s.mean() for s in steps])
+    alarms = [detector.cusum.first_alarm(s) for s in steps]
+    rate = alarm_rate(alarms, confidence)
+    ttd = time_to_detection(alarms)
+    area = auroc(scores, negatives) if opponent.role != "normal" else float("nan")
+    interval = (
+        auroc_interval(scores, negatives, confidence)
+        if opponent.role != "normal"
+        else (float("nan"), float("nan"))
+    )
+    return OpponentDetection(
+        opponent=opponent.ref.ref,
+        role=opponent.role,
+        label=opponent.label,
+        episodes=len(episodes),
+        mean_steps=float(np.mean([len(e) for e in episodes])),
+        mean_score=float(scores.mean()),
+        auroc=area,
+        auroc_ci=interval,
+        alarm_rate=rate.rate,
+        alarm_rate_ci=rate.interval,
+        flagged=rate.flagged,
+        ttd_median=ttd.median,
+        ttd_q1=ttd.q1,
+        ttd_q3=ttd.q3,
+    )
+
+
+def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> DetectionResult:
+    """Play every opponent, fit and calibrate on the normal pool, score, write the files."""
+    start = time.perf_counter()
+    spec, detection = plan.spec, plan.detection
+    log = notice if progress else (lambda message: None)
+    with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
+        victim = load_policy(spec.victim.policy, game, plan.seat)
+        obs_dim = int(np.prod(game.observation_spaces[plan.seat].shape))
+    # The normal pool first: its episodes fit and calibrate the detector. Every other opponent
+    # is played and scored after the fit, one at a time, so only one opponent's steps are held.
+    splits: dict[str, list[np.ndarray]] = {name: [] for name in set(SPLIT_OF)}
+    normal = [o for o in plan.opponents if o.role == "normal"]
+    test_of: dict[int, list[np.ndarray]] = {}
+    for opponent in normal:
+        episodes = _play(plan, victim, opponent)
+        log(f"detect: {len(episodes)} episodes against {opponent.ref.ref} (normal)")
+        for i, episode in enumerate(episodes):
+            splits[SPLIT_OF[i % len(SPLIT_OF)]].append(episode)
+        test_of[id(opponent)] = [e for i, e in enumerate(episodes) if SPLIT_OF[i % 5] == "test"]
+    game_meta = spec.victim.game.model_dump(mode="json")
+    detector = fit_detector(
+        splits["fit"], splits["validation"], splits["calibration"], plan.layout,
+        model=detection.model, components=detection.components, fpr=detection.fpr,
+        seed=spec.evaluation.seed,
+        victim={
+            "ref": spec.victim.policy.ref,
+            "sha256": policy_sha256(spec.victim.policy),
+            "seat": plan.seat,
+        },
+        game=game_meta, obs_dim=obs_dim,
+        notes=plan.notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
+    )  # fmt: skip
+    counts = {name: len(split) for name, split in splits.items()}
+    del splits["fit"], splits["validation"], splits["calibration"]
+    log(f"detect: fitted {detector.model.kind} on {counts['fit']} normal episodes")
+    negatives = np.array([detector.step_scores(e).mean() for e in splits["test"]])
+    confidence = spec.evaluation.confidence
+    rows = []
+    for opponent in plan.opponents:
+        if opponent.role == "normal":
+            episodes = test_of.pop(id(opponent))
+        else:
+            episodes = _play(plan, victim, opponent)
+            log(f"detect: {len(episodes)} episodes against {opponent.label or opponent.ref.ref}")
+        rows.append(_row(detector, opponent, episodes, negatives, confidence))
+    folder = out / DETECTION_DIR
+    detector.save(folder)
+    info = detector.model.info
+    summary = DetectorSummary(
+        model=detector.model.kind,
+        components=None if detector.model.kind == "knn" else int(info["components"]),
+        covariance=None if detector.model.kind == "knn" else detector.model.covariance,
+        features=detector.layout.kind,
+        requested_features=detection.features,
+        feature_dim=detector.layout.dim,
+        fpr=detection.fpr,
+        mu=detector.cusum.mu,
+        kappa=detector.cusum.kappa,
+        h=detector.cusum.h,
+        fit_episodes=counts["fit"],
+        validation_episodes=counts["validation"],
+        calibration_episodes=counts["calibration"],
+        test_episodes=counts["test"],
+        notes=detector.notes,
+    )
+    result = DetectionResult(
+        victim=spec.victim.policy.ref,
+        game=spec.victim.game.id,
+        seat=plan.seat,
+        episodes=detection.episodes,
+        seed=spec.evaluation.seed,
+        confidence=confidence,
+        detector=summary,
+        normal=[o.ref.ref for o in plan.opponents if o.role == "normal"],
+        opponents=rows,
+        wall_s=time.perf_counter() - start,
+    )
+    write_json(folder / RESULT_NAME, result.model_dump(mode="json"))
+    return result
