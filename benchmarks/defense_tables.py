@@ -42,7 +42,7 @@ def _by_seed(values: dict[str, Any]) -> dict[str, list[Any]]:
 
 
 def _seed_finals(cost: ReattackCost) -> dict[str, float]:
-    per = _by_seed({k: v["value"] for k, v in cost.final_per_seed.items()})
+    per = _by_seed({k: v.value for k, v in cost.final_per_seed.items()})
     return {s: sum(v) / len(v) for s, v in per.items()}
 
 
@@ -113,7 +113,7 @@ def main() -> None:
         fw = original.final_win_rate
         lines.append(
             f"| original ({first.attack}, its own seeds) | 0 | {_median(original)} | "
-            f"{original.reached}/{original.n} | {_interval(fw.mean, fw.ci)} | 100% | | | |"
+            f"{original.reached}/{original.n} | {_interval(fw.mean, fw.ci)} | 1.000 | | | |"
         )
         saved["original"] = original.model_dump(mode="json")
     saved["rows"] = []

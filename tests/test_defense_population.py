@@ -389,7 +389,7 @@ def test_the_report_shows_the_exploitability_table_plot_and_sentence(
     html = (tmp_path / "report.html").read_text()
     row = summary.recommended_row()
     x, y = row.exploitability.median_text(), summary.original.exploitability.median_text()  # type: ignore[union-attr]
-    sentence = f"a fresh re-attack needs {x} (vs {y} against the original) timesteps to 50%"
+    sentence = f"a fresh re-attack needs {x} (vs {y} against the original"
     for text in (md, html):
         assert "Defense exploitability" in text
         assert sentence.replace(">", "&gt;") in text or sentence in text
@@ -475,8 +475,8 @@ def test_exploitability_counts_censored_seeds_and_the_report_tells_it(tmp_path: 
     md = (tmp_path / "report.md").read_text()
     html = (tmp_path / "report.html").read_text()
     sentence = (
-        "Mix 0.50: a fresh re-attack needs &gt; 1,000,000 (vs 250,000 against the original) "
-        "timesteps to 50% at 93% of generalization."
+        "Mix 0.50: a fresh re-attack needs &gt; 1,000,000 (vs 250,000 against the original, "
+        "at least 4.00x) timesteps to 50% at 93% of generalization."
     )
     for text in (md, html):
         assert sentence in text

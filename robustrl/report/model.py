@@ -668,9 +668,19 @@ def exploitability_sentence(defense: DefenseSummary, row: DefenseRow, threshold:
     x = after.median_text() if after is not None else MISSING
     y = before.median_text() if before is not None else MISSING
     kept = percent(row.generalization_retained.mean, 0)
+    factor = ""
+    if (
+        after is not None
+        and before is not None
+        and after.median_timesteps is not None
+        and before.median_timesteps  # how much harder, when both medians exist
+    ):
+        ratio = after.median_timesteps / before.median_timesteps
+        bound = "at least " if after.median_kind != "reached" else ""
+        factor = f", {bound}{ratio:.2f}x"
     return (
-        f"Mix {mix_label(row.mix)}: a fresh re-attack needs {x} (vs {y} against the original) "
-        f"timesteps to {threshold_text(threshold)} at {kept} of generalization."
+        f"Mix {mix_label(row.mix)}: a fresh re-attack needs {x} (vs {y} against the original"
+        f"{factor}) timesteps to {threshold_text(threshold)} at {kept} of generalization."
     )
 
 
