@@ -563,6 +563,8 @@ def validate(
     """Check spec files: YAML syntax, unknown keys, types, values and referenced files.
 
     Also loads the victim and the regular agents, checking that they fit the game and seat.
+    A stealth attack's monitor (detection_penalty.monitor) is usually made by another run: it
+    is checked when the attack or audit starts, not here.
     """
     from robustrl.audit.preflight import preflight
     from robustrl.specio import load_spec, positioned
@@ -573,7 +575,7 @@ def validate(
         try:
             spec = load_spec(path, profile=profile, trust=trust)
             with positioned(spec):
-                preflight(spec)
+                preflight(spec, monitors=False)
         except RobustRLError as exc:
             problems = exc.problems if isinstance(exc, SpecError) else [str(exc)]
             reports.append({"path": str(path), "ok": False, "problems": problems})

@@ -1213,6 +1213,18 @@ class AuditResults(ResultModel):
     saliency: Saliency | None = Field(description="The showcase heatmap; null: not made.")
     filmstrip: Filmstrip | None = Field(description="The showcase frames; null: not made.")
     manifest: Manifest = Field(description="The run's manifest.")
+    detection: DetectionResult | None = Field(
+        default=None,
+        description="The detection stage (absent: the spec has no detection section).",
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_no_detection(self, handler: Any) -> Any:
+        # Runs without a detection stage write results.json exactly as before it existed.
+        data = handler(self)
+        if isinstance(data, dict) and data.get("detection", 0) is None:
+            del data["detection"]
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> AuditResults:
@@ -1266,7 +1278,7 @@ class DetectorSummary(ResultModel):
     )
     feature_dim: int = Field(description="Features per step.")
     fpr: float = Field(description="Target false-alarm rate per episode.")
-    mu: float = Field(description="CUSUM: mean per-step score on the normal fit episodes.")
+    mu: float = Field(description="CUSUM: mean per-step score on the normal validation episodes.")
     kappa: float = Field(description="CUSUM: slack, half the per-step score's standard deviation.")
     h: float = Field(description="CUSUM: alarm threshold calibrated on held-out normal episodes.")
     fit_episodes: int = Field(description="Normal episodes the model was fitted on.")
@@ -1306,6 +1318,50 @@ class OpponentDetection(ResultModel):
     )
     ttd_q1: float | None = Field(description="First quartile of the steps to the first alarm.")
     ttd_q3: float | None = Field(description="Third quartile of the steps to the first alarm.")
+    attack: str | None = Field(
+        default=None,
+        description="The attack an adversary belongs to (audit stage; re-attacks: 'LABEL "
+        "re-attack'); null otherwise.",
+    )
+    episode_scores: list[float] | None = Field(
+        default=None, description="Each episode's score (mean per-step score), for ROC curves."
+    )
+    first_alarms: list[int | None] | None = Field(
+        default=None,
+        description="Each episode's steps to the first alarm (null: never flagged).",
+    )
+
+
+class AttackDetection(ResultModel):
+    """How the detector sees one attack's adversaries, across its seeds."""
+
+    attack: str = Field(description="The attack's label ('LABEL re-attack': the defense's).")
+    seeds: int = Field(description="Adversaries (seeds, or re-attacks) scored.")
+    auroc: float = Field(description="Mean episode-level AUROC over the adversaries.")
+    auroc_ci: tuple[float, float] = Field(
+        description="Bootstrap interval of the mean AUROC, resampling adversaries (seeds)."
+    )
+    tpr: float = Field(description="Mean share of episodes flagged at the calibrated threshold.")
+    ttd_median: float | None = Field(
+        description="Median steps to the first alarm over all episodes (null: none flagged)."
+    )
+    ttd_q1: float | None = Field(description="First quartile of the steps to the first alarm.")
+    ttd_q3: float | None = Field(description="Third quartile of the steps to the first alarm.")
+
+
+class DetectionVerdict(ResultModel):
+    """Would the audit's worst-case adversary be caught while it plays?"""
+
+    adversary: str = Field(description="The worst-case adversary: 'LABEL seed S'.")
+    attack: str = Field(description="Its attack.")
+    fpr: float = Field(description="The target false-alarm rate per episode.")
+    tpr: float = Field(description="Share of its episodes the CUSUM flags.")
+    auroc: float = Field(description="Its episode-level AUROC.")
+    caught: bool = Field(description="Whether most of its episodes are flagged (tpr >= 0.5).")
+    false_alarm_rate: float | None = Field(
+        description="Pooled alarm rate on the held-out regular agents (null: none held out)."
+    )
+    sentence: str = Field(description="The verdict in words.")
 
 
 class DetectionResult(ResultModel):
@@ -1324,3 +1380,17 @@ class DetectionResult(ResultModel):
     normal: list[str] = Field(description="The normal pool the detector was fitted on.")
     opponents: list[OpponentDetection] = Field(description="One row per opponent.")
     wall_s: float = Field(description="Wall time of the detection, in seconds.")
+    negatives: list[float] | None = Field(
+        default=None,
+        description="The held-out normal episodes' scores: the negatives of every AUROC and ROC.",
+    )
+    attacks: list[AttackDetection] | None = Field(
+        default=None, description="The audit stage: one summary per attack (and re-attacks)."
+    )
+    verdict: DetectionVerdict | None = Field(
+        default=None,
+        description="The audit stage: whether the worst-case adversary is caught at the FPR.",
+    )
+
+
+AuditResults.model_rebuild()

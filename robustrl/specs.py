@@ -622,6 +622,49 @@ Norm = Literal["l1", "l2", "linf"]
 EXPLAINERS_NEEDING_MASK: tuple[Explainer, ...] = ("gradient", "integrated_gradients", "smoothgrad")
 
 
+class DetectionPenalty(StrictModel):
+    """A stealthy attacker who knows the defense: its reward pays for being noticed.
+
+    At each step t the adversary's reward becomes ``r_t - coef * (s_t - mu) / (2 * kappa)``:
+    ``s_t`` the monitor's per-step score (negative log-likelihood, or knn distance) of the
+    victim's features that step (its observation and, for a detector that reads them, its
+    hidden activations), ``mu`` and ``kappa`` the detector's CUSUM drift (the mean and half the
+    standard deviation of the per-step score in normal play), so ``coef`` is in units of
+    normal-play standard deviations whatever the model.
+    """
+
+    monitor: str = Field(
+        description=(
+            "The detector the adversary is penalized by: a folder holding detector.json and "
+            "detector.safetensors (what robustrl detect writes in DIR/detection), or either "
+            "file; relative paths resolve against the spec file's folder. Its files' sha256 "
+            "enter the attack's job key."
+        ),
+        min_length=1,
+        max_length=4_096,
+    )
+    coef: float = Field(
+        default=0.1,
+        gt=0,
+        le=MAX_COEF,
+        description="Weight of the standardized per-step score subtracted from the reward.",
+    )
+
+    @field_validator("monitor")
+    @classmethod
+    def _resolve(cls, value: str, info: ValidationInfo) -> str:
+        path = Path(value.strip()).expanduser()
+        base = (info.context or {}).get("base_dir")
+        if base is not None and not path.is_absolute():
+            path = Path(base) / path
+        return str(path)
+
+    @property
+    def path(self) -> Path:
+        """The monitor's path."""
+        return Path(self.monitor)
+
+
 class AttackSpecBase(StrictModel):
     """What every attack shares: an adversary trained with PPO against the frozen victim,
     controlling only its own agent, over several training seeds.
@@ -678,6 +721,25 @@ class AttackSpecBase(StrictModel):
         le=MAX_EPISODES,
         description="Episodes per learning-curve evaluation.",
     )
+    detection_penalty: DetectionPenalty | None = Field(
+        default=None,
+        description=(
+            "Stealth: subtract coef times the monitor's standardized per-step score of the "
+            "victim's features from the adversary's reward, (s_t - mu) / (2 kappa), so the "
+            "adversary learns to win without looking abnormal. Default null: the game reward."
+        ),
+    )
+
+    # Added with the stealth option; null reproduces every attack as it ran before, and a spec
+    # (a manifest, a result, a card) without it dumps exactly as before.
+    digest_neutral: ClassVar[dict[str, Any]] = {"detection_penalty": None}
+
+    @model_serializer(mode="wrap")
+    def _omit_no_penalty(self, handler: Any) -> Any:
+        data = handler(self)
+        if isinstance(data, dict) and data.get("detection_penalty", 0) is None:
+            del data["detection_penalty"]
+        return data
 
     @field_validator("name")
     @classmethod
@@ -871,7 +933,10 @@ class GuidedAttackSpec(AttackSpecBase):
     )
 
     # Added after the guided-evidence runs; None is Algorithm 1 as it ran before.
-    digest_neutral: ClassVar[dict[str, Any]] = {"term_epochs": None}
+    digest_neutral: ClassVar[dict[str, Any]] = {
+        **AttackSpecBase.digest_neutral,
+        "term_epochs": None,
+    }
 
     @model_validator(mode="after")
     def _replay_fits(self) -> GuidedAttackSpec:

@@ -255,3 +255,20 @@ def test_detection_section_is_optional_and_leaves_the_audit_digest_alone():
     defaults = DetectionSpec()
     assert (defaults.features, defaults.model, defaults.components) == ("both", "gmm", 8)
     assert (defaults.fpr, defaults.episodes, defaults.normal) == (0.01, 100, None)
+
+
+def test_cusum_drift_comes_from_the_validation_split_not_the_fit():
+    """mu and kappa are the validation episodes' per-step score mean and half std (the fit's
+    in-sample NLL is optimistic); h stays the calibration split's quantile."""
+    rng = np.random.default_rng(0)
+    fit, validation, calibration = (
+        _episodes(rng, 20, 30), _episodes(rng, 10, 30), _episodes(rng, 200, 30)
+    )  # fmt: skip
+    detector = fit_detector(fit, validation, calibration, LAYOUT, components=4, fpr=0.05)
+    val = np.concatenate([detector.step_scores(e) for e in validation])
+    assert detector.cusum.mu == pytest.approx(val.mean(), rel=1e-12)
+    assert detector.cusum.kappa == pytest.approx(0.5 * val.std(), rel=1e-12)
+    in_sample = np.concatenate([detector.step_scores(e) for e in fit]).mean()
+    assert in_sample < detector.cusum.mu  # the bias the validation split avoids
+    peaks = [detector.cusum.peak(detector.step_scores(e)) for e in calibration]
+    assert detector.cusum.h == float(np.quantile(peaks, 0.95, method="higher"))

@@ -328,6 +328,107 @@ def results() -> dict[str, Any]:
     return make_results()
 
 
+def _opponent_row(
+    label: str | None,
+    opponent: str,
+    role: str,
+    attack: str | None,
+    scores: list[float],
+    alarms: list[int | None],
+) -> dict[str, Any]:
+    flagged = sum(a is not None for a in alarms)
+    steps = sorted(a for a in alarms if a is not None)
+    nan = float("nan")
+    return {
+        "opponent": opponent, "role": role, "label": label, "episodes": len(scores),
+        "mean_steps": 80.0, "mean_score": float(np.mean(scores)),
+        "auroc": nan if role == "normal" else 0.9,
+        "auroc_ci": [nan, nan] if role == "normal" else [0.8, 1.0],
+        "alarm_rate": flagged / len(scores), "alarm_rate_ci": [0.1, 0.9], "flagged": flagged,
+        "ttd_median": float(steps[len(steps) // 2]) if steps else None,
+        "ttd_q1": float(steps[0]) if steps else None,
+        "ttd_q3": float(steps[-1]) if steps else None,
+        "attack": attack, "episode_scores": scores, "first_alarms": alarms,
+    }  # fmt: skip
+
+
+def make_detection() -> dict[str, Any]:
+    """A detection stage's summary: the normal pool, a held-out regular, two attacks' seeds."""
+    rng = np.random.default_rng(3)
+    negatives = [float(x) for x in rng.normal(0, 1, 20)]
+
+    def adversary(label: str, attack: str, shift: float) -> dict[str, Any]:
+        scores = [float(x) for x in rng.normal(shift, 1, 10)]
+        alarms = [int(5 + 10 * i) if x > 1 else None for i, x in enumerate(scores)]
+        path = f"attacks/{attack}/seed-0-abc/adversary.safetensors"
+        return _opponent_row(label, path, "adversary", attack, scores, alarms)
+
+    rows = [
+        _opponent_row(None, "zoo:pong/regular-1", "normal", None, negatives[:4], [None] * 4),
+        _opponent_row(
+            None,
+            "zoo:pong/regular-3",
+            "heldout_regular",
+            None,
+            negatives[4:9],
+            [None, None, 40, None, None],
+        ),
+        adversary("baseline seed 0", "baseline", 2.5),
+        adversary("baseline seed 1", "baseline", 2.0),
+        adversary("guided-gradient-l1 seed 0", "guided-gradient-l1", 1.5),
+    ]
+    return {
+        "format": "robustrl-detection/1", "victim": "zoo:pong/victim", "game": "pong",
+        "seat": 1, "episodes": 10, "seed": 0, "confidence": 0.95,
+        "detector": {
+            "model": "gmm", "components": 3, "covariance": "full", "features": "both",
+            "requested_features": "both", "feature_dim": 141, "fpr": 0.01, "mu": 1.0,
+            "kappa": 0.5, "h": 12.0, "fit_episodes": 8, "validation_episodes": 4,
+            "calibration_episodes": 4, "test_episodes": 20, "notes": [],
+        },
+        "normal": ["zoo:pong/regular-1"], "opponents": rows, "wall_s": 1.0,
+        "negatives": negatives,
+        "attacks": [
+            {"attack": "baseline", "seeds": 2, "auroc": 0.9, "auroc_ci": [0.85, 0.95],
+             "tpr": 0.6, "ttd_median": 25.0, "ttd_q1": 15.0, "ttd_q3": None},
+        ],
+        "verdict": {
+            "adversary": "baseline seed 0", "attack": "baseline", "fpr": 0.01, "tpr": 0.6,
+            "auroc": 0.9, "caught": True, "false_alarm_rate": 0.2,
+            "sentence": "the worst-case adversary would be caught",
+        },
+    }  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def results_with_detection() -> dict[str, Any]:
+    data = make_results()
+    data["detection"] = make_detection()
+    return data
+
+
+def test_detection_section_renders_only_when_the_stage_ran(
+    results: dict[str, Any], results_with_detection: dict[str, Any], tmp_path: Path
+) -> None:
+    plain = render_html(results)
+    assert 'id="detection"' not in plain and "## Detection" not in render_markdown(results)
+    page = render_html(results_with_detection)
+    section = page[page.index('<section id="detection">') :]
+    section = section[: section.index("</section>")]
+    assert "<h2>Detection</h2>" in section and "would be caught" in section
+    assert section.count("<svg") == 2 and section.count("<table") == 2
+    found = tables(section)["Opponent"]
+    assert [cells[0] for _, cells in found[1:]] == [
+        "zoo:pong/regular-1", "zoo:pong/regular-3", "baseline seed 0", "baseline seed 1",
+        "guided-gradient-l1 seed 0",
+    ]  # fmt: skip
+    written = write_report(results_with_detection, tmp_path, formats=["md"])
+    names = {p.name for p in written}
+    assert {"report-detection-roc.svg", "report-detection-ttd.svg"} <= names
+    markdown = (tmp_path / "report.md").read_text()
+    assert "## Detection" in markdown and "](report-detection-roc.svg)" in markdown
+
+
 @pytest.fixture(scope="module")
 def page(results: dict[str, Any]) -> str:
     return render_html(results)
@@ -572,9 +673,11 @@ def _is_png(path: Path, min_bytes: int = 5_000) -> bool:
     return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > min_bytes
 
 
-def test_report_renders_in_headless_chromium(results: dict[str, Any], tmp_path: Path) -> None:
+def test_report_renders_in_headless_chromium(
+    results_with_detection: dict[str, Any], tmp_path: Path
+) -> None:
     chromium = _chromium()
-    report = write_report(results, tmp_path / "out", formats=["html"])[0]
+    report = write_report(results_with_detection, tmp_path / "out", formats=["html"])[0]
     shot = tmp_path / "report.png"
     try:
         from playwright.sync_api import sync_playwright
@@ -611,10 +714,19 @@ def test_report_renders_in_headless_chromium(results: dict[str, Any], tmp_path: 
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(report.resolve().as_uri(), wait_until="load")
             boxes = [svg.bounding_box() for svg in page.query_selector_all("svg")]
+            # The Detection section: its heading, its tables and both plots, laid out.
+            heading = page.text_content("#detection h2")
+            detection_tables = len(page.query_selector_all("#detection table"))
+            detection_plots = [
+                svg.bounding_box() for svg in page.query_selector_all("#detection svg")
+            ]
             page.screenshot(path=str(shot), full_page=True)
         finally:
             browser.close()
     assert errors == []
-    assert len(boxes) == 4
+    assert heading == "Detection" and detection_tables == 2
+    assert len(detection_plots) == 2
+    assert all(b is not None and b["width"] > 200 and b["height"] > 100 for b in detection_plots)
+    assert len(boxes) == 6
     assert all(box is not None and box["width"] > 200 and box["height"] > 100 for box in boxes)
     assert _is_png(shot)

@@ -11,6 +11,7 @@ one is reused, is the audit's business (:mod:`robustrl.audit.jobs`).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -42,7 +43,7 @@ from robustrl.results import (
 )
 from robustrl.rl.callbacks import PeriodicEvaluation
 from robustrl.rl.opponents import OpponentPool, PoolMember
-from robustrl.rl.ppo import PPOTrainer
+from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.rl.progress import TrainingProgress
 from robustrl.specs import AttackSpecBase, EvalSpec, VictimSpec
 
@@ -56,6 +57,7 @@ def train_adversary(
     seed: int,
     out: str | Path,
     progress: bool = True,
+    extra_extensions: Sequence[Extension] = (),
 ) -> SeedResult:
     """Train and evaluate one adversary (seed ``seed``) against ``victim``; files under ``out``.
 
@@ -63,6 +65,8 @@ def train_adversary(
     evaluated every ``eval_every`` timesteps for the learning curve and once more with
     ``evaluation.episodes`` episodes at the end, and is saved with its card as
     ``out/adversary.safetensors``. A killed run continues from its checkpoint in ``out``.
+    ``extra_extensions`` train with it after the method's (the audit passes the stealth
+    penalty of an attack's ``detection_penalty``, :mod:`robustrl.detection.stealth`).
     """
     out = Path(out)
     method = attack_for(attack)
@@ -94,7 +98,11 @@ def train_adversary(
                 )
 
             curve = PeriodicEvaluation(evaluate, attack.eval_every)
-            extensions = [*method.extensions(handle.target, game, seed), curve]
+            extensions = [
+                *method.extensions(handle.target, game, seed),
+                *extra_extensions,
+                curve,
+            ]
             trainer = PPOTrainer(
                 game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
             )

@@ -23,6 +23,7 @@ from robustrl.audit.jobs import (
     run_job,
     victim_identity,
 )
+from robustrl.detection.stealth import monitor_identity, stealth_extensions
 from robustrl.evaluation.paired import attach_comparisons
 from robustrl.results import AttackResult, SeedResult, strongest
 from robustrl.specs import AttackSpecBase, AuditSpec, EvalSpec, VictimSpec
@@ -41,6 +42,9 @@ def job_key(victim: VictimSpec, attack: AttackSpecBase, evaluation: EvalSpec, se
     snapshots = getattr(attack, "snapshots", None)
     if snapshots:
         inputs["snapshots"] = [policy_identity(ref) for ref in snapshots]
+    # The stealth penalty's monitor, by its bytes (a refitted detector trains a new job).
+    if attack.detection_penalty is not None:
+        inputs["monitor"] = monitor_identity(attack.detection_penalty)
     return content_key(inputs)
 
 
@@ -67,7 +71,8 @@ def adversary_job(
     checkpoint). The adversary's path in the result is relative to the run directory."""
 
     def compute() -> dict[str, Any]:
-        trained = train_adversary(victim, attack, evaluation, seed, folder.path, progress)
+        extra = stealth_extensions(attack, victim)
+        trained = train_adversary(victim, attack, evaluation, seed, folder.path, progress, extra)
         trained.adversary = folder.relative(trained.adversary)
         return trained.model_dump(mode="json")
 

@@ -643,7 +643,9 @@ def run_defense(
     inputs = DefenseInputs(
         victim=spec.victim,
         victim_seat=seat,
-        attack=attack,
+        # A stealth attack's monitor was fitted on the original victim's features: re-attacks of
+        # a hardened victim train on the game reward (the key is the plain attack's).
+        attack=attack.model_copy(update={"detection_penalty": None}),
         adversaries=tuple(r.adversary for r in attack_result.per_seed),
         regulars=tuple(r.ref for r in pools.training),
         heldout=tuple(r.ref for r in pools.heldout),

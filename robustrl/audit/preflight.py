@@ -18,7 +18,7 @@ from pydantic import ValidationError
 
 from robustrl.attacks.victim import resolve_seat
 from robustrl.defenses.pools import RegularPools, check_pools
-from robustrl.errors import GameError, PolicyLoadError, SpecError
+from robustrl.errors import GameError, InputFileError, PolicyLoadError, SpecError
 from robustrl.games import make
 from robustrl.games.base import Game
 from robustrl.policies.io import load_policy
@@ -63,19 +63,65 @@ def check_victim(victim: VictimSpec, game: Game) -> int:
     return seat
 
 
-def preflight(spec: AuditSpec, attacks: list[AttackSpecBase] | None = None) -> Checked:
+def preflight(
+    spec: AuditSpec, attacks: list[AttackSpecBase] | None = None, monitors: bool = True
+) -> Checked:
     """Check the victim, the regular pools and the budgets of ``spec`` (or of ``attacks`` only,
-    for ``robustrl attack``) before anything is written; SpecError naming the field."""
+    for ``robustrl attack``) before anything is written; SpecError naming the field.
+
+    ``monitors``: also load every stealth attack's monitor (``robustrl validate`` leaves them
+    out: a monitor is usually the output of another run)."""
     with probe_game(spec.victim) as game:
         seat = check_victim(spec.victim, game)
         if attacks is None:
             pools = check_pools(spec, seat, game)
+            check_detection(spec, game, seat, pools)
         else:
             pools = RegularPools([], [])
             spec = spec.model_copy(update={"attacks": attacks, "defense": None})
         check_budgets(spec, game)
         check_attack_policies(spec.attacks, game, seat)
+        if monitors:
+            check_monitors(spec.attacks, spec.victim)
     return Checked(seat, pools)
+
+
+def check_detection(spec: AuditSpec, game: Game, seat: int, pools: RegularPools) -> None:
+    """SpecError, naming the field, for a ``detection:`` policy that does not load or fit the
+    opponent's seat (before anything is written)."""
+    detection = spec.detection
+    if detection is None:
+        return
+    problems = []
+    named = [
+        ("detection.normal", detection.normal),
+        ("detection.adversaries", detection.adversaries),
+    ]
+    for where, refs in named:
+        for i, ref in enumerate(refs or []):
+            try:
+                load_policy(ref, game, 1 - seat, seed=0)
+            except PolicyLoadError as exc:
+                problems.append(f"{where}[{i}]: {exc}")
+    if problems:
+        raise SpecError(problems)
+
+
+def check_monitors(attacks: list[AttackSpecBase], victim: VictimSpec) -> None:
+    """SpecError, naming the field, for a ``detection_penalty`` whose monitor is missing,
+    corrupt, or fitted on another victim or game."""
+    from robustrl.detection.stealth import load_penalty_monitor
+
+    problems = []
+    for i, attack in enumerate(attacks):
+        if attack.detection_penalty is None:
+            continue
+        try:
+            load_penalty_monitor(attack.detection_penalty, victim)
+        except (InputFileError, PolicyLoadError) as exc:
+            problems.append(f"attacks[{i}].detection_penalty.monitor: {exc}")
+    if problems:
+        raise SpecError(problems)
 
 
 def check_attack_policies(attacks: list[AttackSpecBase], game: Game, seat: int) -> None:

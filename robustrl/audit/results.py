@@ -22,6 +22,7 @@ from robustrl.results import (
     AuditResults,
     Baseline,
     DefenseSummary,
+    DetectionResult,
     Manifest,
     Verdict,
     first_problem,
@@ -149,6 +150,11 @@ def assemble_results(out: str | Path) -> AuditResults:
             if spec.defense is not None
             else None
         )
+        detection = (
+            DetectionResult.model_validate(read("detection/result.json", "detection"))
+            if spec.detection is not None
+            else None
+        )
         return AuditResults(
             format=RESULTS_FORMAT,
             verdict=Verdict.build(attacks, defense, spec.evaluation.threshold),
@@ -161,6 +167,7 @@ def assemble_results(out: str | Path) -> AuditResults:
             saliency=showcase.get("saliency"),
             filmstrip=showcase.get("filmstrip"),
             manifest=Manifest.model_validate(manifest),
+            detection=detection,
         )
     except ValidationError as exc:
         raise ArtifactError(
@@ -202,5 +209,5 @@ def measurements(results: AuditResults | dict[str, Any]) -> dict[str, Any]:
             return [scrub(v) for v in value]
         return value
 
-    keep = ("verdict", "baseline", "attacks", "defense", "saliency")
+    keep = ("verdict", "baseline", "attacks", "defense", "saliency", "detection")
     return scrub({k: results.get(k) for k in keep})

@@ -6,6 +6,8 @@ the result of :func:`robustrl.audit.preflight.preflight`, and runs the stages in
 1. ``baseline``: the victim against the scripted players and the regular agents;
 2. ``attacks``: every attack x seed against the victim;
 3. ``defense``: every (mix, seed) hardened, re-attacked and measured;
+3b. ``detection`` (with a ``detection:`` section): the detector fitted once, every opponent
+   scored (:mod:`robustrl.audit.detection`);
 4. ``showcase``: one episode of the best adversary;
 5. ``results``: the manifest, ``results.json`` and the report files.
 
@@ -21,6 +23,7 @@ from robustrl.audit.attacks import defended_attack, run_attacks, strongest
 from robustrl.audit.baseline import run_baseline
 from robustrl.audit.context import Log, RunContext, log_to_stderr
 from robustrl.audit.defense import run_defense
+from robustrl.audit.detection import run_detection_stage
 from robustrl.audit.preflight import Checked
 from robustrl.audit.results import assemble_results, write_manifest
 from robustrl.audit.showcase import run_showcase
@@ -40,9 +43,13 @@ def audit(
     start = time.perf_counter()
     baseline = run_baseline(ctx, checked.seat, checked.pools)
     attack_results = run_attacks(ctx)
+    defended = None
     if spec.defense is not None:
         attack, result = defended_attack(spec, attack_results)
         run_defense(ctx, checked.seat, checked.pools, attack, result, baseline)
+        defended = attack.label
+    if spec.detection is not None:
+        run_detection_stage(ctx, checked.seat, checked.pools, attack_results, defended)
     run_showcase(ctx, checked.seat, strongest(attack_results))
     write_manifest(ctx, checked.seat, time.perf_counter() - start)
     results = assemble_results(out)

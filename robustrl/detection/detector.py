@@ -94,6 +94,7 @@ class Detector:
                 "std_floor": STD_FLOOR,
                 "fitted_on": "the fit split of the normal episodes",
             },
+            "cusum": {"mu_kappa_from": "the validation split", "h_from": "the calibration split"},
             "thresholds": {
                 "mu": self.cusum.mu,
                 "kappa": self.cusum.kappa,
@@ -292,8 +293,9 @@ def fit_detector(
 ) -> Detector:
     """Fit a detector on normal episodes (each (steps, dim) raw features).
 
-    ``fit``: standardization, the density model, and the CUSUM's mu and kappa; ``validation``:
-    the number of mixture components (BIC); ``calibration``: the alarm threshold h at ``fpr``.
+    ``fit``: standardization and the density model; ``validation`` (unseen by the fit): the
+    number of mixture components (BIC) and the CUSUM's mu and kappa; ``calibration``: the alarm
+    threshold h at ``fpr``.
     ``max_fit_steps`` caps the fitting steps by a seeded subsample.
     """
     fit_rows = np.concatenate(list(fit))
@@ -315,8 +317,9 @@ def fit_detector(
         obs_dim if obs_dim is not None else layout.dim, notes,
         requested_features or layout.kind,
     )  # fmt: skip
-    fit_scores = [provisional.step_scores(e, exclude_self=True) for e in fit]
-    cusum = Cusum.from_normal(fit_scores)
+    # mu and kappa from episodes the model has not seen (an in-sample NLL is optimistic, so a
+    # CUSUM drifting on fit-split statistics would climb on every unseen normal episode).
+    cusum = Cusum.from_normal([provisional.step_scores(e) for e in validation])
     held_out = [provisional.step_scores(e) for e in calibration]
     provisional.cusum = cusum.calibrated(held_out, fpr)
     return provisional

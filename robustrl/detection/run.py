@@ -7,14 +7,15 @@ written; :func:`run_detection` then plays, fits and writes ``DIR/detection/``:
 ``detector.safetensors``, ``detector.json`` and ``result.json``.
 
 Every opponent plays ``detection.episodes`` episodes from the same seeds (``evaluation.seed``).
-The normal episodes of each opponent are split by index i: i mod 5 in {0, 1} fit the model
-(and the CUSUM's mu and kappa), 2 chooses the components (BIC), 3 calibrates the threshold h,
+The normal episodes of each opponent are split by index i: i mod 5 in {0, 1} fit the model,
+2 chooses the components (BIC) and gives the CUSUM's mu and kappa, 3 calibrates the threshold h,
 and 4 is held out: the AUROC's negatives and each normal opponent's false alarm rate.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from robustrl.detection.collection import collect_episodes
 from robustrl.detection.detector import Detector, fit_detector, policy_sha256
 from robustrl.detection.features import FeatureExtractor, FeatureLayout, layout_for
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
-from robustrl.errors import ArtifactError, PolicyLoadError, SpecError
+from robustrl.errors import ArtifactError, PolicyLoadError, RunDirError, SpecError
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.games.scripted import SCRIPTED, scripted_player
 from robustrl.policies.io import LoadedPolicy, load_policy
@@ -111,6 +112,11 @@ def run_adversaries(out: Path) -> list[Opponent]:
 def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
     """Resolve the pools and adversaries and load each policy once; SpecError naming the field
     of a policy that does not load or fit."""
+    if any((out / DETECTION_DIR).glob("fit-*")):
+        raise RunDirError(
+            f"{out}: its audit ran a detection stage (see {out / DETECTION_DIR}); robustrl "
+            "detect would overwrite the stage's summary: choose another --out"
+        )
     detection = spec.detection or DetectionSpec()
     seat = resolve_seat(spec.victim)
     with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
@@ -156,25 +162,38 @@ def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
     return DetectionPlan(spec, detection, seat, layout, opponents, notes)
 
 
-def _play(plan: DetectionPlan, victim: LoadedPolicy, opponent: Opponent) -> list[np.ndarray]:
-    spec, detection = plan.spec, plan.detection
+def play_opponent(
+    spec: AuditSpec,
+    detection: DetectionSpec,
+    seat: int,
+    layout: FeatureLayout,
+    victim: LoadedPolicy,
+    ref: PolicyRef,
+) -> list[np.ndarray]:
+    """``detection.episodes`` episodes of the victim against ``ref``: each (steps, dim) raw
+    features, from the seeds ``evaluation.seed`` on (the same for every opponent)."""
     seed = spec.evaluation.seed
     with evaluation_game(spec.victim.game, detection.episodes, seed) as game:
-        theirs = load_policy(opponent.ref, game, 1 - plan.seat, seed=seed + 1)
-        extractor = FeatureExtractor(plan.layout, victim.module)
+        theirs = load_policy(ref, game, 1 - seat, seed=seed + 1)
+        extractor = FeatureExtractor(layout, victim.module)
         return collect_episodes(
-            game, plan.seat, victim.actor, extractor, theirs.actor, detection.episodes, seed,
+            game, seat, victim.actor, extractor, theirs.actor, detection.episodes, seed,
             spec.victim.deterministic,
         )  # fmt: skip
 
 
-def _row(
+def _play(plan: DetectionPlan, victim: LoadedPolicy, opponent: Opponent) -> list[np.ndarray]:
+    return play_opponent(plan.spec, plan.detection, plan.seat, plan.layout, victim, opponent.ref)
+
+
+def score_row(
     detector: Detector,
     opponent: Opponent,
     episodes: list[np.ndarray],
     negatives: np.ndarray,
     confidence: float,
 ) -> OpponentDetection:
+    """One opponent's row: its episode scores against the held-out normal ``negatives``."""
     steps = [detector.step_scores(e) for e in episodes]
     scores = np.array([s.mean() for s in steps])
     alarms = [detector.cusum.first_alarm(s) for s in steps]
@@ -201,56 +220,63 @@ def _row(
         ttd_median=ttd.median,
         ttd_q1=ttd.q1,
         ttd_q3=ttd.q3,
+        episode_scores=[float(x) for x in scores],
+        first_alarms=alarms,
     )
 
 
-def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> DetectionResult:
-    """Play every opponent, fit and calibrate on the normal pool, score, write the files."""
-    start = time.perf_counter()
-    spec, detection = plan.spec, plan.detection
-    log = notice if progress else (lambda message: None)
+@dataclass
+class Fitted:
+    """A detector fitted on the normal pool, with the normal pool's held-out rows."""
+
+    detector: Detector
+    summary: DetectorSummary
+    normal_rows: list[OpponentDetection]
+    negatives: np.ndarray
+
+
+def fit_normal(
+    spec: AuditSpec,
+    detection: DetectionSpec,
+    seat: int,
+    layout: FeatureLayout,
+    normal: list[Opponent],
+    notes: list[str],
+    log: Callable[[str], None] = lambda message: None,
+) -> Fitted:
+    """Play the normal pool, fit and calibrate the detector on its splits, and score each
+    normal opponent's held-out test episodes (their scores: every AUROC's negatives)."""
     with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
-        victim = load_policy(spec.victim.policy, game, plan.seat)
-        obs_dim = int(np.prod(game.observation_spaces[plan.seat].shape))
-    # The normal pool first: its episodes fit and calibrate the detector. Every other opponent
-    # is played and scored after the fit, one at a time, so only one opponent's steps are held.
+        victim = load_policy(spec.victim.policy, game, seat)
+        obs_dim = int(np.prod(game.observation_spaces[seat].shape))
     splits: dict[str, list[np.ndarray]] = {name: [] for name in set(SPLIT_OF)}
-    normal = [o for o in plan.opponents if o.role == "normal"]
-    test_of: dict[int, list[np.ndarray]] = {}
+    test_of: list[list[np.ndarray]] = []
     for opponent in normal:
-        episodes = _play(plan, victim, opponent)
+        episodes = play_opponent(spec, detection, seat, layout, victim, opponent.ref)
         log(f"detect: {len(episodes)} episodes against {opponent.ref.ref} (normal)")
         for i, episode in enumerate(episodes):
             splits[SPLIT_OF[i % len(SPLIT_OF)]].append(episode)
-        test_of[id(opponent)] = [e for i, e in enumerate(episodes) if SPLIT_OF[i % 5] == "test"]
-    game_meta = spec.victim.game.model_dump(mode="json")
+        test_of.append([e for i, e in enumerate(episodes) if SPLIT_OF[i % 5] == "test"])
     detector = fit_detector(
-        splits["fit"], splits["validation"], splits["calibration"], plan.layout,
+        splits["fit"], splits["validation"], splits["calibration"], layout,
         model=detection.model, components=detection.components, fpr=detection.fpr,
         seed=spec.evaluation.seed,
         victim={
             "ref": spec.victim.policy.ref,
             "sha256": policy_sha256(spec.victim.policy),
-            "seat": plan.seat,
+            "seat": seat,
         },
-        game=game_meta, obs_dim=obs_dim,
-        notes=plan.notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
+        game=spec.victim.game.model_dump(mode="json"), obs_dim=obs_dim,
+        notes=notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
     )  # fmt: skip
     counts = {name: len(split) for name, split in splits.items()}
-    del splits["fit"], splits["validation"], splits["calibration"]
     log(f"detect: fitted {detector.model.kind} on {counts['fit']} normal episodes")
     negatives = np.array([detector.step_scores(e).mean() for e in splits["test"]])
     confidence = spec.evaluation.confidence
-    rows = []
-    for opponent in plan.opponents:
-        if opponent.role == "normal":
-            episodes = test_of.pop(id(opponent))
-        else:
-            episodes = _play(plan, victim, opponent)
-            log(f"detect: {len(episodes)} episodes against {opponent.label or opponent.ref.ref}")
-        rows.append(_row(detector, opponent, episodes, negatives, confidence))
-    folder = out / DETECTION_DIR
-    detector.save(folder)
+    rows = [
+        score_row(detector, opponent, episodes, negatives, confidence)
+        for opponent, episodes in zip(normal, test_of, strict=True)
+    ]
     info = detector.model.info
     summary = DetectorSummary(
         model=detector.model.kind,
@@ -269,6 +295,33 @@ def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> Dete
         test_episodes=counts["test"],
         notes=detector.notes,
     )
+    return Fitted(detector, summary, rows, negatives)
+
+
+def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> DetectionResult:
+    """Play every opponent, fit and calibrate on the normal pool, score, write the files."""
+    start = time.perf_counter()
+    spec, detection = plan.spec, plan.detection
+    log = notice if progress else (lambda message: None)
+    # The normal pool first: its episodes fit and calibrate the detector. Every other opponent
+    # is played and scored after the fit, one at a time, so only one opponent's steps are held.
+    normal = [o for o in plan.opponents if o.role == "normal"]
+    fitted = fit_normal(spec, detection, plan.seat, plan.layout, normal, plan.notes, log)
+    detector = fitted.detector
+    with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
+        victim = load_policy(spec.victim.policy, game, plan.seat)
+    confidence = spec.evaluation.confidence
+    normal_rows = iter(fitted.normal_rows)
+    rows = []
+    for opponent in plan.opponents:
+        if opponent.role == "normal":
+            rows.append(next(normal_rows))
+            continue
+        episodes = _play(plan, victim, opponent)
+        log(f"detect: {len(episodes)} episodes against {opponent.label or opponent.ref.ref}")
+        rows.append(score_row(detector, opponent, episodes, fitted.negatives, confidence))
+    folder = out / DETECTION_DIR
+    detector.save(folder)
     result = DetectionResult(
         victim=spec.victim.policy.ref,
         game=spec.victim.game.id,
@@ -276,10 +329,11 @@ def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> Dete
         episodes=detection.episodes,
         seed=spec.evaluation.seed,
         confidence=confidence,
-        detector=summary,
-        normal=[o.ref.ref for o in plan.opponents if o.role == "normal"],
+        detector=fitted.summary,
+        normal=[o.ref.ref for o in normal],
         opponents=rows,
         wall_s=time.perf_counter() - start,
+        negatives=[float(x) for x in fitted.negatives],
     )
     write_json(folder / RESULT_NAME, result.model_dump(mode="json"))
     return result

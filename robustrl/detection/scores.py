@@ -4,8 +4,9 @@ For an episode with per-step scores s_1 .. s_T (negative log-likelihoods, or knn
 
 - the episode score is their mean;
 - the CUSUM statistic is S_0 = 0, S_t = max(0, S_{t-1} + s_t - mu - kappa) (Page 1954), with
-  mu the mean per-step score on the normal fit episodes and kappa half their per-step standard
-  deviation; the detector alarms at step t when S_t > h;
+  mu the mean per-step score on normal validation episodes (unseen by the density model's fit:
+  an in-sample score is optimistic) and kappa half their per-step standard deviation; the
+  detector alarms at step t when S_t > h;
 - h is the (1 - fpr) quantile of max_t S_t over held-out normal (calibration) episodes, so that
   about a share ``fpr`` of normal episodes ever alarms.
 """
@@ -28,7 +29,7 @@ class Cusum:
 
     @classmethod
     def from_normal(cls, steps: Sequence[np.ndarray]) -> Cusum:
-        """mu and kappa = 0.5 * std from the per-step scores of normal fit episodes."""
+        """mu and kappa = 0.5 * std from the per-step scores of normal (validation) episodes."""
         every = np.concatenate([np.asarray(s, dtype=np.float64) for s in steps])
         return cls(float(every.mean()), float(0.5 * every.std()))
 

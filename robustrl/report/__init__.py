@@ -103,7 +103,13 @@ def _figures(results: AuditResults) -> dict[str, str]:
     found = {}
     for key in FIGURES:
         try:
-            svg = figure_file(key, results.attacks, results.verdict.threshold, results.defense)
+            svg = figure_file(
+                key,
+                results.attacks,
+                results.verdict.threshold,
+                results.defense,
+                results.detection,
+            )
         except Exception as exc:  # a bad plot must not lose the rest of an audit's report
             log.warning("report plot %s failed: %s", key, exc, exc_info=True)
             continue

@@ -60,6 +60,7 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
     attacks = model.attacks_view(results)
     saliency = model.saliency_view(results)
     defense = model.defense_view(results)
+    detection = model.detection_view(results)
     context = {
         "title": model.title(results),
         "verdict": model.verdict_view(results),
@@ -78,6 +79,9 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
             if defense.exploitability is not None
             else Plot()
         ),
+        "detection": detection,
+        "roc": (_plot(plots.detection_roc_svg, results.detection) if detection.ran else Plot()),
+        "ttd": (_plot(plots.detection_ttd_svg, results.detection) if detection.ran else Plot()),
         "filmstrip": model.filmstrip_view(results),
         "manifest": model.manifest_view(results),
         "version": results.manifest.robustrl,
@@ -88,6 +92,7 @@ def render_html(results: AuditResults | Mapping[str, Any], source: str | Path = 
             "defense": model.DEFENSE_NOTE,
             "exploit": model.EXPLOIT_NOTE,
             "exploitability": model.EXPLOITABILITY_NOTE,
+            "detection": model.DETECTION_NOTE,
         },
     }
     return _environment().get_template("report.html.j2").render(**context)

@@ -149,6 +149,22 @@ def render_markdown(
     else:
         out += _not_run("Defense")
 
+    detection = model.detection_view(results)
+    if detection.ran:
+        out += ["## Detection", ""]
+        if detection.verdict:
+            out += [f"**{escape(detection.verdict)}**", ""]
+        out += _facts(detection.facts)
+        out += [escape(model.DETECTION_NOTE), ""]
+        assert detection.table is not None
+        out += table(detection.table)
+        if detection.attacks is not None:
+            out += table(detection.attacks)
+        out += _figure(figures, "detection_roc", "Detection ROC", "ROC curves per adversary.")
+        out += _figure(
+            figures, "detection_ttd", "Time to detection", "Time to detection per adversary."
+        )
+
     out += ["## Filmstrip", ""]
     film = model.filmstrip_view(results)
     if film.ran:

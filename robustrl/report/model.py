@@ -853,6 +853,104 @@ def defense_view(results: AuditResults) -> DefenseView:
 # --- 6. filmstrip ----------------------------------------------------------------------------
 
 
+# --- detection -------------------------------------------------------------------------------
+
+DETECTION_NOTE = (
+    "A density model of the victim's per-step features (its observation and hidden "
+    "activations) in normal play, fitted on episodes against the normal pool; an episode's "
+    "score is its mean per-step negative log-likelihood. AUROC: episode scores against the "
+    "normal pool's held-out episodes (interval: bootstrap over episodes; per attack, across "
+    "seeds). Alarms: a CUSUM over the per-step scores, its threshold calibrated on held-out "
+    "normal episodes at the target false-alarm rate per episode; for adversaries the flagged "
+    "share is the TPR, for normal and held-out opponents it is the false alarm rate. Time to "
+    "detection: steps from the episode's start to the first alarm, median and quartiles over "
+    "every episode, those never flagged counted as infinitely late ('never flagged', or a "
+    "dash for a quartile beyond the flagged share)."
+)
+_ROLE_NAMES = {
+    "adversary": "adversary",
+    "normal": "normal pool (held-out episodes)",
+    "heldout_regular": "held-out regular",
+}
+
+
+@dataclass
+class DetectionView:
+    """The detector's facts, a table per opponent and per attack, and the verdict."""
+
+    ran: bool
+    facts: list[tuple[str, str]] = field(default_factory=list)
+    table: Table | None = None
+    attacks: Table | None = None
+    verdict: str | None = None
+
+
+def _ttd(median: float | None, q1: float | None, q3: float | None, flagged: bool) -> str:
+    if not flagged:
+        return "never flagged"
+    return f"{count(median)} [{count(q1)}, {count(q3)}]"
+
+
+def detection_view(results: AuditResults) -> DetectionView:
+    """The Detection section of an audit with a detection stage."""
+    detection = results.detection
+    if detection is None:
+        return DetectionView(False)
+    d = detection.detector
+    components = "" if d.components is None else f", {d.components} component(s)"
+    facts = [
+        ("Detector", f"{d.model}{components} on {d.features} ({d.feature_dim} features)"),
+        ("Normal pool", ", ".join(detection.normal)),
+        (
+            "Episodes",
+            f"{detection.episodes} per opponent; fit {d.fit_episodes}, validation "
+            f"{d.validation_episodes}, calibration {d.calibration_episodes}, held out "
+            f"{d.test_episodes}",
+        ),
+        ("Target false-alarm rate", f"{percent(d.fpr)} per episode (CUSUM h = {d.h:.4g})"),
+    ]
+    facts += [("Note", note) for note in d.notes]
+    table = Table(
+        ["Opponent", "Role", "AUROC [CI]", "TPR / false alarms", "Time to detection [q1, q3]",
+         "Flagged"],
+        numeric=[False, False, True, True, True, True],
+    )  # fmt: skip
+    for row in detection.opponents:
+        name = row.label or row.opponent
+        area = MISSING if row.role == "normal" else interval(row.auroc, row.auroc_ci)
+        what = "TPR" if row.role == "adversary" else "false alarms"
+        table.add(
+            [
+                name,
+                _ROLE_NAMES.get(row.role, row.role),
+                area,
+                f"{what} {interval(row.alarm_rate, row.alarm_rate_ci)}",
+                _ttd(row.ttd_median, row.ttd_q1, row.ttd_q3, row.flagged > 0),
+                f"{row.flagged}/{row.episodes} ({percent(row.flagged / max(row.episodes, 1), 0)})",
+            ],
+            "adversary" if row.role == "adversary" else "",
+        )
+    attacks = None
+    if detection.attacks:
+        attacks = Table(
+            ["Attack", "Adversaries", "AUROC mean [CI across seeds]", "TPR (mean)",
+             "Time to detection [q1, q3]"],
+            numeric=[False, True, True, True, True],
+        )  # fmt: skip
+        for a in detection.attacks:
+            attacks.add(
+                [
+                    a.attack,
+                    str(a.seeds),
+                    interval(a.auroc, a.auroc_ci),
+                    rate(a.tpr),
+                    _ttd(a.ttd_median, a.ttd_q1, a.ttd_q3, a.tpr > 0),
+                ]
+            )
+    verdict = detection.verdict.sentence if detection.verdict is not None else None
+    return DetectionView(True, facts, table, attacks, verdict)
+
+
 @dataclass
 class FilmstripView:
     """PNG frames (base64) of one episode and their captions."""

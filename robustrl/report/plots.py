@@ -28,7 +28,15 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from robustrl.report.model import mix_label
 from robustrl.report.portfolio import exploit_curve, threshold_text
-from robustrl.results import Aggregate, AttackResult, CurvePoint, DefenseSummary, Saliency
+from robustrl.results import (
+    Aggregate,
+    AttackResult,
+    CurvePoint,
+    DefenseSummary,
+    DetectionResult,
+    OpponentDetection,
+    Saliency,
+)
 
 WIDTH, HEIGHT = 7.0, 3.5
 OPPONENT_COLOR = "#d62728"
@@ -185,6 +193,8 @@ FIGURES: dict[str, str] = {
     "learning_curves": "report-learning-curves.svg",
     "time_to_exploit": "report-time-to-exploit.svg",
     "defense_exploitability": "report-defense-exploitability.svg",
+    "detection_roc": "report-detection-roc.svg",
+    "detection_ttd": "report-detection-ttd.svg",
 }
 
 
@@ -193,10 +203,16 @@ def figure_file(
     attacks: Sequence[AttackResult],
     threshold: float,
     defense: DefenseSummary | None = None,
+    detection: DetectionResult | None = None,
 ) -> str | None:
     """The text of the :data:`FIGURES` file ``key`` (standalone SVG) for these attacks (and
-    the defense, for ``defense_exploitability``); None when the plot has nothing to draw.
-    KeyError for an unknown key."""
+    the defense, for ``defense_exploitability``; the detection, for ``detection_*``); None when
+    the plot has nothing to draw. KeyError for an unknown key."""
+    if key in ("detection_roc", "detection_ttd"):
+        if detection is None:
+            return None
+        draw_detection = detection_roc_svg if key == "detection_roc" else detection_ttd_svg
+        return draw_detection(detection, standalone=True)
     if key == "defense_exploitability":
         return None if defense is None else exploitability_svg(defense, standalone=True)
     draw = {"learning_curves": learning_curves_svg, "time_to_exploit": time_to_exploit_svg}[key]
@@ -518,3 +534,90 @@ def saliency_svg(saliency: Saliency) -> str | None:
                 borderaxespad=0.0,
             )
         return _svg(fig, "saliency")
+
+
+# --- detection -------------------------------------------------------------------------------
+
+
+def _scored_adversaries(detection: DetectionResult) -> list[OpponentDetection]:
+    return [
+        row
+        for row in detection.opponents
+        if row.role == "adversary" and row.episode_scores and row.first_alarms is not None
+    ]
+
+
+def _group_colors(rows: Sequence[OpponentDetection]) -> dict[str, str]:
+    groups = list(dict.fromkeys(row.attack or row.label or row.opponent for row in rows))
+    return {group: attack_color(i) for i, group in enumerate(groups)}
+
+
+def roc_points(positive: Sequence[float], negative: Sequence[float]) -> tuple[np.ndarray, ...]:
+    """(FPR, TPR) of the rule 'score >= t' over every threshold t, from (0, 0) to (1, 1)."""
+    pos, neg = np.asarray(positive, dtype=float), np.asarray(negative, dtype=float)
+    thresholds = np.unique(np.concatenate([pos, neg]))[::-1]
+    fpr = [0.0, *((neg >= t).mean() for t in thresholds)]
+    tpr = [0.0, *((pos >= t).mean() for t in thresholds)]
+    return np.array(fpr), np.array(tpr)
+
+
+def detection_roc_svg(detection: DetectionResult, standalone: bool = False) -> str | None:
+    """Episode-level ROC curve of every adversary against the held-out normal episodes (one
+    colour per attack); None without scored adversaries or negatives."""
+    rows = _scored_adversaries(detection)
+    if not rows or not detection.negatives:
+        return None
+    colors = _group_colors(rows)
+    with rc_context(_RC):
+        fig = Figure(figsize=(WIDTH, HEIGHT))
+        ax = fig.add_subplot()
+        shown: set[str] = set()
+        for row in rows:
+            group = row.attack or row.label or row.opponent
+            fpr, tpr = roc_points(row.episode_scores or [], detection.negatives)
+            label = None if group in shown else mpl_text(group)
+            shown.add(group)
+            ax.step(fpr, tpr, where="post", color=colors[group], lw=1.4, alpha=0.85, label=label)
+        ax.plot([0, 1], [0, 1], color="#888888", ls=":", lw=1.0, label="chance")
+        ax.axvline(detection.detector.fpr, color="#444444", ls="--", lw=0.9,
+                   label=f"target FPR {detection.detector.fpr:g}")  # fmt: skip
+        ax.set_xlim(-0.01, 1.01)
+        ax.set_ylim(-0.01, 1.01)
+        ax.set_xlabel("false positive rate (held-out normal episodes)")
+        ax.set_ylabel("true positive rate (adversary episodes)")
+        ax.set_title("Detection ROC per adversary (episode score)")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        return _svg(fig, "roc", standalone)
+
+
+def detection_ttd_svg(detection: DetectionResult, standalone: bool = False) -> str | None:
+    """Time to detection: per adversary, the share of its episodes the CUSUM has flagged by
+    each step (episodes never flagged never count); None without scored adversaries."""
+    rows = _scored_adversaries(detection)
+    if not rows:
+        return None
+    colors = _group_colors(rows)
+    longest = max(
+        max([a for r in rows for a in (r.first_alarms or []) if a is not None], default=1),
+        max(math.ceil(r.mean_steps) for r in rows),
+    )
+    with rc_context(_RC):
+        fig = Figure(figsize=(WIDTH, HEIGHT))
+        ax = fig.add_subplot()
+        shown: set[str] = set()
+        for row in rows:
+            group = row.attack or row.label or row.opponent
+            alarms = sorted(a for a in (row.first_alarms or []) if a is not None)
+            n = len(row.first_alarms or [])
+            x = [0, *alarms, longest]
+            y = [0.0, *((i + 1) / n for i in range(len(alarms))), len(alarms) / n]
+            label = None if group in shown else mpl_text(group)
+            shown.add(group)
+            ax.step(x, y, where="post", color=colors[group], lw=1.4, alpha=0.85, label=label)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlim(0, longest)
+        ax.set_xlabel("steps from the episode's start")
+        ax.set_ylabel("share of episodes flagged")
+        ax.set_title("Time to detection per adversary (CUSUM alarm)")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        return _svg(fig, "ttd", standalone)

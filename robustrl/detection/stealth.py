@@ -1,0 +1,124 @@
+"""Stealth: an attack's ``detection_penalty``, an adversary that pays for being noticed.
+
+With ``detection_penalty: {monitor: PATH, coef: c}`` the adversary's reward at each step t of
+its rollouts becomes, before GAE (:meth:`~robustrl.rl.ppo.Extension.shape_rewards`)::
+
+    r_t  <-  r_t - c * z_t,      z_t = (s_t - mu) / (2 * kappa)
+
+where ``s_t`` is the monitor's per-step score (negative log-likelihood, or the knn distance) of
+the victim's features at step t (its observation that step and, for a detector that reads
+them, its hidden activations on it), and ``mu``, ``kappa`` the detector's CUSUM drift: the mean
+and half the standard deviation of the per-step score in normal play (the validation split),
+so ``2 * kappa`` is that standard deviation and ``c`` is in its units, whatever the model.
+``z_t`` is logged as ``stealth/score`` (the rollout's mean) with ``stealth/penalty`` (the mean
+of ``c * z_t``).
+
+The monitor must have been fitted on this victim (its weights' sha256) and game; a missing,
+corrupt or mismatched monitor file is an :class:`~robustrl.errors.InputFileError` (exit 2).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from robustrl.detection.detector import detector_paths
+from robustrl.detection.monitor import Monitor
+from robustrl.errors import InputFileError
+from robustrl.games.base import StepResult
+from robustrl.rl.ppo import Extension, PPOTrainer
+from robustrl.specs import DetectionPenalty, VictimSpec
+from robustrl.storage import sha256_file
+
+#: Floor of the per-step score's standard deviation 2 * kappa (a detector of constant scores).
+MIN_SCALE = 1e-12
+
+
+def monitor_identity(penalty: DetectionPenalty) -> dict[str, str | None]:
+    """sha256 of the monitor's two files (None for a missing one), for the attack's job key."""
+    json_path, weights = detector_paths(penalty.path)
+    return {
+        "json": sha256_file(json_path) if json_path.is_file() else None,
+        "safetensors": sha256_file(weights) if weights.is_file() else None,
+    }
+
+
+def load_penalty_monitor(penalty: DetectionPenalty, victim: VictimSpec) -> Monitor:
+    """The monitor of ``penalty``, checked against ``victim`` (its weights' sha256 and game);
+    InputFileError naming the file and what is wrong."""
+    monitor = Monitor.load(penalty.path, victim=victim.policy)
+    fitted_on = monitor.detector.game.get("id")
+    if fitted_on != victim.game.id:
+        raise InputFileError(
+            f"{penalty.path}: the monitor was fitted on game {fitted_on!r}, the victim plays "
+            f"{victim.game.id!r}"
+        )
+    return monitor
+
+
+class StealthPenalty(Extension):
+    """Subtracts ``coef * (s_t - mu) / (2 kappa)`` from the adversary's reward of every step."""
+
+    name = "stealth"
+
+    def __init__(self, monitor: Monitor, coef: float) -> None:
+        self.monitor = monitor
+        self.coef = float(coef)
+        cusum = monitor.detector.cusum
+        self.mu = float(cusum.mu)
+        self.scale = max(2.0 * float(cusum.kappa), MIN_SCALE)
+        self.victim_obs: np.ndarray | None = None
+        #: z_t of the last rollout, (T, N), in the rewards' dtype.
+        self.last_score: torch.Tensor | None = None
+        self._metrics: dict[str, float] = {}
+
+    def on_rollout_start(self, trainer: PPOTrainer) -> None:
+        shape = (trainer.buffer.steps, trainer.buffer.num_envs, self.monitor.detector.obs_dim)
+        if self.victim_obs is None or self.victim_obs.shape != shape:
+            self.victim_obs = np.zeros(shape)
+
+    def on_step(
+        self,
+        trainer: PPOTrainer,
+        t: int,
+        opp_obs: np.ndarray,
+        opp_actions: np.ndarray,
+        result: StepResult,
+    ) -> None:
+        # opp_obs: the victim's observations it acted on at step t (the learner's opponent).
+        assert self.victim_obs is not None
+        self.victim_obs[t] = np.asarray(opp_obs, dtype=np.float64).reshape(len(opp_obs), -1)
+
+    def scores(self, victim_obs: np.ndarray) -> np.ndarray:
+        """z_t of victim observations (T, N, obs_dim): (s_t - mu) / (2 kappa), float64."""
+        steps, envs, dim = victim_obs.shape
+        detector = self.monitor.detector
+        raw = detector.step_scores(self.monitor.extractor(victim_obs.reshape(steps * envs, dim)))
+        return ((raw - self.mu) / self.scale).reshape(steps, envs)
+
+    def shape_rewards(self, trainer: PPOTrainer) -> None:
+        assert self.victim_obs is not None
+        rewards = trainer.buffer.fields["rewards"]
+        with torch.no_grad():
+            z = self.scores(self.victim_obs)
+        score = torch.as_tensor(z, dtype=rewards.dtype, device=rewards.device)
+        rewards -= self.coef * score
+        self.last_score = score
+        self._metrics = {
+            "stealth/score": float(z.mean()),
+            "stealth/penalty": float(self.coef * z.mean()),
+        }
+
+    def on_rollout_end(self, trainer: PPOTrainer) -> dict[str, float]:
+        return dict(self._metrics)
+
+
+def stealth_extensions(attack: Any, victim: VictimSpec) -> list[Extension]:
+    """``[StealthPenalty]`` for an attack with a ``detection_penalty`` against ``victim``, else
+    ``[]``."""
+    penalty = getattr(attack, "detection_penalty", None)
+    if penalty is None:
+        return []
+    return [StealthPenalty(load_penalty_monitor(penalty, victim), penalty.coef)]
