@@ -643,7 +643,7 @@ class DetectionPenalty(StrictModel):
         min_length=1,
         max_length=4_096,
     )
-    coef: float = Field(
+    coef: StrictFloat = Field(
         default=0.1,
         gt=0,
         le=MAX_COEF,

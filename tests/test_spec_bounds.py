@@ -147,6 +147,9 @@ def _base_for(loc: Loc) -> dict[str, Any]:
         guided_only = set(GuidedAttackSpec.model_fields) - set(AttackSpecBase.model_fields)
         attack = {k: v for k, v in data["attacks"][0].items() if k not in guided_only}
         data["attacks"][0] = {**attack, "method": _attack_owner(loc[2])}
+    if loc[:3] == ("attacks", 0, "detection_penalty"):
+        # The penalty's monitor is required (validate does not open it): only the number varies.
+        data["attacks"][0]["detection_penalty"] = {"monitor": "runs/monitor/detection"}
     if loc[:2] == ("victim", "game"):
         data["victim"] = copy.deepcopy(EXTERNAL_VICTIM)
         if len(loc) > 3 and isinstance(loc[3], int):
