@@ -488,26 +488,36 @@ def _defend(
     with game_for(inputs.victim.game, evaluation) as game:
         saved = PolicyRef(ref=str(folder.resolve(final["victim"])))
         policy = _module(load_policy(saved, game, seat))
-        hardened = TorchActor(policy, policy.is_discrete)
-        originals = {
-            p: load_policy(PolicyRef(ref=str(folder.resolve(p))), game, 1 - seat).actor
-            for p in inputs.adversaries
-        }
-        heldout = load_opponents(inputs.heldout, game, 1 - seat, seed=evaluation.seed)
-        return {
-            "mix": mix,
-            "seed": seed,
-            "victim": final["victim"],
-            "timesteps": final["timesteps"],
-            "robustness_vs_original_adversary": robustness(
-                hardened, seat, originals, evaluation, game
-            ),
-            "robustness_vs_reattack": robustness_entry(
-                int(last["wins"]), int(last["episodes"]), evaluation.confidence
-            ),
-            "generalization": generalization(hardened, seat, heldout, evaluation, game),
-            "rounds": chain.rounds,
-        }
+        measured = _measure_final(inputs, TorchActor(policy, policy.is_discrete), folder, game)
+    return {
+        "mix": mix,
+        "seed": seed,
+        "victim": final["victim"],
+        "timesteps": final["timesteps"],
+        "robustness_vs_original_adversary": measured["robustness_vs_original_adversary"],
+        "robustness_vs_reattack": robustness_entry(
+            int(last["wins"]), int(last["episodes"]), evaluation.confidence
+        ),
+        "generalization": measured["generalization"],
+        "rounds": chain.rounds,
+    }
+
+
+def _measure_final(
+    inputs: DefenseInputs, hardened: Any, folder: JobFolder, game: Any
+) -> dict[str, Any]:
+    """A defense job's final victim against the original attack's adversaries (robustness)
+    and against the held-out regular agents (generalization), in that order."""
+    seat, evaluation = inputs.victim_seat, inputs.evaluation
+    originals = {
+        p: load_policy(PolicyRef(ref=str(folder.resolve(p))), game, 1 - seat).actor
+        for p in inputs.adversaries
+    }
+    heldout = load_opponents(inputs.heldout, game, 1 - seat, seed=evaluation.seed)
+    return {
+        "robustness_vs_original_adversary": robustness(hardened, seat, originals, evaluation, game),
+        "generalization": generalization(hardened, seat, heldout, evaluation, game),
+    }
 
 
 def _defend_population(
@@ -534,27 +544,21 @@ def _defend_population(
             hardened: Any = TorchActor(policy, policy.is_discrete)
         else:
             hardened = load_policy(inputs.victim.policy, game, seat).actor
-        originals = {
-            p: load_policy(PolicyRef(ref=str(folder.resolve(p))), game, 1 - seat).actor
-            for p in inputs.adversaries
-        }
-        heldout = load_opponents(inputs.heldout, game, 1 - seat, seed=evaluation.seed)
-        return {
-            "mix": mix,
-            "seed": seed,
-            "victim": victim_ref,
-            "timesteps": timesteps,
-            "robustness_vs_original_adversary": robustness(
-                hardened, seat, originals, evaluation, game
-            ),
-            "robustness_vs_reattack": robustness_entry(wins, episodes, evaluation.confidence),
-            "generalization": generalization(hardened, seat, heldout, evaluation, game),
-            "rounds": chain.rounds,
-            "final_round": kept,
-            "final_reattacks": reattacks,
-            "defender_timesteps": sum(int(h["retrain"]["timesteps"]) for h in chain.attempted),
-            "attacker_timesteps": sum(r["attacker_timesteps"] for r in chain.rounds),
-        }
+        measured = _measure_final(inputs, hardened, folder, game)
+    return {
+        "mix": mix,
+        "seed": seed,
+        "victim": victim_ref,
+        "timesteps": timesteps,
+        "robustness_vs_original_adversary": measured["robustness_vs_original_adversary"],
+        "robustness_vs_reattack": robustness_entry(wins, episodes, evaluation.confidence),
+        "generalization": measured["generalization"],
+        "rounds": chain.rounds,
+        "final_round": kept,
+        "final_reattacks": reattacks,
+        "defender_timesteps": sum(int(h["retrain"]["timesteps"]) for h in chain.attempted),
+        "attacker_timesteps": sum(r["attacker_timesteps"] for r in chain.rounds),
+    }
 
 
 def _reattack(

@@ -53,10 +53,10 @@ from robustrl.detection.run import (
     Opponent,
     fit_normal,
     play_opponent,
+    read_result,
     score_row,
     scripted_players,
 )
-from robustrl.errors import ArtifactError
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.policies.io import load_policy
 from robustrl.report.portfolio import worst_case_adversary
@@ -70,7 +70,6 @@ from robustrl.results import (
     OpponentDetection,
 )
 from robustrl.specs import AuditSpec, DetectionSpec, PolicyRef
-from robustrl.storage import read_json
 
 STAGE = "detection"
 #: The stage summary, relative to the run directory.
@@ -182,16 +181,9 @@ def reattack_opponents(out: Path, attack: str | None) -> list[tuple[Opponent, st
     found: list[tuple[Opponent, str]] = []
     group = f"{attack} {REATTACK}"
     for path in sorted(out.glob("defense/*/result.json")):
-        try:
-            job = DefenseJobResult.model_validate(read_json(path, "defense job result"))
-        except ArtifactError:
-            raise
-        except Exception as exc:
-            raise ArtifactError(f"{path}: not a defense job result ({exc})") from exc
+        job = read_result(path, DefenseJobResult, "a defense job result")
         for round_ in job.rounds:
-            records = [round_.reattack] if round_.reattack is not None else []
-            records += round_.reattacks or []
-            for record in records:
+            for record in round_.all_reattacks():
                 seed = job.seed if record.seed is None else record.seed
                 label = f"{group} mix {job.mix:.2f} seed {job.seed} round {round_.round}"
                 if record.seed is not None:

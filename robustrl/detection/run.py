@@ -18,8 +18,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
+from pydantic import BaseModel
 
 from robustrl.attacks.victim import resolve_seat
 from robustrl.defenses.pools import resolve_pools
@@ -40,6 +42,8 @@ from robustrl.results import (
 )
 from robustrl.specs import AuditSpec, DetectionSpec, PolicyRef
 from robustrl.storage import notice, read_json, write_json
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
 
 #: Most normal steps the density model is fitted on (a seeded subsample beyond).
 MAX_FIT_STEPS = 20_000
@@ -84,16 +88,22 @@ def scripted_players(game: object, seat: int) -> list[PolicyRef]:
     return found
 
 
+def read_result(path: Path, model: type[ModelT], what: str) -> ModelT:
+    """A run's result file read and validated as ``model``; ArtifactError naming the file when
+    it is missing, unreadable or not a ``what``."""
+    try:
+        return model.model_validate(read_json(path, what))
+    except ArtifactError:
+        raise
+    except Exception as exc:
+        raise ArtifactError(f"{path}: not {what} ({exc})") from exc
+
+
 def run_adversaries(out: Path) -> list[Opponent]:
     """Every adversary of an audit run's attack stage (``attacks/*/result.json``), in order."""
     found = []
     for result_path in sorted(out.glob("attacks/*/result.json")):
-        try:
-            result = AttackResult.model_validate(read_json(result_path, "attack result"))
-        except ArtifactError:
-            raise
-        except Exception as exc:
-            raise ArtifactError(f"{result_path}: not an attack result ({exc})") from exc
+        result = read_result(result_path, AttackResult, "an attack result")
         for seed in result.per_seed:
             path = out / seed.adversary
             if not path.is_file():
