@@ -47,7 +47,7 @@ from robustrl.audit.jobs import (
 )
 from robustrl.defenses.pools import RegularPools
 from robustrl.detection.detector import load_detector
-from robustrl.detection.features import FeatureLayout, layout_for
+from robustrl.detection.features import FeatureLayout
 from robustrl.detection.metrics import time_to_detection
 from robustrl.detection.run import (
     Opponent,
@@ -56,6 +56,7 @@ from robustrl.detection.run import (
     read_result,
     score_row,
     scripted_players,
+    victim_layout,
 )
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.policies.io import load_policy
@@ -96,13 +97,7 @@ def setup(spec: AuditSpec, seat: int) -> Setup:
     with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
         victim = load_policy(spec.victim.policy, game, seat)
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
-    layout = layout_for(detection.features, obs_dim, victim.module)
-    notes = []
-    if layout.kind != detection.features:
-        notes.append(
-            f"features: {detection.features} asked, observation used: "
-            f"{spec.victim.policy.ref} exposes no robustrl network"
-        )
+    layout, notes = victim_layout(spec, detection, obs_dim, victim)
     return Setup(spec, detection, seat, layout, tuple(notes))
 
 

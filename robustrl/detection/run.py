@@ -119,6 +119,21 @@ def run_adversaries(out: Path) -> list[Opponent]:
     return found
 
 
+def victim_layout(
+    spec: AuditSpec, detection: DetectionSpec, obs_dim: int, victim: LoadedPolicy
+) -> tuple[FeatureLayout, list[str]]:
+    """The victim's feature layout, and a note when it falls back to the observation (a victim
+    without a robustrl network has no activations to read)."""
+    layout = layout_for(detection.features, obs_dim, victim.module)
+    notes = []
+    if layout.kind != detection.features:
+        notes.append(
+            f"features: {detection.features} asked, observation used: "
+            f"{spec.victim.policy.ref} exposes no robustrl network"
+        )
+    return layout, notes
+
+
 def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
     """Resolve the pools and adversaries and load each policy once; SpecError naming the field
     of a policy that does not load or fit."""
@@ -135,13 +150,7 @@ def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
         except PolicyLoadError as exc:
             raise SpecError([f"victim.policy: {exc}"]) from exc
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
-        layout = layout_for(detection.features, obs_dim, victim.module)
-        notes = []
-        if layout.kind != detection.features:
-            notes.append(
-                f"features: {detection.features} asked, observation used: "
-                f"{spec.victim.policy.ref} exposes no robustrl network"
-            )
+        layout, notes = victim_layout(spec, detection, obs_dim, victim)
         pools = resolve_pools(spec, seat, game)
         if detection.normal is not None:
             normal = [
