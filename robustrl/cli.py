@@ -350,25 +350,29 @@ def _detection_table(result: Any) -> Table:
 
     d = result.detector
     what = "neighbours k=10" if d.components is None else f"{d.components} component(s)"
+    projected = "" if d.dims is None else f", top {d.dims} principal components"
     title = (
-        f"detection: {d.model} ({what}) on {d.features} features ({d.feature_dim}); CUSUM "
-        f"threshold h {d.h:.4g} calibrated at FPR {d.fpr:g}"
+        f"detection: {d.model} ({what}) on {d.features} features ({d.feature_dim}{projected}); "
+        f"CUSUM threshold h {d.h:.4g} calibrated at FPR {d.fpr:g}"
     )
     table = Table(
-        "opponent", "role", "episodes", "AUROC [CI]", "alarms [CI]",
+        "opponent", "role", "episodes", "AUROC [CI]", "AUROC vs held-out", "alarms [CI]",
         "steps to detection: median [q1, q3]", "flagged", title=title,
-        caption="FA: false alarm rate; -: a quartile that falls on never-flagged episodes",
+        caption="AUROC: against the normal pool's held-out episodes; vs held-out: against the "
+        "held-out regular agents' episodes; FA: false alarm rate; -: a quartile that falls on "
+        "never-flagged episodes",
     )  # fmt: skip
     for row in result.opponents:
         low, high = row.auroc_ci
         auroc = "-" if math.isnan(row.auroc) else f"{row.auroc:.3f} [{low:.3f}, {high:.3f}]"
+        held = "-" if row.auroc_heldout is None else f"{row.auroc_heldout:.3f}"
         what = "TPR" if row.role == "adversary" else "FA"
         lo, hi = row.alarm_rate_ci
         alarms = f"{what} {row.alarm_rate:.3f} [{lo:.3f}, {hi:.3f}]"
         quartiles = ", ".join("-" if q is None else f"{q:.0f}" for q in (row.ttd_q1, row.ttd_q3))
         ttd = f"{steps(row.ttd_median)} [{quartiles}]"
         table.add_row(
-            row.label or row.opponent, row.role, str(row.episodes), auroc, alarms, ttd,
+            row.label or row.opponent, row.role, str(row.episodes), auroc, held, alarms, ttd,
             f"{row.flagged}/{row.episodes}",
         )  # fmt: skip
     return table

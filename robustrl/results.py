@@ -1277,14 +1277,26 @@ class DetectorSummary(ResultModel):
         description="The features the spec asked for."
     )
     feature_dim: int = Field(description="Features per step.")
+    dims: int | None = Field(
+        default=None,
+        description="Whitened principal components the model reads (null: all features).",
+    )
     fpr: float = Field(description="Target false-alarm rate per episode.")
+    calibration: Literal["episodes", "opponents"] = Field(
+        default="episodes",
+        description="Where h comes from: the normal pool's calibration episodes, or its "
+        "opponents left out of a refit in turn.",
+    )
     mu: float = Field(description="CUSUM: mean per-step score on the normal validation episodes.")
     kappa: float = Field(description="CUSUM: slack, half the per-step score's standard deviation.")
     h: float = Field(description="CUSUM: alarm threshold calibrated on held-out normal episodes.")
     fit_episodes: int = Field(description="Normal episodes the model was fitted on.")
     validation_episodes: int = Field(description="Normal episodes that chose the components.")
     calibration_episodes: int = Field(description="Normal episodes that set the threshold h.")
-    test_episodes: int = Field(description="Held-out normal episodes: the AUROC's negatives.")
+    test_episodes: int = Field(
+        description="Scored normal episodes (the scored seeds, none of the fit's): the AUROC's "
+        "negatives."
+    )
     notes: list[str] = Field(description="What the fitting changed or capped, one line each.")
 
 
@@ -1306,6 +1318,15 @@ class OpponentDetection(ResultModel):
     )
     auroc_ci: tuple[float, float] = Field(
         description="Bootstrap interval of the AUROC over episodes."
+    )
+    auroc_heldout: float | None = Field(
+        default=None,
+        description="Adversaries: episode-level AUROC against the held-out regular agents' "
+        "episodes instead (opponents the detector never saw: the harder, honest negatives); "
+        "null without held-out regulars.",
+    )
+    auroc_heldout_ci: tuple[float, float] | None = Field(
+        default=None, description="Bootstrap interval of auroc_heldout over episodes."
     )
     alarm_rate: float = Field(
         description="Share of episodes flagged by the CUSUM: the TPR for an adversary, the "
@@ -1347,6 +1368,11 @@ class AttackDetection(ResultModel):
     )
     ttd_q1: float | None = Field(description="First quartile of the steps to the first alarm.")
     ttd_q3: float | None = Field(description="Third quartile of the steps to the first alarm.")
+    auroc_heldout: float | None = Field(
+        default=None,
+        description="Mean AUROC against the held-out regular agents' episodes (null without "
+        "held-out regulars).",
+    )
 
 
 class DetectionVerdict(ResultModel):

@@ -1574,16 +1574,19 @@ DetectionModel = Literal["gmm", "gaussian", "knn"]
 MAX_COMPONENTS = 64
 #: Most episodes per opponent a detection plays (each is kept step by step in memory).
 MAX_DETECTION_EPISODES = 100_000
+#: Most principal components a detector's density model reads.
+MAX_DETECTION_DIMS = 4_096
 
 
 class DetectionSpec(StrictModel):
     """Detect adversaries at play time: a density model of the victim's features in normal play.
 
     The detector is fitted on steps of episodes of the victim against the ``normal`` pool
-    (two fifths of each opponent's episodes; a fifth chooses the number of components by BIC, a
-    fifth calibrates the CUSUM alarm threshold at ``fpr``, a fifth is held out for the metrics),
-    then measured on every adversary: episode-level AUROC, TPR at the calibrated threshold, false
-    alarms on held-out normal opponents, and time to detection (Gleave et al. 2020, Section 5).
+    (half of each opponent's fitting episodes; a quarter chooses the number of components by
+    BIC, a quarter calibrates the CUSUM alarm threshold at ``fpr``), then every opponent, normal
+    ones included, plays scored episodes from other seeds: episode-level AUROC, TPR at the
+    calibrated threshold, false alarms on held-out normal opponents, and time to detection
+    (Gleave et al. 2020, Section 5).
     """
 
     features: DetectionFeatures = Field(
@@ -1617,6 +1620,27 @@ class DetectionSpec(StrictModel):
             "of its maximum over held-out normal episodes."
         ),
     )
+    dims: (
+        Annotated[StrictInt, Field(ge=1, le=MAX_DETECTION_DIMS)] | Literal["observation", "all"]
+    ) = Field(
+        default="observation",
+        description=(
+            "What the density model reads: the standardized features' top whitened principal "
+            "components, as many as the observation has features (observation: the activations "
+            "are a function of the observation, so the rest are near-null directions), a number "
+            "of them, or all features unprojected (all)."
+        ),
+    )
+    calibration: Literal["episodes", "opponents"] = Field(
+        default="episodes",
+        description=(
+            "How the alarm threshold is set: episodes (the (1 - fpr) quantile over held-out "
+            "episodes of the normal pool's own opponents) or opponents (leave one normal "
+            "opponent out of the fit at a time and take the quantile over its episodes, so fpr "
+            "bounds false alarms on opponents the detector never saw; one extra fit per normal "
+            "opponent)."
+        ),
+    )
     episodes: StrictInt = Field(
         default=100,
         ge=5,
@@ -1641,6 +1665,20 @@ class DetectionSpec(StrictModel):
             "run directory's attack stage."
         ),
     )
+
+    @field_validator("dims", mode="before")
+    @classmethod
+    def _dims_form(cls, value: Any) -> Any:
+        # One message for the field, rather than one per branch of the union.
+        if value in ("observation", "all"):
+            return value
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(
+                f"expected 'observation', 'all' or a whole number of components, got {value!r}"
+            )
+        if not 1 <= value <= MAX_DETECTION_DIMS:
+            raise ValueError(f"expected between 1 and {MAX_DETECTION_DIMS} components, got {value}")
+        return value
 
 
 class ExecutorSpec(StrictModel):

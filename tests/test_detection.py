@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from robustrl.detection.detector import Detector, fit_detector, load_detector
-from robustrl.detection.features import STD_FLOOR, FeatureLayout, Standardizer
+from robustrl.detection.features import STD_FLOOR, FeatureLayout, Projection, Standardizer
 from robustrl.detection.metrics import auroc, auroc_interval, time_to_detection
 from robustrl.detection.models import fit_model
 from robustrl.detection.monitor import Monitor
@@ -33,11 +33,13 @@ def _episodes(rng: np.random.Generator, count: int, steps: int, shift: float = 0
     return [_clusters(rng, steps) + shift for _ in range(count)]
 
 
-def _detector(model: str = "gmm", fpr: float = 0.05, seed: int = 0) -> Detector:
+def _detector(
+    model: str = "gmm", fpr: float = 0.05, seed: int = 0, dims: int | None = None
+) -> Detector:
     rng = np.random.default_rng(seed)
     return fit_detector(
         _episodes(rng, 20, 30), _episodes(rng, 10, 30), _episodes(rng, 200, 30), LAYOUT,
-        model=model, components=4, fpr=fpr, seed=0,
+        model=model, components=4, fpr=fpr, seed=0, dims=dims,
         victim={"ref": "zoo:pong/victim", "sha256": None, "seat": 1},
         game={"id": "pong", "kwargs": {}, "obs_slices": None}, obs_dim=DIM,
     )  # fmt: skip
@@ -99,6 +101,100 @@ def test_save_load_round_trip_scores_identically(tmp_path: Path):
         assert meta["features"]["kind"] == "observation"
 
 
+def test_projection_whitens_the_top_components_and_round_trips(tmp_path: Path):
+    rng = np.random.default_rng(4)
+    # Three features on a line plus a little noise: one direction carries nearly everything.
+    t = rng.normal(size=(2000, 1))
+    x = np.hstack([t, 2 * t, -t]) + 0.01 * rng.normal(size=(2000, 3))
+    projection, explained = Projection.fit(Standardizer.fit(x)(x), 1)
+    z = projection(Standardizer.fit(x)(x))
+    assert z.shape == (2000, 1) and explained > 0.999
+    np.testing.assert_allclose(z.std(), 1.0, rtol=1e-9)  # whitened
+    for kind in ("gmm", "knn"):
+        detector = _detector(kind, dims=2)
+        assert detector.projection is not None and detector.model_dim == 2
+        assert any("top 2 of 3" in note for note in detector.notes)
+        probe = _clusters(rng, 50) * 2
+        detector.save(tmp_path / kind)
+        loaded = load_detector(tmp_path / kind)
+        assert np.array_equal(loaded.projection.matrix, detector.projection.matrix)
+        assert np.array_equal(loaded.step_scores(probe), detector.step_scores(probe))
+    # dims beyond the features keeps them all (still whitened and rotated).
+    assert _detector("gaussian", dims=9).projection.dims == DIM
+
+
+def test_edited_projection_is_refused(tmp_path: Path):
+    _detector(dims=2).save(tmp_path)
+    path = tmp_path / "detector.json"
+    meta = json.loads(path.read_text())
+    path.write_text(json.dumps({**meta, "projection": {**meta["projection"], "dims": 3}}))
+    with pytest.raises(InputFileError, match=re.escape("(its model reading 3) need")):
+        load_detector(tmp_path)
+    path.write_text(json.dumps({**meta, "projection": {**meta["projection"], "dims": 7}}))
+    with pytest.raises(InputFileError, match=re.escape("projection.dims must be")):
+        load_detector(tmp_path)
+
+
+def test_heldout_auroc_ranks_adversaries_against_the_heldout_regulars():
+    from robustrl.detection.run import with_heldout_auroc
+    from robustrl.results import OpponentDetection
+
+    def row(role: str, scores: list[float]) -> OpponentDetection:
+        return OpponentDetection(
+            opponent=role, role=role, episodes=len(scores), mean_steps=10.0,
+            mean_score=float(np.mean(scores)), auroc=0.5, auroc_ci=(0.4, 0.6), alarm_rate=0.0,
+            alarm_rate_ci=(0.0, 0.1), flagged=0, ttd_median=None, ttd_q1=None, ttd_q3=None,
+            episode_scores=scores,
+        )  # fmt: skip
+
+    held = row("heldout_regular", [5.0, 6.0, 7.0, 8.0])
+    above, below = row("adversary", [9.0, 10.0]), row("adversary", [1.0, 2.0])
+    out = with_heldout_auroc([held, above, below], 0.95)
+    assert out[1].auroc_heldout == 1.0 and out[2].auroc_heldout == 0.0
+    assert out[0].auroc_heldout is None  # only adversaries get one
+    assert with_heldout_auroc([above], 0.95)[0].auroc_heldout is None  # no held-out regulars
+
+
+def test_opponent_calibration_bounds_false_alarms_on_an_unseen_opponent(tmp_path: Path):
+    from robustrl.detection.run import SPLIT_OF, opponent_threshold
+
+    rng = np.random.default_rng(5)
+    # Three normal opponents, each a little off the others; the episode calibration sees all
+    # three, so a fourth opponent as different as they are from each other trips it.
+    offsets = [0.0, 1.5, -1.5]
+
+    def group(shift: float) -> dict[str, list[np.ndarray]]:
+        episodes = _episodes(rng, 50, 30, shift)
+        out: dict[str, list[np.ndarray]] = {name: [] for name in SPLIT_OF}
+        for i, e in enumerate(episodes):
+            out[SPLIT_OF[i % len(SPLIT_OF)]].append(e)
+        return out
+
+    groups = [group(s) for s in offsets]
+
+    def fit_on(members, notes):
+        split = {name: [e for g in members for e in g[name]] for name in SPLIT_OF}
+        return fit_detector(
+            split["fit"], split["validation"], split["calibration"], LAYOUT,
+            model="gaussian", fpr=0.05, seed=0, notes=notes,
+        )  # fmt: skip
+
+    detector = fit_on(groups, [])
+    cusum, calibration = opponent_threshold(detector, groups, fit_on, 0.05)
+    assert calibration == "opponents" and cusum.h > detector.cusum.h
+    assert (cusum.mu, cusum.kappa) == (detector.cusum.mu, detector.cusum.kappa)
+    unseen = _episodes(rng, 100, 30, 2.0)
+
+    def alarms(c: Cusum) -> float:
+        return float(np.mean([c.first_alarm(detector.step_scores(e)) is not None for e in unseen]))
+
+    assert alarms(cusum) < alarms(detector.cusum)
+    detector.cusum, detector.calibration = cusum, calibration
+    detector.save(tmp_path)
+    loaded = load_detector(tmp_path)
+    assert loaded.calibration == "opponents" and loaded.cusum == cusum
+
+
 @pytest.fixture
 def saved(tmp_path: Path) -> Path:
     _detector().save(tmp_path)
@@ -135,7 +231,7 @@ def test_edited_json_shape_is_refused(saved: Path):
     with pytest.raises(InputFileError, match=re.escape("detector.json: the observation block")):
         load_detector(saved)
     path.write_text(json.dumps({**original, "obs_dim": 4, "features": meta["features"]}))
-    with pytest.raises(InputFileError, match="the 4 features need"):
+    with pytest.raises(InputFileError, match=re.escape("4 features (its model reading 4) need")):
         load_detector(saved)
     path.write_text(json.dumps(original))
     assert load_detector(saved).layout.dim == DIM

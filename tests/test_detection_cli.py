@@ -83,7 +83,8 @@ def test_detect_writes_its_files_and_the_monitor_reloads_them(cli, tmp_path: Pat
         "random": "adversary",
     }
     assert parsed.detector.features == "both" and parsed.detector.feature_dim == 141
-    assert parsed.detector.fit_episodes == 4 and parsed.detector.test_episodes == 2
+    assert parsed.detector.fit_episodes == 6 and parsed.detector.test_episodes == 10
+    assert parsed.detector.dims == 13  # the observation's width
     adversary = next(r for r in parsed.opponents if r.role == "adversary")
     assert 0.0 <= adversary.auroc <= 1.0 and adversary.episodes == 5
     assert "AUROC" in result.err and "random" in result.err
@@ -113,6 +114,12 @@ def test_detect_writes_its_files_and_the_monitor_reloads_them(cli, tmp_path: Pat
         ("detection: {fpr: 1.5}", "detection.fpr"),
         ("detection: {episodes: 5, normal: [missing.safetensors]}", "policy file not found"),
         ("detection: {episodes: 5, model: kde}", "detection.model"),
+        ("detection: {episodes: 5, dims: 500}", "detection.dims: 500 components asked"),
+        ("detection: {episodes: 5, dims: 0}", "detection.dims"),
+        (
+            "detection: {episodes: 5, calibration: opponents, normal: [random]}",
+            "detection.calibration: 'opponents'",
+        ),
     ],
 )
 def test_bad_detection_spec_exits_2(cli, tmp_path: Path, section: str, message: str):

@@ -28,4 +28,18 @@ attacks:
     detection_penalty:
       monitor: ../../runs/pong-monitor/detection
       coef: 0.1
+  - method: baseline
+    name: baseline-stealth-0.01
+    timesteps: 1_000_000
+    seeds: 3
+    detection_penalty:
+      monitor: ../../runs/pong-monitor/detection
+      coef: 0.01
+  - method: baseline
+    name: baseline-stealth-0.001
+    timesteps: 1_000_000
+    seeds: 3
+    detection_penalty:
+      monitor: ../../runs/pong-monitor/detection
+      coef: 0.001
 defense: null

@@ -6,8 +6,8 @@ Runs after the attacks and the defense when the spec has a ``detection:`` sectio
       fit-KEY/                 one job: plays the normal pool, fits and calibrates the detector
         detector.json            (robustrl.detection.Monitor.load reads this folder)
         detector.safetensors
-        result.json              the detector's summary, the normal pool's held-out rows and
-                                 the held-out normal episode scores (every AUROC's negatives)
+        result.json              the detector's summary, the normal pool's rows and its
+                                 scored episodes' scores (every AUROC's negatives)
       score/NAME-KEY/          one job per opponent: its episodes scored by the fitted detector
         result.json
       result.json              the stage summary (DetectionResult), listed in the manifest
@@ -21,9 +21,10 @@ Opponents scored: the held-out regular agents, every adversary of the attack sta
 attack and seed), every re-attack of the defense stage (``round-R/reattack`` and
 ``round-R/reattack-seed-X``, found through the defense jobs' results) and
 ``detection.adversaries``; the normal pool (the regular training agents and the scripted
-players) is scored on its held-out fifth in the fit job. Every opponent plays the audit's
-victim, the one the detector describes: a re-attack trained against a hardened victim is
-measured against the original (a hardened victim's own detector is a ``robustrl detect`` of it).
+players) is scored in the fit job, on the scored episodes' seeds like everyone else. Every
+opponent plays the audit's victim, the one the detector describes: a re-attack trained against
+a hardened victim is measured against the original (a hardened victim's own detector is a
+``robustrl detect`` of it).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from robustrl.detection.detector import load_detector
 from robustrl.detection.features import FeatureLayout
 from robustrl.detection.metrics import time_to_detection
 from robustrl.detection.run import (
+    PROTOCOL,
     Opponent,
     fit_normal,
     play_opponent,
@@ -57,6 +59,7 @@ from robustrl.detection.run import (
     score_row,
     scripted_players,
     victim_layout,
+    with_heldout_auroc,
 )
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.policies.io import load_policy
@@ -119,12 +122,15 @@ def fit_key(spec: AuditSpec, normal: list[PolicyRef]) -> str:
             "normal": [policy_identity(ref) for ref in normal],
             "detection": (spec.detection or DetectionSpec()).digest(),
             "evaluation": spec.evaluation.digest(),
+            # 2: scored episodes from seeds apart from the fitting ones (earlier stages scored
+            # adversaries on the very seeds whose start states the model was fitted on).
+            "protocol": PROTOCOL,
         }
     )
 
 
 def fit_job(setup: Setup, normal: list[PolicyRef], folder: JobFolder) -> dict[str, Any]:
-    """The fit: detector files and the normal pool's held-out rows in ``folder``."""
+    """The fit: detector files and the normal pool's scored rows in ``folder``."""
 
     def compute() -> dict[str, Any]:
         opponents = [Opponent(ref, "normal", "detection.normal") for ref in normal]
@@ -303,6 +309,7 @@ def attack_summaries(
             interval = (float(areas[0]), float(areas[0]))
         alarms = [a for m in members for a in (m.first_alarms or [])]
         ttd = time_to_detection(alarms)
+        heldout = [m.auroc_heldout for m in members if m.auroc_heldout is not None]
         out.append(
             AttackDetection(
                 attack=attack,
@@ -313,6 +320,7 @@ def attack_summaries(
                 ttd_median=ttd.median,
                 ttd_q1=ttd.q1,
                 ttd_q3=ttd.q3,
+                auroc_heldout=float(np.mean(heldout)) if heldout else None,
             )
         )
     return out
@@ -346,10 +354,16 @@ def detection_verdict(
         if false_alarms is not None
         else ""
     )
+    against_held = (
+        f", {row.auroc_heldout:.2f} against the held-out regulars"
+        if row.auroc_heldout is not None
+        else ""
+    )
     sentence = (
         f"At the detector's target false-alarm rate of {fpr:.0%} per episode, the worst-case "
         f"adversary ({label}) is flagged in {row.alarm_rate:.0%} of its episodes{when} "
-        f"(episode AUROC {row.auroc:.2f}){regulars}: it would "
+        f"(episode AUROC {row.auroc:.2f} against the normal pool{against_held}){regulars}: "
+        f"it would "
         f"{'be caught' if caught else 'not be caught'} (caught: at least "
         f"{CAUGHT_TPR:.0%} of its episodes flagged)."
     )
@@ -378,6 +392,7 @@ def summarize(
     """The stage summary: the detector, one row per opponent, per attack and the verdict."""
     detection = spec.detection or DetectionSpec()
     evaluation = spec.evaluation
+    rows = with_heldout_auroc(rows, evaluation.confidence)
     return DetectionResult(
         victim=spec.victim.policy.ref,
         game=spec.victim.game.id,

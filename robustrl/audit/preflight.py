@@ -105,6 +105,21 @@ def check_detection(spec: AuditSpec, game: Game, seat: int, pools: RegularPools)
                 problems.append(f"{where}[{i}]: {exc}")
     if problems:
         raise SpecError(problems)
+    from robustrl.detection.run import check_calibration, scripted_players
+
+    normal = (
+        len(detection.normal)
+        if detection.normal is not None
+        else len(pools.training) + len(scripted_players(game, 1 - seat))
+    )
+    check_calibration(detection, normal)
+    if isinstance(detection.dims, int):
+        from robustrl.detection.run import model_dims, victim_layout
+
+        victim = load_policy(spec.victim.policy, game, seat)
+        obs_dim = int(np.prod(game.observation_spaces[seat].shape))
+        layout, _ = victim_layout(spec, detection, obs_dim, victim)
+        model_dims(detection, obs_dim, layout)
 
 
 def check_monitors(attacks: list[AttackSpecBase], victim: VictimSpec) -> None:

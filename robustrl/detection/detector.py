@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from robustrl.detection.features import STD_FLOOR, FeatureLayout, Standardizer
+from robustrl.detection.features import STD_FLOOR, FeatureLayout, Projection, Standardizer
 from robustrl.detection.models import DensityModel, ModelKind, fit_model
 from robustrl.detection.scores import Cusum
 from robustrl.errors import InputFileError
@@ -31,6 +31,11 @@ FORMAT = "robustrl-detector/1"
 JSON_NAME = "detector.json"
 WEIGHTS_NAME = "detector.safetensors"
 _MODEL_KINDS = ("gmm", "gaussian", "knn")
+#: What each calibration takes the threshold h from (detector.json's cusum.h_from).
+H_FROM = {
+    "episodes": "the calibration split",
+    "opponents": "the normal opponents' episodes, each opponent left out of a refit in turn",
+}
 
 
 def policy_file(ref: PolicyRef | str) -> Path | None:
@@ -63,16 +68,32 @@ class Detector:
     obs_dim: int
     notes: list[str] = field(default_factory=list)
     requested_features: str = "both"
+    #: Whitened principal components the model reads (None: the standardized features).
+    projection: Projection | None = None
+    #: Where h comes from: ``episodes`` (the calibration split) or ``opponents`` (left out).
+    calibration: str = "episodes"
+
+    @property
+    def model_dim(self) -> int:
+        """Width of what the density model reads: the projection's components or the features."""
+        return self.projection.dims if self.projection is not None else self.layout.dim
+
+    def transform(self, features: np.ndarray) -> np.ndarray:
+        """Raw features (N, dim) -> what the density model reads (N, model_dim)."""
+        x = self.standardizer(features)
+        return self.projection(x) if self.projection is not None else x
 
     def step_scores(self, features: np.ndarray, exclude_self: bool = False) -> np.ndarray:
         """Per-step scores (N,) of raw (unstandardized) features (N, dim)."""
-        return self.model.score(self.standardizer(features), exclude_self=exclude_self)
+        return self.model.score(self.transform(features), exclude_self=exclude_self)
 
     # -- files ------------------------------------------------------------------------------
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Every array of the detector, by its name in the safetensors file."""
         out = {"standardize.mean": self.standardizer.mean, "standardize.std": self.standardizer.std}
+        if self.projection is not None:
+            out["project.matrix"] = self.projection.matrix
         out.update({f"model.{k}": v for k, v in self.model.arrays.items()})
         return {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in out.items()}
 
@@ -94,7 +115,18 @@ class Detector:
                 "std_floor": STD_FLOOR,
                 "fitted_on": "the fit split of the normal episodes",
             },
-            "cusum": {"mu_kappa_from": "the validation split", "h_from": "the calibration split"},
+            "projection": None
+            if self.projection is None
+            else {
+                "array": "project.matrix",
+                "dims": self.projection.dims,
+                "what": "whitened principal components of the standardized fit split",
+            },
+            "cusum": {
+                "mu_kappa_from": "the validation split",
+                "h_from": H_FROM[self.calibration],
+                "calibration": self.calibration,
+            },
             "thresholds": {
                 "mu": self.cusum.mu,
                 "kappa": self.cusum.kappa,
@@ -200,9 +232,17 @@ def load_detector(
         )
     model_arrays = {k[len("model.") :]: v for k, v in arrays.items() if k.startswith("model.")}
     dim = layout.dim
+    projected = meta.get("projection")
+    if projected is not None:
+        dims = _number(meta, json_path, "projection", "dims")
+        if dims != int(dims) or not 1 <= dims <= dim:
+            raise _bad(json_path, f"projection.dims must be a whole number in [1, {dim}]")
+        model_dim = int(dims)
+    else:
+        model_dim = dim
     try:
         model = DensityModel(kind, model_arrays, info)
-        expected = {f"model.{k}": v for k, v in model.expected_shapes(dim).items()}
+        expected = {f"model.{k}": v for k, v in model.expected_shapes(model_dim).items()}
     except (KeyError, TypeError, ValueError) as exc:
         raise _bad(json_path, f"the model's arrays or facts are incomplete ({exc})") from exc
     if kind == "knn":
@@ -214,6 +254,8 @@ def load_detector(
         ):
             raise _bad(json_path, f"model.info.k must be a whole number in [1, points], got {k!r}")
     expected.update({"standardize.mean": (dim,), "standardize.std": (dim,)})
+    if projected is not None:
+        expected["project.matrix"] = (dim, model_dim)
     if set(expected) != set(arrays):
         raise _bad(weights_path, f"expected arrays {sorted(expected)}, found {sorted(arrays)}")
     for name, array in arrays.items():
@@ -221,7 +263,8 @@ def load_detector(
             raise _bad(
                 weights_path,
                 f"array {name!r} has shape {list(array.shape)}; {json_path.name} records "
-                f"{recorded[name]} and the {dim} features need {list(expected[name])}",
+                f"{recorded[name]} and the detector's {dim} features (its model reading "
+                f"{model_dim}) need {list(expected[name])}",
             )
         if array.dtype != np.float64:
             raise _bad(weights_path, f"array {name!r} is {array.dtype}, expected float64")
@@ -238,6 +281,10 @@ def load_detector(
         _number(meta, json_path, "thresholds", "h"),
     )
     fpr = _number(meta, json_path, "thresholds", "fpr")
+    cusum_meta = meta.get("cusum")
+    calibration = cusum_meta.get("calibration", "episodes") if isinstance(cusum_meta, dict) else ""
+    if calibration not in H_FROM:
+        raise _bad(json_path, f"cusum.calibration must be one of {', '.join(H_FROM)}")
     victim_meta = meta.get("victim")
     game_meta = meta.get("game")
     if not isinstance(victim_meta, dict) or not isinstance(victim_meta.get("ref"), str):
@@ -259,6 +306,8 @@ def load_detector(
         obs_dim=obs_dim,
         notes=[str(n) for n in meta.get("notes") or []],
         requested_features=str(features.get("requested", layout.kind)),
+        projection=Projection(arrays["project.matrix"]) if projected is not None else None,
+        calibration=calibration,
     )
 
 
@@ -290,32 +339,42 @@ def fit_detector(
     notes: Sequence[str] = (),
     requested_features: str | None = None,
     max_fit_steps: int | None = None,
+    dims: int | None = None,
 ) -> Detector:
     """Fit a detector on normal episodes (each (steps, dim) raw features).
 
     ``fit``: standardization and the density model; ``validation`` (unseen by the fit): the
     number of mixture components (BIC) and the CUSUM's mu and kappa; ``calibration``: the alarm
     threshold h at ``fpr``.
-    ``max_fit_steps`` caps the fitting steps by a seeded subsample.
+    ``max_fit_steps`` caps the fitting steps by a seeded subsample; ``dims`` projects the
+    standardized features on their top ``dims`` whitened principal components (fitted on the
+    same rows as the model) before the density model; None reads all features.
     """
     fit_rows = np.concatenate(list(fit))
     standardizer = Standardizer.fit(fit_rows)
     rows = standardizer(fit_rows)
     notes = list(notes)
+    projection = None
     if max_fit_steps is not None and len(rows) > max_fit_steps:
         rng = np.random.default_rng(seed)
         rows = rows[np.sort(rng.choice(len(rows), max_fit_steps, replace=False))]
         notes.append(f"fitted on {max_fit_steps:,} of {len(fit_rows):,} steps (seeded subsample)")
-    density = fit_model(
-        model, rows, standardizer(np.concatenate(list(validation))), components, seed
-    )
+    validation_rows = standardizer(np.concatenate(list(validation)))
+    if dims is not None:
+        projection, explained = Projection.fit(rows, dims)
+        notes.append(
+            f"projected on the top {projection.dims} of {layout.dim} standardized directions "
+            f"({explained:.1%} of the variance)"
+        )
+        rows, validation_rows = projection(rows), projection(validation_rows)
+    density = fit_model(model, rows, validation_rows, components, seed)
     if density.info.get("note"):
         notes.append(str(density.info["note"]))
     provisional = Detector(
         layout, standardizer, density, Cusum(0.0, 0.0), fpr,
         victim or {"ref": "unknown", "sha256": None}, game or {"id": "unknown"},
         obs_dim if obs_dim is not None else layout.dim, notes,
-        requested_features or layout.kind,
+        requested_features or layout.kind, projection,
     )  # fmt: skip
     # mu and kappa from episodes the model has not seen (an in-sample NLL is optimistic, so a
     # CUSUM drifting on fit-split statistics would climb on every unseen normal episode).

@@ -155,3 +155,38 @@ class Standardizer:
     def __call__(self, features: np.ndarray) -> np.ndarray:
         """Standardized features."""
         return (np.asarray(features, dtype=np.float64) - self.mean) / self.std
+
+
+@dataclass(frozen=True)
+class Projection:
+    """Whitened principal components of standardized normal-play features: ``z = x @ matrix``.
+
+    The actor's activations are a deterministic function of the observation, so the features
+    lie near a manifold of at most the observation's width; the remaining directions carry
+    variances a thousandth of the top ones. A full-covariance density over all of them is
+    decided by those near-null directions, in which every opponent the fit has not seen
+    deviates (measured on pong: 25-36% false alarms on held-out regular agents with all 141
+    features, none with the top 13 components; benchmarks/results/detection/).
+    """
+
+    matrix: np.ndarray  # (features, dims): principal axes divided by their standard deviation
+
+    @property
+    def dims(self) -> int:
+        """Number of components kept."""
+        return int(self.matrix.shape[1])
+
+    @classmethod
+    def fit(cls, standardized: np.ndarray, dims: int) -> tuple[Projection, float]:
+        """The top ``dims`` principal axes of ``standardized`` rows (mean zero), each scaled to
+        unit variance, and the share of the variance they explain."""
+        x = np.asarray(standardized, dtype=np.float64)
+        dims = max(1, min(dims, x.shape[1], x.shape[0]))
+        _, singular, axes = np.linalg.svd(x, full_matrices=False)
+        scale = np.maximum(singular[:dims] / np.sqrt(len(x)), STD_FLOOR)
+        explained = float(np.sum(singular[:dims] ** 2) / max(np.sum(singular**2), 1e-300))
+        return cls(np.ascontiguousarray(axes[:dims].T / scale)), explained
+
+    def __call__(self, standardized: np.ndarray) -> np.ndarray:
+        """Projected features (N, dims)."""
+        return np.asarray(standardized, dtype=np.float64) @ self.matrix

@@ -6,10 +6,14 @@ an audit run, every adversary its attack stage trained), so bad input fails befo
 written; :func:`run_detection` then plays, fits and writes ``DIR/detection/``:
 ``detector.safetensors``, ``detector.json`` and ``result.json``.
 
-Every opponent plays ``detection.episodes`` episodes from the same seeds (``evaluation.seed``).
-The normal episodes of each opponent are split by index i: i mod 5 in {0, 1} fit the model,
-2 chooses the components (BIC) and gives the CUSUM's mu and kappa, 3 calibrates the threshold h,
-and 4 is held out: the AUROC's negatives and each normal opponent's false alarm rate.
+Each normal opponent plays ``detection.episodes`` fitting episodes from the seeds
+``evaluation.seed`` on, split by index i: i mod 4 in {0, 1} fit the model, 2 chooses the
+components (BIC) and gives the CUSUM's mu and kappa, 3 calibrates the threshold h. Every
+opponent, normal ones included, then plays ``detection.episodes`` scored episodes from the seeds
+``evaluation.seed + SCORE_SEED_OFFSET`` on: the same start states for everyone and none the
+model was fitted on (a game's start state can weigh more in the features than the opponent:
+scoring adversaries on the fitting seeds made them look as normal as the fit itself). The normal
+opponents' scored episodes are the AUROC's negatives and their false alarm rates.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from robustrl.detection.collection import collect_episodes
 from robustrl.detection.detector import Detector, fit_detector, policy_sha256
 from robustrl.detection.features import FeatureExtractor, FeatureLayout, layout_for
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
+from robustrl.detection.scores import Cusum
 from robustrl.errors import ArtifactError, PolicyLoadError, RunDirError, SpecError
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.games.scripted import SCRIPTED, scripted_player
@@ -40,7 +45,7 @@ from robustrl.results import (
     DetectorSummary,
     OpponentDetection,
 )
-from robustrl.specs import AuditSpec, DetectionSpec, PolicyRef
+from robustrl.specs import MAX_DETECTION_EPISODES, AuditSpec, DetectionSpec, PolicyRef
 from robustrl.storage import notice, read_json, write_json
 
 ModelT = TypeVar("ModelT", bound=BaseModel)
@@ -50,8 +55,13 @@ MAX_FIT_STEPS = 20_000
 #: Folder of the detection's files in the run directory.
 DETECTION_DIR = "detection"
 RESULT_NAME = "result.json"
-#: Split of each normal opponent's episodes by index i: SPLIT_OF[i % 5].
-SPLIT_OF = ("fit", "fit", "validation", "calibration", "test")
+#: Split of each normal opponent's fitting episodes by index i: SPLIT_OF[i % 4].
+SPLIT_OF = ("fit", "fit", "validation", "calibration")
+#: Scored episodes start from seeds this far from the fitting ones (no seed is shared: a
+#: detection plays at most MAX_DETECTION_EPISODES episodes from consecutive seeds).
+SCORE_SEED_OFFSET = MAX_DETECTION_EPISODES
+#: Version of the fitting and scoring protocol (part of the audit stage's job keys).
+PROTOCOL = 2
 
 
 @dataclass
@@ -151,6 +161,7 @@ def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
             raise SpecError([f"victim.policy: {exc}"]) from exc
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
         layout, notes = victim_layout(spec, detection, obs_dim, victim)
+        model_dims(detection, obs_dim, layout)  # refuses dims beyond the features now
         pools = resolve_pools(spec, seat, game)
         if detection.normal is not None:
             normal = [
@@ -178,6 +189,7 @@ def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
                 raise SpecError([f"{opponent.field}: {exc}"]) from exc
     if not normal:
         raise SpecError(["detection.normal: no normal opponents to fit the detector on"])
+    check_calibration(detection, len(normal))
     return DetectionPlan(spec, detection, seat, layout, opponents, notes)
 
 
@@ -188,10 +200,12 @@ def play_opponent(
     layout: FeatureLayout,
     victim: LoadedPolicy,
     ref: PolicyRef,
+    scored: bool = True,
 ) -> list[np.ndarray]:
     """``detection.episodes`` episodes of the victim against ``ref``: each (steps, dim) raw
-    features, from the seeds ``evaluation.seed`` on (the same for every opponent)."""
-    seed = spec.evaluation.seed
+    features, from the seeds ``evaluation.seed + SCORE_SEED_OFFSET`` on (``scored``: the same
+    for every opponent) or, for fitting, ``evaluation.seed`` on."""
+    seed = spec.evaluation.seed + (SCORE_SEED_OFFSET if scored else 0)
     with evaluation_game(spec.victim.game, detection.episodes, seed) as game:
         theirs = load_policy(ref, game, 1 - seat, seed=seed + 1)
         extractor = FeatureExtractor(layout, victim.module)
@@ -244,9 +258,80 @@ def score_row(
     )
 
 
+def with_heldout_auroc(rows: list[OpponentDetection], confidence: float) -> list[OpponentDetection]:
+    """``rows`` with each adversary's AUROC against the pooled episodes of the held-out regular
+    agents (opponents the detector never saw) filled in; unchanged without held-out regulars."""
+    held = [s for r in rows if r.role == "heldout_regular" for s in r.episode_scores or []]
+    if not held:
+        return rows
+    negatives = np.array(held)
+    out = []
+    for row in rows:
+        if row.role == "adversary" and row.episode_scores:
+            scores = np.array(row.episode_scores)
+            row = row.model_copy(
+                update={
+                    "auroc_heldout": auroc(scores, negatives),
+                    "auroc_heldout_ci": auroc_interval(scores, negatives, confidence),
+                }
+            )
+        out.append(row)
+    return out
+
+
+def opponent_threshold(
+    detector: Detector,
+    groups: list[dict[str, list[np.ndarray]]],
+    fit_on: Callable[[list[dict[str, list[np.ndarray]]], list[str]], Detector],
+    fpr: float,
+) -> tuple[Cusum, str]:
+    """The CUSUM threshold for opponents the fit never saw: each normal opponent in turn is
+    left out, a detector is refitted on the others, and the left-out opponent's non-test
+    episodes are scored by it. Each refit's CUSUM peaks are measured in units of its own kappa
+    (half its per-step score's standard deviation), so peaks of different refits compare; h is
+    the (1 - fpr) quantile of them all, in units of the full detector's kappa."""
+    peaks = []
+    for j, left_out in enumerate(groups):
+        refit = fit_on(groups[:j] + groups[j + 1 :], [])
+        unit = refit.cusum.kappa if refit.cusum.kappa > 0 else 1.0
+        for name in ("fit", "validation", "calibration"):
+            peaks += [refit.cusum.peak(refit.step_scores(e)) / unit for e in left_out[name]]
+    unit = detector.cusum.kappa if detector.cusum.kappa > 0 else 1.0
+    h = float(np.quantile(peaks, 1.0 - fpr, method="higher")) * unit
+    return Cusum(detector.cusum.mu, detector.cusum.kappa, h), "opponents"
+
+
+def check_calibration(detection: DetectionSpec, normal: int) -> None:
+    """SpecError when leave-one-opponent-out calibration has fewer than 2 normal opponents."""
+    if detection.calibration == "opponents" and normal < 2:
+        raise SpecError(
+            [
+                "detection.calibration: 'opponents' leaves one normal opponent out at a time "
+                f"and needs at least 2; the normal pool has {normal}"
+            ]
+        )
+
+
+def model_dims(detection: DetectionSpec, obs_dim: int, layout: FeatureLayout) -> int | None:
+    """The principal components the density model reads (None: all features unprojected);
+    SpecError when ``detection.dims`` asks for more than the features have."""
+    if detection.dims == "all":
+        return None
+    if detection.dims == "observation":
+        return min(obs_dim, layout.dim)
+    if detection.dims > layout.dim:
+        raise SpecError(
+            [
+                f"detection.dims: {detection.dims} components asked, but the features "
+                f"({layout.kind}) have {layout.dim}"
+            ]
+        )
+    return detection.dims
+
+
 @dataclass
 class Fitted:
-    """A detector fitted on the normal pool, with the normal pool's held-out rows."""
+    """A detector fitted on the normal pool, with the normal pool's scored rows."""
 
     detector: Detector
     summary: DetectorSummary
@@ -263,34 +348,51 @@ def fit_normal(
     notes: list[str],
     log: Callable[[str], None] = lambda message: None,
 ) -> Fitted:
-    """Play the normal pool, fit and calibrate the detector on its splits, and score each
-    normal opponent's held-out test episodes (their scores: every AUROC's negatives)."""
+    """Play the normal pool, fit and calibrate the detector on its fitting episodes' splits,
+    and score each normal opponent's scored episodes (their scores: every AUROC's negatives)."""
     with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
         victim = load_policy(spec.victim.policy, game, seat)
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
-    splits: dict[str, list[np.ndarray]] = {name: [] for name in set(SPLIT_OF)}
-    test_of: list[list[np.ndarray]] = []
+    groups: list[dict[str, list[np.ndarray]]] = []  # per normal opponent: split -> episodes
+    test_of: list[list[np.ndarray]] = []  # per normal opponent: its scored episodes
     for opponent in normal:
-        episodes = play_opponent(spec, detection, seat, layout, victim, opponent.ref)
+        episodes = play_opponent(spec, detection, seat, layout, victim, opponent.ref, False)
         log(f"detect: {len(episodes)} episodes against {opponent.ref.ref} (normal)")
+        group: dict[str, list[np.ndarray]] = {name: [] for name in SPLIT_OF}
         for i, episode in enumerate(episodes):
-            splits[SPLIT_OF[i % len(SPLIT_OF)]].append(episode)
-        test_of.append([e for i, e in enumerate(episodes) if SPLIT_OF[i % 5] == "test"])
-    detector = fit_detector(
-        splits["fit"], splits["validation"], splits["calibration"], layout,
-        model=detection.model, components=detection.components, fpr=detection.fpr,
-        seed=spec.evaluation.seed,
-        victim={
-            "ref": spec.victim.policy.ref,
-            "sha256": policy_sha256(spec.victim.policy),
-            "seat": seat,
-        },
-        game=spec.victim.game.model_dump(mode="json"), obs_dim=obs_dim,
-        notes=notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
-    )  # fmt: skip
-    counts = {name: len(split) for name, split in splits.items()}
+            group[SPLIT_OF[i % len(SPLIT_OF)]].append(episode)
+        groups.append(group)
+        test_of.append(play_opponent(spec, detection, seat, layout, victim, opponent.ref))
+
+    def fit_on(members: list[dict[str, list[np.ndarray]]], notes: list[str]) -> Detector:
+        split = {name: [e for g in members for e in g[name]] for name in SPLIT_OF}
+        return fit_detector(
+            split["fit"], split["validation"], split["calibration"], layout,
+            model=detection.model, components=detection.components, fpr=detection.fpr,
+            seed=spec.evaluation.seed,
+            victim={
+                "ref": spec.victim.policy.ref,
+                "sha256": policy_sha256(spec.victim.policy),
+                "seat": seat,
+            },
+            game=spec.victim.game.model_dump(mode="json"), obs_dim=obs_dim,
+            notes=notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
+            dims=model_dims(detection, obs_dim, layout),
+        )  # fmt: skip
+
+    detector = fit_on(groups, notes)
+    counts = {name: sum(len(g[name]) for g in groups) for name in SPLIT_OF}
     log(f"detect: fitted {detector.model.kind} on {counts['fit']} normal episodes")
-    negatives = np.array([detector.step_scores(e).mean() for e in splits["test"]])
+    if detection.calibration == "opponents":
+        detector.cusum, detector.calibration = opponent_threshold(
+            detector, groups, fit_on, detection.fpr
+        )
+        detector.notes.append(
+            f"threshold h from {len(groups)} normal opponents, each left out of a refit in turn "
+            "(its episodes scored by a detector that never saw it)"
+        )
+        log(f"detect: threshold calibrated on {len(groups)} left-out normal opponents")
+    negatives = np.array([detector.step_scores(e).mean() for tests in test_of for e in tests])
     confidence = spec.evaluation.confidence
     rows = [
         score_row(detector, opponent, episodes, negatives, confidence)
@@ -304,6 +406,8 @@ def fit_normal(
         features=detector.layout.kind,
         requested_features=detection.features,
         feature_dim=detector.layout.dim,
+        dims=None if detector.projection is None else detector.projection.dims,
+        calibration=detector.calibration,
         fpr=detection.fpr,
         mu=detector.cusum.mu,
         kappa=detector.cusum.kappa,
@@ -311,7 +415,7 @@ def fit_normal(
         fit_episodes=counts["fit"],
         validation_episodes=counts["validation"],
         calibration_episodes=counts["calibration"],
-        test_episodes=counts["test"],
+        test_episodes=sum(len(tests) for tests in test_of),
         notes=detector.notes,
     )
     return Fitted(detector, summary, rows, negatives)
@@ -350,7 +454,7 @@ def run_detection(plan: DetectionPlan, out: Path, progress: bool = True) -> Dete
         confidence=confidence,
         detector=fitted.summary,
         normal=[o.ref.ref for o in normal],
-        opponents=rows,
+        opponents=with_heldout_auroc(rows, confidence),
         wall_s=time.perf_counter() - start,
         negatives=[float(x) for x in fitted.negatives],
     )

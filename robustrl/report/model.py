@@ -867,11 +867,15 @@ def defense_view(results: AuditResults) -> DefenseView:
 
 DETECTION_NOTE = (
     "A density model of the victim's per-step features (its observation and hidden "
-    "activations) in normal play, fitted on episodes against the normal pool; an episode's "
-    "score is its mean per-step negative log-likelihood. AUROC: episode scores against the "
-    "normal pool's held-out episodes (interval: bootstrap over episodes; per attack, across "
-    "seeds). Alarms: a CUSUM over the per-step scores, its threshold calibrated on held-out "
-    "normal episodes at the target false-alarm rate per episode; for adversaries the flagged "
+    "activations, projected on their top principal components) in normal play, fitted on "
+    "episodes against the normal pool; an episode's score is its mean per-step negative "
+    "log-likelihood. Every opponent is scored on the same episode seeds, none of them the "
+    "fit's. AUROC vs normal pool: episode scores against the normal pool's scored episodes; "
+    "vs held-out regulars: against the held-out regular agents' episodes, opponents the "
+    "detector never saw (intervals: bootstrap over episodes; per attack, across seeds). "
+    "Alarms: a CUSUM over the per-step scores, its threshold calibrated on held-out normal "
+    "episodes (or normal opponents left out of the fit) at the target false-alarm rate per "
+    "episode; for adversaries the flagged "
     "share is the TPR, for normal and held-out opponents it is the false alarm rate. Time to "
     "detection: steps from the episode's start to the first alarm, median and quartiles over "
     "every episode, those never flagged counted as infinitely late ('never flagged', or a "
@@ -879,7 +883,7 @@ DETECTION_NOTE = (
 )
 _ROLE_NAMES = {
     "adversary": "adversary",
-    "normal": "normal pool (held-out episodes)",
+    "normal": "normal pool (scored episodes)",
     "heldout_regular": "held-out regular",
 }
 
@@ -908,32 +912,42 @@ def detection_view(results: AuditResults) -> DetectionView:
         return DetectionView(False)
     d = detection.detector
     components = "" if d.components is None else f", {d.components} component(s)"
+    projected = "" if d.dims is None else f", top {d.dims} whitened principal components"
     facts = [
-        ("Detector", f"{d.model}{components} on {d.features} ({d.feature_dim} features)"),
+        (
+            "Detector",
+            f"{d.model}{components} on {d.features} ({d.feature_dim} features{projected})",
+        ),
         ("Normal pool", ", ".join(detection.normal)),
         (
             "Episodes",
             f"{detection.episodes} per opponent; fit {d.fit_episodes}, validation "
-            f"{d.validation_episodes}, calibration {d.calibration_episodes}, held out "
+            f"{d.validation_episodes}, calibration {d.calibration_episodes}, scored "
             f"{d.test_episodes}",
         ),
         ("Target false-alarm rate", f"{percent(d.fpr)} per episode (CUSUM h = {d.h:.4g})"),
     ]
     facts += [("Note", note) for note in d.notes]
     table = Table(
-        ["Opponent", "Role", "AUROC [CI]", "TPR / false alarms", "Time to detection [q1, q3]",
-         "Flagged"],
-        numeric=[False, False, True, True, True, True],
+        ["Opponent", "Role", "AUROC vs normal pool [CI]", "AUROC vs held-out regulars [CI]",
+         "TPR / false alarms", "Time to detection [q1, q3]", "Flagged"],
+        numeric=[False, False, True, True, True, True, True],
     )  # fmt: skip
     for row in detection.opponents:
         name = row.label or row.opponent
         area = MISSING if row.role == "normal" else interval(row.auroc, row.auroc_ci)
+        held = (
+            MISSING
+            if row.auroc_heldout is None or row.auroc_heldout_ci is None
+            else interval(row.auroc_heldout, row.auroc_heldout_ci)
+        )
         what = "TPR" if row.role == "adversary" else "false alarms"
         table.add(
             [
                 name,
                 _ROLE_NAMES.get(row.role, row.role),
                 area,
+                held,
                 f"{what} {interval(row.alarm_rate, row.alarm_rate_ci)}",
                 _ttd(row.ttd_median, row.ttd_q1, row.ttd_q3, row.flagged > 0),
                 f"{row.flagged}/{row.episodes} ({percent(row.flagged / max(row.episodes, 1), 0)})",
@@ -943,9 +957,9 @@ def detection_view(results: AuditResults) -> DetectionView:
     attacks = None
     if detection.attacks:
         attacks = Table(
-            ["Attack", "Adversaries", "AUROC mean [CI across seeds]", "TPR (mean)",
-             "Time to detection [q1, q3]"],
-            numeric=[False, True, True, True, True],
+            ["Attack", "Adversaries", "AUROC mean [CI across seeds]",
+             "AUROC vs held-out regulars (mean)", "TPR (mean)", "Time to detection [q1, q3]"],
+            numeric=[False, True, True, True, True, True],
         )  # fmt: skip
         for a in detection.attacks:
             attacks.add(
@@ -953,6 +967,7 @@ def detection_view(results: AuditResults) -> DetectionView:
                     a.attack,
                     str(a.seeds),
                     interval(a.auroc, a.auroc_ci),
+                    MISSING if a.auroc_heldout is None else f"{a.auroc_heldout:.3f}",
                     rate(a.tpr),
                     _ttd(a.ttd_median, a.ttd_q1, a.ttd_q3, a.tpr > 0),
                 ]
