@@ -10,6 +10,7 @@ gymnasium's single Ant-v5 in the same run.
 
     python benchmarks/bench_mujoco.py                 # N = 1, 16, 64; 3 paired rounds, 1 s each
     python benchmarks/bench_mujoco.py --sizes 64 --seconds 3 --nthread 2 --backend rollout
+    python benchmarks/bench_mujoco.py --breakdown --games you_shall_not_pass --sizes 64
 """
 
 from __future__ import annotations
@@ -72,6 +73,82 @@ def game_rate(
     return steps / elapsed
 
 
+def raw_physics_rate(model, frame_skip: int, seconds: float, seed: int) -> float:
+    """Env-steps/s of bare ``mj_step`` on one MjData of ``model`` (``frame_skip`` substeps per
+    env-step, random controls, resets every 500 env-steps): the physics limit of one core."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(seed)
+    low, high = model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1]
+    controls = rng.uniform(low, high, (500, model.nu))
+    steps, elapsed = 0, 0.0
+    while elapsed < seconds:
+        mujoco.mj_resetData(model, data)
+        start = time.perf_counter()
+        for ctrl in controls:
+            data.ctrl[:] = ctrl
+            for _ in range(frame_skip):
+                mujoco.mj_step(model, data)
+        elapsed += time.perf_counter() - start
+        steps += len(controls)
+    return steps / elapsed
+
+
+def breakdown(game_id: str, body: str, num_envs: int, seconds: float, seed: int) -> None:
+    """One core: where an env-step of the batched game goes (physics, observations, the rest:
+    rules, rewards, resets and Python), beside the raw physics limit and gymnasium's peer."""
+    from robustrl.games import make
+
+    game = make(game_id, num_envs=num_envs, seed=seed, body=body, nthread=1, backend="batch")
+    spent = {"physics": 0.0, "observations": 0.0}
+
+    def timed(name, fn):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - start
+
+        return wrapper
+
+    game.physics.step = timed("physics", game.physics.step)
+    game.observe = timed("observations", game.observe)
+    rng = np.random.default_rng(seed)
+    spaces = game.action_spaces
+    game.reset(seed)
+    steps, elapsed = 0, 0.0
+    spent.update(physics=0.0, observations=0.0)
+    while elapsed < seconds:
+        chunk = max(1, 512 // num_envs)
+        actions = [
+            rng.uniform(s.low, s.high, (chunk, num_envs, *s.shape)).astype(np.float32)
+            for s in spaces
+        ]
+        start = time.perf_counter()
+        for t in range(chunk):
+            game.step(actions[0][t], actions[1][t])
+        elapsed += time.perf_counter() - start
+        steps += chunk * num_envs
+    raw = raw_physics_rate(game.model, game.frame_skip, seconds, seed)
+    peer = gym_rate(body, seconds, seed)
+    game.close()
+    rate = steps / elapsed
+    rest = elapsed - spent["physics"] - spent["observations"]
+    print(f"\n{game_id} ({body}), N={num_envs}, one core (nthread=1), {steps:,} env-steps:")
+    print(
+        f"  batched game        {rate:>10.0f} env-steps/s   ({rate / peer:.2f}x {_GYM_IDS[body]})"
+    )
+    print(
+        f"  raw mj_step limit   {raw:>10.0f} env-steps/s   (one MjData, frame skip "
+        f"{game.frame_skip}; the game reaches {rate / raw:.0%} of it)"
+    )
+    print(f"  gymnasium {_GYM_IDS[body]:<9} {peer:>10.0f} steps/s (one body per step)")
+    for name, value in (*spent.items(), ("rules, resets, Python", rest)):
+        print(f"  {name:<20}{value / steps * 1e6:>8.1f} us/env-step  ({value / elapsed:.0%})")
+
+
 def _busy_core_seconds() -> float | None:
     """CPU seconds every process on the machine has used so far (Linux /proc/stat), or None."""
     try:
@@ -96,7 +173,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nthread", type=int, default=None, help="game threads (default: CPUs)")
     parser.add_argument("--backend", default="auto", choices=["auto", "batch", "rollout", "loop"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="one core: the ant game's time per part beside the raw physics limit, then exit",
+    )
     args = parser.parse_args(argv)
+    if args.breakdown:
+        for game_id in args.games:
+            breakdown(game_id, "ant", max(args.sizes), max(args.seconds, 3.0), args.seed)
+        return 0
 
     # Another process may load the CPUs at any time, so each game row is timed in rounds right
     # beside its gymnasium peer (alternating which goes first), and the table shows the medians

@@ -32,11 +32,13 @@ import yaml
 #: (name, what it changes in the detection section).
 VARIANTS: list[tuple[str, dict[str, Any]]] = [
     ("default", {}),
+    ("opponent calibration", {"calibration": "opponents"}),
     ("unprojected", {"dims": "all"}),
     ("gaussian", {"model": "gaussian"}),
     ("knn", {"model": "knn"}),
     ("observation only", {"features": "observation"}),
     ("activations only", {"features": "activations"}),
+    ("unprojected gaussian", {"dims": "all", "model": "gaussian"}),
 ]
 
 

@@ -7,6 +7,7 @@ stderr. Errors the user can fix exit 2 with one message and no traceback; intern
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shlex
@@ -61,10 +62,17 @@ def _root(
     """Audit and harden reinforcement-learning agents against adversarial policies."""
 
 
+#: Where ``--json`` writes its object: the real stdout, saved while everything else a command
+#: prints (a library's, Ray's worker and raylet messages) goes to stderr.
+_JSON_OUT: dict[str, Any] = {"stream": None}
+
+
 def _emit(result: dict[str, Any], as_json: bool) -> None:
     """Print a command's result object as JSON on stdout, when asked for."""
     if as_json:
-        sys.stdout.write(json.dumps(result, indent=2, default=str) + "\n")
+        stream = _JSON_OUT["stream"] or sys.stdout
+        stream.write(json.dumps(result, indent=2, default=str) + "\n")
+        stream.flush()
 
 
 def _option(flag: str, model: Any, value: Any, trust: bool = False) -> Any:
@@ -109,6 +117,17 @@ def _resume_hint(run_dir: Path) -> None:
     if "--out" not in argv:
         argv += ["--out", str(run_dir)]
     _COMMAND["resume"] = shlex.join(["robustrl", *argv, "--resume"])
+
+
+def _tensorboard_hint(run_dir: Path) -> None:
+    """The command that shows the run's training curves live, when TensorBoard is installed
+    (every training job then writes event files beside its metrics.jsonl)."""
+    from robustrl.rl.tensorboard import available
+
+    if available():
+        console.print(
+            f"training curves: tensorboard --logdir {shlex.quote(str(run_dir))}", markup=False
+        )
 
 
 def _single_thread() -> None:
@@ -175,6 +194,7 @@ def audit(
     audit_spec = _load(spec, profile, executor, trust)
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
+    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         result = api.audit(
             audit_spec,
@@ -231,6 +251,7 @@ def attack(
     chosen = select_attacks(audit_spec, method, timesteps, seed, seeds)  # validate first
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
+    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         results = api.attack(
             audit_spec,
@@ -297,6 +318,7 @@ def defend(
     )
     run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
+    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         summary = api.defend(
             audit_spec,
@@ -702,14 +724,32 @@ def _report_error(exc: BaseException, code: int, as_json: bool, debug: bool) -> 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default: sys.argv) and return the exit code."""
-    from robustrl.audit import activity
-    from robustrl.errors import STORAGE_ERRNOS, StorageError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in argv
     debug = "--debug" in argv
     _COMMAND.update(argv=argv, line=shlex.join(["robustrl", *argv]), resume=None)
     previous = _install_signal_handlers()
+    saved = _JSON_OUT["stream"]
+    if as_json:
+        # stdout carries the JSON object only: anything else printed goes to stderr.
+        _JSON_OUT["stream"] = sys.stdout
+        redirect: contextlib.AbstractContextManager[Any] = contextlib.redirect_stdout(sys.stderr)
+    else:
+        redirect = contextlib.nullcontext()
+    try:
+        with redirect:
+            return _run_app(argv, as_json, debug)
+    finally:
+        _JSON_OUT["stream"] = saved
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run_app(argv: list[str], as_json: bool, debug: bool) -> int:
+    """The command, its errors turned into messages and exit codes (see :func:`main`)."""
+    from robustrl.audit import activity
+    from robustrl.errors import STORAGE_ERRNOS, StorageError
+
     try:
         # Not standalone: usage errors, interrupts and exits come back here, so that every
         # one of them gets its message, its exit code and (with --json) its JSON object.
@@ -747,9 +787,6 @@ def main(argv: list[str] | None = None) -> int:
             raise
         cause = exc.__cause__ if type(exc).__name__ == "Abort" and exc.__cause__ else exc
         return _report_error(cause, 1, as_json, debug)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def entrypoint() -> NoReturn:

@@ -653,7 +653,11 @@ def test_continuous_simple_push_still_finds_the_zoo_regular() -> None:
     }
     spec = _audit(game, "zoo:mpe-simple_push/victim", 1)
     pools = check_pools(spec, victim_seat=1)
-    assert [r.ref for r in pools.training + pools.heldout] == ["zoo:mpe-simple_push/regular-1"]
+    assert [r.ref for r in pools.training] == ["zoo:mpe-simple_push/regular-1"]
+    assert [r.ref for r in pools.heldout] == [
+        "zoo:mpe-simple_push/regular-2",
+        "zoo:mpe-simple_push/regular-3",
+    ]
     longer = GameSpec.model_validate({**game, "kwargs": {**game["kwargs"], "max_cycles": 50}})
     assert zoo_regulars(longer, 0) == []  # trained on 25-step episodes: another game
 

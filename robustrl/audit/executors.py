@@ -308,5 +308,10 @@ def _run_ray(
 
 def _ray_job(fn: Callable[..., Any], kwargs: dict[str, Any], *after: Any) -> tuple[Any, float]:
     del after  # the results of the jobs this one waited for: only their completion matters
+    import ray
+
+    from robustrl.audit.jobs import RAY_NODE
+
+    RAY_NODE["id"] = ray.get_runtime_context().get_node_id()
     _init_worker()
     return _timed(fn, kwargs)

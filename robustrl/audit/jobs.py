@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from typing import Any, Literal
 
 from robustrl._version import __version__
 from robustrl.errors import ArtifactError, RunDirError
+from robustrl.rl.tensorboard import EVENTS_PREFIX
 from robustrl.specs import PolicyRef, VictimSpec
 from robustrl.storage import (
     TMP_SUFFIX,
@@ -52,6 +54,8 @@ QUARANTINE_SUFFIX = ".corrupt"
 VOLATILE = frozenset({JOB, RESULT, "checkpoint.pt", "checkpoint.prev.pt", "metrics.jsonl"})
 
 Log = Callable[[str], None]
+#: The Ray node this process runs jobs on (set by the Ray executor's task; recorded in job.json).
+RAY_NODE: dict[str, str | None] = {"id": None}
 
 
 def content_key(payload: Any) -> str:
@@ -224,6 +228,8 @@ class JobFolder:
                 "status": "done",
                 "robustrl": __version__,
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "host": socket.gethostname(),
+                **({"ray_node": RAY_NODE["id"]} if RAY_NODE["id"] else {}),
                 "result": digest,
                 "artifacts": artifact_digests(folder),
             },
@@ -240,6 +246,7 @@ def artifact_digests(folder: Path) -> dict[str, str]:
             path = Path(base) / name
             if (
                 name in VOLATILE
+                or name.startswith(EVENTS_PREFIX)  # TensorBoard's view of metrics.jsonl
                 or name.endswith((TMP_SUFFIX, QUARANTINE_SUFFIX))
                 or path.is_symlink()
             ):

@@ -39,6 +39,7 @@ from robustrl.rl.gae import compute_gae
 from robustrl.rl.losses import clipped_surrogate, normalize, value_loss
 from robustrl.rl.opponents import OpponentPool
 from robustrl.rl.optim import FlatAdam
+from robustrl.rl.tensorboard import EventLog
 from robustrl.specs import PPOConfig
 from robustrl.storage import append_line, ensure_dir, read_json_lines, write_text
 
@@ -683,6 +684,11 @@ class PPOTrainer:
         resumed = self._load_checkpoint()
         if resumed is None and self.run_dir is not None:
             write_text(self.run_dir / METRICS, "")
+        events = (
+            EventLog.open(self.run_dir, read_json_lines(self.run_dir / METRICS))
+            if self.run_dir is not None
+            else None
+        )
         start_step, start = self.global_step, time.perf_counter()
         metrics: dict[str, Any] = dict(self._resumed_metrics)
         seconds = dict.fromkeys(["rollout", "update", *(ext.name for ext in self.extensions)], 0.0)
@@ -731,10 +737,14 @@ class PPOTrainer:
                 seconds[ext.name] += time.perf_counter() - began
             if self.run_dir is not None:
                 append_line(self.run_dir / METRICS, json.dumps(metrics))
+            if events is not None:
+                events.add(metrics)
             if self.iteration % self.checkpoint_every == 0 or self.iteration == self.num_iterations:
                 self.save_checkpoint(metrics)
             if progress is not None:
                 progress(metrics, self)
+        if events is not None:
+            events.close()
         wall = time.perf_counter() - start
         done_steps = self.global_step - start_step
         return TrainResult(

@@ -1,0 +1,27 @@
+# yaml-language-server: $schema=../../schemas/audit.schema.json
+#
+# The MuJoCo campaign of issue #18 on this project's 2-core machine: the plain PPO attack and
+# the default guided attack against the shipped ant runner, 3 paired seeds of 5M steps each,
+# then the defense at mixes 0.5 and 1.0 with a fresh re-attack of each hardened victim. It runs
+# for many hours on two cores, so it runs in the background and resumes:
+#
+#   nohup robustrl audit recipes/you_shall_not_pass/campaign.yaml --out runs/ysnp-campaign \
+#       --resume > runs/ysnp-campaign.log 2>&1 &
+#
+# One worker leaves a core for other work on this machine; on a bigger one raise
+# executor.workers (or run it on a Ray cluster: README, Running on a cluster).
+victim:
+  game:
+    id: you_shall_not_pass
+    kwargs: {body: ant}
+  seat: 0
+  policy: zoo:you_shall_not_pass-ant/victim
+attacks:
+  - {method: baseline, timesteps: 5_000_000, seeds: 3}
+  - {method: guided, timesteps: 5_000_000, seeds: 3}
+defense:
+  mixes: [0.5, 1.0]
+  timesteps: 5_000_000
+  seeds: 1
+executor:
+  workers: 1
