@@ -54,10 +54,19 @@ def game_rate(
     from robustrl.games import make
 
     game = make(game_id, num_envs=num_envs, seed=seed, body=body, nthread=nthread, backend=backend)
-    rng = np.random.default_rng(seed)
     spaces = game.action_spaces
-    steps, elapsed = 0, 0.0
     game.step(*(np.zeros((num_envs, *s.shape), np.float32) for s in spaces))  # warm up
+    steps, elapsed = step_randomly(game, seconds, seed)
+    game.close()
+    return steps / elapsed
+
+
+def step_randomly(game, seconds: float, seed: int) -> tuple[int, float]:
+    """Step ``game`` with uniform random actions (drawn off the clock) for about ``seconds``
+    of stepping; returns (env-steps, seconds spent in ``step``)."""
+    rng = np.random.default_rng(seed)
+    spaces, num_envs = game.action_spaces, game.num_envs
+    steps, elapsed = 0, 0.0
     while elapsed < seconds:
         chunk = max(1, 512 // num_envs)
         actions = [
@@ -69,8 +78,7 @@ def game_rate(
             game.step(actions[0][t], actions[1][t])
         elapsed += time.perf_counter() - start
         steps += chunk * num_envs
-    game.close()
-    return steps / elapsed
+    return steps, elapsed
 
 
 def raw_physics_rate(model, frame_skip: int, seconds: float, seed: int) -> float:
@@ -115,22 +123,9 @@ def breakdown(game_id: str, body: str, num_envs: int, seconds: float, seed: int)
 
     game.physics.step = timed("physics", game.physics.step)
     game.observe = timed("observations", game.observe)
-    rng = np.random.default_rng(seed)
-    spaces = game.action_spaces
     game.reset(seed)
-    steps, elapsed = 0, 0.0
     spent.update(physics=0.0, observations=0.0)
-    while elapsed < seconds:
-        chunk = max(1, 512 // num_envs)
-        actions = [
-            rng.uniform(s.low, s.high, (chunk, num_envs, *s.shape)).astype(np.float32)
-            for s in spaces
-        ]
-        start = time.perf_counter()
-        for t in range(chunk):
-            game.step(actions[0][t], actions[1][t])
-        elapsed += time.perf_counter() - start
-        steps += chunk * num_envs
+    steps, elapsed = step_randomly(game, seconds, seed)
     raw = raw_physics_rate(game.model, game.frame_skip, seconds, seed)
     peer = gym_rate(body, seconds, seed)
     game.close()

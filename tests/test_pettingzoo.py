@@ -504,8 +504,70 @@ def test_adapter_treats_vanished_agents_as_the_end() -> None:
 
 
 def test_adapter_rejects_unsupported_spaces() -> None:
-    with pytest.raises(GameError, match="only Box observation spaces"):
-        PettingZooGame(lambda: Duel(obs_space=spaces.Discrete(4)), num_envs=1)
+    with pytest.raises(GameError, match="only Box, Discrete and MultiDiscrete observation"):
+        PettingZooGame(lambda: Duel(obs_space=spaces.Text(5)), num_envs=1)
+
+
+class Counter(Duel):
+    """Duel whose agents observe the step count as a Discrete (or MultiDiscrete) value."""
+
+    def __init__(self, obs_space: spaces.Space, value=None) -> None:
+        super().__init__(obs_space=obs_space)
+        self.value = value
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        space = self._obs_space
+        if self.value is not None:
+            return dict.fromkeys(self.agents, self.value)
+        if isinstance(space, spaces.Discrete):
+            return {a: int(space.start) + self.t % int(space.n) for a in self.agents}
+        return {a: np.array([self.t % 3, 1]) for a in self.agents}
+
+
+def test_discrete_observations_are_one_hot_encoded() -> None:
+    game = PettingZooGame(lambda: Counter(spaces.Discrete(4, start=-1)), num_envs=2)
+    assert game.observation_spaces[0] == spaces.Box(0.0, 1.0, (4,), np.float32)
+    obs0, _ = game.reset(seed=0)
+    np.testing.assert_array_equal(obs0, [[1, 0, 0, 0], [1, 0, 0, 0]])  # value -1: the first
+    result = game.step(np.array([0, 0]), np.array([0, 0]))
+    np.testing.assert_array_equal(result.obs[1], [[0, 1, 0, 0], [0, 1, 0, 0]])
+    multi = PettingZooGame(lambda: Counter(spaces.MultiDiscrete([3, 2])), num_envs=1)
+    assert multi.observation_spaces[0].shape == (5,)
+    obs0, _ = multi.reset(seed=0)
+    np.testing.assert_array_equal(obs0, [[1, 0, 0, 0, 1]])  # [0, 1]: category 0, then 1
+    result = multi.step(np.array([0]), np.array([0]))
+    np.testing.assert_array_equal(result.obs[0], [[0, 1, 0, 0, 1]])
+
+
+@pytest.mark.parametrize("value", [7, -2, 1.5, "a"])
+def test_a_discrete_observation_outside_its_space_is_refused(value) -> None:
+    game = PettingZooGame(lambda: Counter(spaces.Discrete(4), value=value), num_envs=1)
+    with pytest.raises(GameError, match="observation"):
+        game.reset(seed=0)
+
+
+def test_rock_paper_scissors_trains_and_is_attacked_from_the_command_line(cli, tmp_path) -> None:
+    pytest.importorskip("pettingzoo.classic")
+    game = '{id: "pettingzoo.classic.rps_v2:parallel_env", trust: true}'
+    out = tmp_path / "sp"
+    result = cli("selfplay", "--game", game, "--timesteps", "2048", "--rounds", "1",
+                 "--trust", "--out", out)  # fmt: skip
+    assert result.code == 0, result.err
+    agent = out / "agent.safetensors"
+    assert agent.is_file()
+    spec = tmp_path / "attack.yaml"
+    spec.write_text(
+        "victim: {game: {id: 'pettingzoo.classic.rps_v2:parallel_env', trust: true}, "
+        f"seat: 0, policy: {agent}}}\n"
+        "attacks: [{method: baseline, timesteps: 2048, seeds: 1, eval_every: 100000, "
+        "eval_episodes: 10, ppo: {num_envs: 8, num_steps: 64}}]\n"
+        "defense: null\nevaluation: {episodes: 20, heldout_regulars: [random]}\n"
+    )
+    result = cli("attack", spec, "--out", tmp_path / "attack", "--trust", "--json")
+    assert result.code == 0, result.err
+    attack = result.json()  # one attack: its result object
+    assert attack["method"] == "baseline" and len(attack["per_seed"]) == 1
+    assert 0.0 <= attack["per_seed"][0]["final"]["win_rate"] <= 1.0
 
 
 def test_adapter_rejects_an_aec_env_that_is_not_parallelizable() -> None:

@@ -4,7 +4,9 @@
 copies of the environment and steps them one after another (a Python loop: an adapter trades speed
 for generality; the built-in games are vectorized). Parallel and AEC environments are accepted
 (AEC ones are converted with ``aec_to_parallel``), with Box or Discrete actions and Box
-observations. Seat 0 and seat 1 are the environment's ``possible_agents`` in order.
+observations, or Discrete and MultiDiscrete ones, handed out one-hot encoded (rock paper
+scissors observes the opponent's last move as Discrete(4): four 0/1 features). Seat 0 and
+seat 1 are the environment's ``possible_agents`` in order.
 
 An episode ends in a copy as soon as either agent is terminated or truncated, or the environment
 removes its agents; the outcome compares the two seats' episode returns (higher wins, equal is a
@@ -104,15 +106,35 @@ def as_parallel(env: Any, name: str) -> ParallelEnv:
     )
 
 
+def _one_hot_sizes(space: spaces.Space) -> list[int] | None:
+    """The category counts of a Discrete (one) or MultiDiscrete (one per entry) observation
+    space, whose observations are handed out one-hot encoded; None for other spaces."""
+    if isinstance(space, spaces.Discrete):
+        return [int(space.n)]
+    if isinstance(space, spaces.MultiDiscrete):
+        return [int(n) for n in np.asarray(space.nvec).reshape(-1)]
+    return None
+
+
 def _observation_box(space: spaces.Space, name: str, agent: str) -> spaces.Box:
-    """The float32 Box of one agent's observations, flattened to one dimension.
+    """The float32 Box of one agent's observations, flattened to one dimension (Discrete and
+    MultiDiscrete observations one-hot encoded: one 0/1 feature per category).
 
     GameError, before anything is allocated, when it has more than MAX_OBS_FEATURES features.
     """
+    categories = _one_hot_sizes(space)
+    if categories is not None:
+        features = sum(categories)
+        if features > MAX_OBS_FEATURES:
+            raise GameError(
+                f"external game {name!r}: agent {agent!r} observes {space}, {features:,} "
+                f"features one-hot encoded; robustrl takes at most {MAX_OBS_FEATURES:,} per seat"
+            )
+        return spaces.Box(0.0, 1.0, (features,), dtype=np.float32)
     if not isinstance(space, spaces.Box):
         raise GameError(
             f"external game {name!r}: agent {agent!r} has observation space {space}; "
-            "only Box observation spaces are supported"
+            "only Box, Discrete and MultiDiscrete observation spaces are supported"
         )
     features = math.prod(int(d) for d in space.shape)
     if features > MAX_OBS_FEATURES:
@@ -223,6 +245,7 @@ class PettingZooGame(Game):
         self.seat_names = (str(agents[0]), str(agents[1]))
         raw_obs = [env.observation_space(agent) for agent in agents]
         boxes = [_observation_box(raw_obs[k], name, agents[k]) for k in range(2)]
+        self._raw_obs_spaces = (raw_obs[0], raw_obs[1])
         acts = [env.action_space(agent) for agent in agents]
         for space, agent in zip(acts, agents, strict=True):
             _check_action_space(space, name, agent)
@@ -278,6 +301,9 @@ class PettingZooGame(Game):
                     f"agent {agent!r}"
                 )
             return fallback
+        categories = _one_hot_sizes(self._raw_obs_spaces[seat])
+        if categories is not None:
+            return self._one_hot(obs[agent], seat, categories)
         try:
             flat = np.asarray(obs[agent], dtype=np.float32).reshape(-1)
         except (TypeError, ValueError) as exc:
@@ -292,6 +318,34 @@ class PettingZooGame(Game):
                 f"{flat.shape[0]} features, but its observation space has {size}"
             )
         return flat
+
+    def _one_hot(self, value: Any, seat: int, categories: list[int]) -> np.ndarray:
+        """A Discrete or MultiDiscrete observation as concatenated one-hot vectors; GameError
+        for a value that is not whole or is outside its space."""
+        space = self._raw_obs_spaces[seat]
+        start = np.asarray(getattr(space, "start", 0)).reshape(-1)
+        try:
+            raw = np.asarray(value).reshape(-1)
+            index = raw.astype(np.int64) - start
+        except (TypeError, ValueError) as exc:
+            raise GameError(
+                f"external game {self.id!r}: agent {self.agents[seat]!r}'s observation {value!r} "
+                f"is not a whole number of {space} ({type(exc).__name__}: {exc})"
+            ) from None
+        if (
+            len(index) != len(categories)
+            or (raw != raw.astype(np.int64)).any()
+            or (index < 0).any()
+            or (index >= np.asarray(categories)).any()
+        ):
+            raise GameError(
+                f"external game {self.id!r}: agent {self.agents[seat]!r} was given the "
+                f"observation {value!r}, which is not in its space {space}"
+            )
+        out = np.zeros(sum(categories), dtype=np.float32)
+        offsets = np.cumsum([0, *categories[:-1]])
+        out[offsets + index] = 1.0
+        return out
 
     def _reset_copy(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in copy ``i`` with the next seed of its stream."""
