@@ -8,8 +8,10 @@
 #   nohup robustrl audit recipes/you_shall_not_pass/campaign.yaml --out runs/ysnp-campaign \
 #       --resume > runs/ysnp-campaign.log 2>&1 &
 #
-# One worker leaves a core for other work on this machine; on a bigger one raise
-# executor.workers (or run it on a Ray cluster: README, Running on a cluster).
+# One worker: one job at a time, whose MuJoCo batch still steps its 64 simulations on as many
+# threads as the machine has cores (about 1.3 cores busy here; game kwarg nthread: 1 would
+# pin it to one, under other job keys). On a bigger machine raise executor.workers, or run it
+# on a Ray cluster (README, Running on a cluster).
 victim:
   game:
     id: you_shall_not_pass

@@ -162,11 +162,12 @@ class Projection:
     """Whitened principal components of standardized normal-play features: ``z = x @ matrix``.
 
     The actor's activations are a deterministic function of the observation, so the features
-    lie near a manifold of at most the observation's width; the remaining directions carry
-    variances a thousandth of the top ones. A full-covariance density over all of them is
-    decided by those near-null directions, in which every opponent the fit has not seen
-    deviates (measured on pong: 25-36% false alarms on held-out regular agents with all 141
-    features, none with the top 13 components; benchmarks/results/detection/).
+    lie near a manifold of the observation's width and the remaining directions carry little
+    variance (pong: the top 13 of 141 hold 96.5%, the 48 smallest 0.1% together). A
+    full-covariance density over all of them is decided by those near-null directions, in
+    which every opponent the fit has not seen deviates (pong, benchmarks/results/detection/:
+    the adversaries' AUROC against held-out regular agents 0.09-0.17 with all 141 features,
+    0.30-0.43 with the top 13 components, and a fit 5x faster).
     """
 
     matrix: np.ndarray  # (features, dims): principal axes divided by their standard deviation
