@@ -180,8 +180,8 @@ def test_opponent_calibration_bounds_false_alarms_on_an_unseen_opponent(tmp_path
         )  # fmt: skip
 
     detector = fit_on(groups, [])
-    cusum, calibration = opponent_threshold(detector, groups, fit_on, 0.05)
-    assert calibration == "opponents" and cusum.h > detector.cusum.h
+    cusum = opponent_threshold(detector, groups, fit_on, 0.05)
+    assert cusum.h > detector.cusum.h
     assert (cusum.mu, cusum.kappa) == (detector.cusum.mu, detector.cusum.kappa)
     unseen = _episodes(rng, 100, 30, 2.0)
 
@@ -189,7 +189,7 @@ def test_opponent_calibration_bounds_false_alarms_on_an_unseen_opponent(tmp_path
         return float(np.mean([c.first_alarm(detector.step_scores(e)) is not None for e in unseen]))
 
     assert alarms(cusum) < alarms(detector.cusum)
-    detector.cusum, detector.calibration = cusum, calibration
+    detector.cusum, detector.calibration = cusum, "opponents"
     detector.save(tmp_path)
     loaded = load_detector(tmp_path)
     assert loaded.calibration == "opponents" and loaded.cusum == cusum

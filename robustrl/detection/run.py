@@ -284,21 +284,22 @@ def opponent_threshold(
     groups: list[dict[str, list[np.ndarray]]],
     fit_on: Callable[[list[dict[str, list[np.ndarray]]], list[str]], Detector],
     fpr: float,
-) -> tuple[Cusum, str]:
-    """The CUSUM threshold for opponents the fit never saw: each normal opponent in turn is
-    left out, a detector is refitted on the others, and the left-out opponent's non-test
-    episodes are scored by it. Each refit's CUSUM peaks are measured in units of its own kappa
-    (half its per-step score's standard deviation), so peaks of different refits compare; h is
-    the (1 - fpr) quantile of them all, in units of the full detector's kappa."""
+) -> Cusum:
+    """The detector's CUSUM with the threshold for opponents the fit never saw: each normal
+    opponent in turn is left out, a detector is refitted on the others, and every fitting
+    episode of the left-out opponent is scored by it. Each refit's CUSUM peaks are measured in
+    units of its own kappa (half its per-step score's standard deviation), so peaks of
+    different refits compare; h is the (1 - fpr) quantile of them all, in units of the full
+    detector's kappa."""
     peaks = []
     for j, left_out in enumerate(groups):
         refit = fit_on(groups[:j] + groups[j + 1 :], [])
         unit = refit.cusum.kappa if refit.cusum.kappa > 0 else 1.0
-        for name in ("fit", "validation", "calibration"):
-            peaks += [refit.cusum.peak(refit.step_scores(e)) / unit for e in left_out[name]]
+        for episodes in left_out.values():
+            peaks += [refit.cusum.peak(refit.step_scores(e)) / unit for e in episodes]
     unit = detector.cusum.kappa if detector.cusum.kappa > 0 else 1.0
     h = float(np.quantile(peaks, 1.0 - fpr, method="higher")) * unit
-    return Cusum(detector.cusum.mu, detector.cusum.kappa, h), "opponents"
+    return Cusum(detector.cusum.mu, detector.cusum.kappa, h)
 
 
 def check_calibration(detection: DetectionSpec, normal: int) -> None:
@@ -384,9 +385,8 @@ def fit_normal(
     counts = {name: sum(len(g[name]) for g in groups) for name in SPLIT_OF}
     log(f"detect: fitted {detector.model.kind} on {counts['fit']} normal episodes")
     if detection.calibration == "opponents":
-        detector.cusum, detector.calibration = opponent_threshold(
-            detector, groups, fit_on, detection.fpr
-        )
+        detector.cusum = opponent_threshold(detector, groups, fit_on, detection.fpr)
+        detector.calibration = "opponents"
         detector.notes.append(
             f"threshold h from {len(groups)} normal opponents, each left out of a refit in turn "
             "(its episodes scored by a detector that never saw it)"
