@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from _saved import save
 
 #: (name, what it changes in the detection section).
 VARIANTS: list[tuple[str, dict[str, Any]]] = [
@@ -135,11 +136,7 @@ def main() -> None:
     text = table(rows)
     print(text)
     if args.save is not None:
-        command = " ".join(["python", "benchmarks/detection_ablations.py", *sys.argv[1:]])
-        args.save.parent.mkdir(parents=True, exist_ok=True)
-        args.save.write_text(
-            json.dumps({"command": command, "rows": rows, "table": text}, indent=1) + "\n"
-        )
+        save(args.save, "detection_ablations.py", rows=rows, table=text)
 
 
 if __name__ == "__main__":

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _saved import save
 
 from robustrl.evaluation.stats import bootstrap_interval
 
@@ -81,11 +81,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.save is not None:
-        command = " ".join(["python", "benchmarks/stealth_table.py", *sys.argv[1:]])
-        args.save.parent.mkdir(parents=True, exist_ok=True)
-        args.save.write_text(
-            json.dumps({"command": command, "rows": rows, "table": text}, indent=1) + "\n"
-        )
+        save(args.save, "stealth_table.py", rows=rows, table=text)
 
 
 if __name__ == "__main__":

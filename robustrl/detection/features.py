@@ -167,7 +167,7 @@ class Projection:
     full-covariance density over all of them is decided by those near-null directions, in
     which every opponent the fit has not seen deviates (pong, benchmarks/results/detection/:
     the adversaries' AUROC against held-out regular agents 0.09-0.17 with all 141 features,
-    0.30-0.43 with the top 13 components, and a fit 5x faster).
+    0.30-0.43 with the top 13 components, and ``robustrl detect`` 229 s -> 47 s).
     """
 
     matrix: np.ndarray  # (features, dims): principal axes divided by their standard deviation
