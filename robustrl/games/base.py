@@ -167,6 +167,8 @@ class Game(ABC):
     seat_names: tuple[str, str] = ("player_0", "player_1")
     #: True when both seats play the same role, so one policy can play either.
     symmetric: bool = True
+    #: True when the seats take turns (:meth:`to_act` says whose turn it is).
+    turn_based: bool = False
 
     def __init__(self, num_envs: int) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -198,6 +200,16 @@ class Game(ABC):
         a0 = check_actions(action0, self.action_spaces[0], self.num_envs, 0)
         a1 = check_actions(action1, self.action_spaces[1], self.num_envs, 1)
         return self._step(a0, a1)
+
+    def to_act(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Which seat moves at the next :meth:`step`, per environment, or None if both do.
+
+        Simultaneous games (every built-in one) return None: both seats act at every step.
+        A turn-based game returns two boolean arrays of shape (N,), one per seat, true where
+        that seat's action is the one the next step applies; the other seat's action at that
+        step is ignored by the game, and a learner must not be trained on it.
+        """
+        return None
 
     def render(self, env_index: int = 0) -> np.ndarray | None:
         """An RGB image (H, W, 3) of one environment, or None where the game cannot render."""
