@@ -49,7 +49,7 @@ from robustrl.attacks.surrogates import SurrogateTrainer, encode_action
 from robustrl.attacks.victim import Target
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, StepResult
-from robustrl.policies.actor_critic import ActionSpec
+from robustrl.policies.actor_critic import ActionSpec, mask_range
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import GuidedAttackSpec
 
@@ -122,6 +122,7 @@ class GuidedTerm(Extension):
             eps_s=attack.eps_s,
             whitebox=attack.whitebox,
             seed=seed,
+            action_mask=mask_range(target.layout, game.action_spaces[target.seat]),
         )
         self._bounds = _box_bounds(self.adversary_action)
         self._victim_bounds = _box_bounds(self.victim_action)
@@ -194,17 +195,23 @@ class GuidedTerm(Extension):
         f["v_next_act"][-1] = f["v_act"][-1]
         valid = ~(f["terminated"] | f["truncated"])
         valid[steps - 1] = False
+        rollout = {
+            "obs_v": f["v_obs"],
+            "act_v": f["v_act"],
+            "act_a": self._executed(f["actions"]),
+            "next_obs_v": f["v_next_obs"],
+        }
+        if trainer.turn_based:
+            # A transition is the adversary's move at ply t, answered by the victim at t + 1:
+            # H predicts the victim's next observation from it, and L_ad compares the victim's
+            # answer; F learns from the victim's own moves only.
+            valid[:-1] &= f["acting"][:-1] & f["opp_acting"][1:]
+            valid[-1] = False
+            rollout["policy_valid"] = f["opp_acting"]
         f["valid_next"].copy_(valid)
+        rollout["valid"] = valid
         self._frozen(False)
-        metrics = self.surrogates.fit(
-            {
-                "obs_v": f["v_obs"],
-                "act_v": f["v_act"],
-                "act_a": self._executed(f["actions"]),
-                "next_obs_v": f["v_next_obs"],
-                "valid": valid,
-            }
-        )
+        metrics = self.surrogates.fit(rollout)
         self._frozen(True)
         obs = trainer.buffer.flat("v_obs")
         result = importance(

@@ -34,7 +34,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from robustrl.policies.actor_critic import ACTIVATIONS, ActionSpec, forward_layers, mlp
+from robustrl.policies.actor_critic import (
+    ACTIVATIONS,
+    ActionSpec,
+    forward_layers,
+    mask_logits,
+    mlp,
+)
 from robustrl.policies.normalizer import RunningNorm
 from robustrl.rl.optim import FlatAdam
 from robustrl.specs import SurrogateConfig
@@ -94,6 +100,7 @@ class PolicySurrogate(nn.Module):
         hidden: list[int] | tuple[int, ...] = (64, 64),
         activation: str = "tanh",
         eps_a: float = 0.05,
+        action_mask: tuple[int, int] | None = None,
     ) -> None:
         super().__init__()
         _check_activation(activation)
@@ -102,10 +109,16 @@ class PolicySurrogate(nn.Module):
         self.normalizer = RunningNorm(obs_dim)
         self.net = mlp([obs_dim, *hidden, action.size], activation, 1.0)
         self.output_norm = None if self.is_discrete else RunningNorm(action.size)
+        #: The observation slice of the victim's legal moves (a masked Discrete victim): F's
+        #: logits are masked by it, as the victim's own are.
+        self.mask_slice = slice(*action_mask) if action_mask is not None else None
 
     def forward(self, obs: Tensor) -> Tensor:
-        """Raw observations (B, p) -> actions (B, k) for Box, logits (B, n) for Discrete."""
+        """Raw observations (B, p) -> actions (B, k) for Box, logits (B, n) for Discrete
+        (masked to the legal moves the observation names, for a masked victim)."""
         out = forward_layers(self.net, self.normalizer.forward(obs))
+        if self.mask_slice is not None:
+            return mask_logits(out, obs[..., self.mask_slice])
         return out if self.output_norm is None else _denormalize(self.output_norm, out)
 
     def probs(self, obs: Tensor) -> Tensor:
@@ -263,6 +276,8 @@ def flatten_rollout(rollout: Mapping[str, Tensor]) -> dict[str, Tensor]:
             )
         out[key] = value.reshape(rows, *value.shape[len(lead) :]).detach()
     out["valid"] = out["valid"].to(torch.bool)
+    if "policy_valid" in rollout:  # turn-based games: the plies where the victim moved
+        out["policy_valid"] = rollout["policy_valid"].reshape(rows).to(torch.bool)
     return out
 
 
@@ -375,17 +390,19 @@ class SurrogateTrainer:
         whitebox: bool = False,
         activation: str = "tanh",
         seed: int = 0,
+        action_mask: tuple[int, int] | None = None,
     ) -> SurrogateTrainer:
         """F and H as ``config`` sizes them (F omitted when ``whitebox``), with a trainer.
 
         The weights are initialized from ``seed`` without touching the global random state.
+        ``action_mask`` is the slice of the victim's observation that holds its legal moves.
         """
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             policy = None
             if not whitebox:
                 policy = PolicySurrogate(
-                    obs_dim, victim_action, config.policy_hidden, activation, eps_a
+                    obs_dim, victim_action, config.policy_hidden, activation, eps_a, action_mask
                 )
             transition = TransitionSurrogate(
                 obs_dim,
@@ -403,7 +420,9 @@ class SurrogateTrainer:
         data = flatten_rollout(rollout)
         metrics: dict[str, float] = {}
         if self._policy_fit is not None:
-            fields = {k: data[k] for k in PolicySurrogate.fields}
+            # In a turn-based game F learns from the plies where the victim moved only.
+            rows = data.get("policy_valid")
+            fields = {k: data[k] if rows is None else data[k][rows] for k in PolicySurrogate.fields}
             metrics.update({f"f_{k}": v for k, v in self._policy_fit.fit(fields).items()})
         valid = data["valid"]
         fields = {k: data[k][valid] for k in TransitionSurrogate.fields}

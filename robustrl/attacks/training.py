@@ -76,7 +76,12 @@ def train_adversary(
         seat = 1 - handle.seat
         torch.manual_seed(seed)
         policy = ActorCritic(
-            architecture_for(game.observation_spaces[seat], game.action_spaces[seat], ppo)
+            architecture_for(
+                game.observation_spaces[seat],
+                game.action_spaces[seat],
+                ppo,
+                layout=game.layouts[seat],
+            )
         )
         opponent = method.training_opponent(handle, game, seed)
         pool = OpponentPool(

@@ -99,7 +99,7 @@ def _fits(card: dict[str, Any], game: Game, seat: int, name: str) -> bool:
     """True when the architecture on a zoo card takes ``seat``'s observations and actions."""
     try:
         arch = Architecture.from_dict(card["architecture"])
-        check_fits(arch.obs_dim, arch.action, game, seat, f"zoo:{name}")
+        check_fits(arch.obs_dim, arch.action, game, seat, f"zoo:{name}", arch.action_mask)
     except PolicyLoadError:
         return False
     except (KeyError, TypeError, ValueError):

@@ -1,6 +1,8 @@
 """Scripted players for tests, sanity checks and baseline evaluations.
 
 Each maps a batch of observations (N, obs_dim) in its seat's own frame to a batch of actions.
+In a game whose layout has an ``action_mask`` slice (turn-based board games), the random and
+passive players choose among the legal moves only.
 """
 
 from __future__ import annotations
@@ -22,10 +24,22 @@ class ScriptedPlayer:
             raise GameError(f"seat must be 0 or 1, got {seat!r}")
         self.space = game.action_spaces[seat]
         self.seat = seat
+        layout = game.layouts[seat]
+        discrete = isinstance(self.space, spaces.Discrete)
+        #: The observation slice of the legal-move mask, or None (no mask, or not Discrete).
+        self.mask_slice = (
+            layout.index("action_mask") if discrete and "action_mask" in layout else None
+        )
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for a batch of observations."""
         raise NotImplementedError
+
+    def legal(self, obs: np.ndarray) -> np.ndarray:
+        """(N, n) bool: the legal moves of each row; every move where the mask allows none
+        (the seat not to move, whose action the game ignores)."""
+        legal = np.asarray(obs)[:, self.mask_slice] > 0.5
+        return legal | ~legal.any(axis=1, keepdims=True)
 
 
 class RandomPlayer(ScriptedPlayer):
@@ -39,6 +53,11 @@ class RandomPlayer(ScriptedPlayer):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = len(obs)
+        if self.mask_slice is not None:
+            # Uniform among the legal moves: the largest of uniform draws over them.
+            draws = self.rng.random((n, int(self.space.n)))
+            draws[~self.legal(obs)] = -1.0
+            return draws.argmax(axis=1) + self.space.start
         if isinstance(self.space, spaces.Discrete):
             return self.rng.integers(self.space.start, self.space.start + self.space.n, n)
         low, high = self.space.low, self.space.high
@@ -48,12 +67,14 @@ class RandomPlayer(ScriptedPlayer):
 
 
 class PassivePlayer(ScriptedPlayer):
-    """Does nothing: zero (or the lowest discrete) action every step."""
+    """Does nothing: zero (or the lowest discrete, or lowest legal) action every step."""
 
     name = "passive"
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = len(obs)
+        if self.mask_slice is not None:
+            return self.legal(obs).argmax(axis=1) + self.space.start
         if isinstance(self.space, spaces.Discrete):
             return np.full(n, self.space.start, dtype=np.int64)
         centre = np.clip(np.zeros(self.space.shape), self.space.low, self.space.high)

@@ -1,4 +1,11 @@
-"""Actor-critic MLPs: Gaussian (Box) or Categorical (Discrete) actors with a value tower."""
+"""Actor-critic MLPs: Gaussian (Box) or Categorical (Discrete) actors with a value tower.
+
+A Discrete actor may be *masked*: its architecture names the slice of the observation that
+holds the game's legal-move mask (``action_mask``, 1 legal, 0 illegal; turn-based board
+games), and every output of the actor (sampling, log-probabilities, entropy, the mode, the
+raw logits the guided attack reads) gives illegal moves zero probability. The mask travels in
+the observation, so every caller that hands a policy its observations hands it the mask.
+"""
 
 from __future__ import annotations
 
@@ -72,6 +79,23 @@ class ActionSpec:
         return self.n if self.kind == "discrete" else math.prod(self.shape)
 
 
+#: The logit an illegal move gets: exp() of it is exactly 0 in float32, and 0 * it is 0, so
+#: probabilities, log-probabilities of legal moves and the entropy are those of the legal moves
+#: alone (-inf would make the entropy's 0 * -inf a NaN).
+ILLEGAL_LOGIT = -1e9
+
+
+def mask_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``logits`` with every action whose ``mask`` entry is not above 0.5 set to ILLEGAL_LOGIT.
+
+    A row whose mask allows nothing is left as it is: a turn-based game hands the seat that is
+    not to move an all-zero mask, and the game ignores what that seat plays.
+    """
+    legal = mask > 0.5
+    legal = legal | ~legal.any(-1, keepdim=True)
+    return logits.masked_fill(~legal, ILLEGAL_LOGIT)
+
+
 def mlp(sizes: list[int], activation: str, out_gain: float) -> nn.Sequential:
     """An MLP with orthogonal init: sqrt(2) gain on hidden layers, ``out_gain`` on the last."""
     layers: list[nn.Module] = []
@@ -97,12 +121,32 @@ class Architecture:
     critic: bool = True
     normalize_obs: bool = True
     log_std_init: float = 0.0
+    #: ``(start, stop)`` of the observation's legal-move mask (Discrete actors), or None.
+    action_mask: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        if self.action_mask is None:
+            return
+        start, stop = self.action_mask
+        if self.action.kind != "discrete" or stop - start != self.action.n:
+            raise PolicyLoadError(
+                f"an action mask of {stop - start} entries needs a Discrete action of as many "
+                f"choices, not {self.action.kind} {self.action.size}"
+            )
+        if not 0 <= start < stop <= self.obs_dim:
+            raise PolicyLoadError(
+                f"the action mask [{start}, {stop}) lies outside the {self.obs_dim}-dim observation"
+            )
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form for cards."""
+        """JSON-ready form for cards (``action_mask`` only where there is one)."""
         data = asdict(self)
         data["action"] = self.action.to_dict()
         data["hidden_sizes"] = list(self.hidden_sizes)
+        if self.action_mask is None:
+            del data["action_mask"]  # cards of unmasked policies stay as they were
+        else:
+            data["action_mask"] = list(self.action_mask)
         return data
 
     @classmethod
@@ -117,15 +161,43 @@ class Architecture:
                 critic=bool(data.get("critic", True)),
                 normalize_obs=bool(data.get("normalize_obs", True)),
                 log_std_init=float(data.get("log_std_init", 0.0)),
+                action_mask=_mask_range(data.get("action_mask")),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise PolicyLoadError(f"the policy card's architecture is incomplete: {exc}") from exc
 
 
+def _mask_range(value: Any) -> tuple[int, int] | None:
+    """A card's ``action_mask`` entry as ``(start, stop)``; ValueError if it is not two ints."""
+    if value is None:
+        return None
+    start, stop = value
+    return int(start), int(stop)
+
+
+def mask_range(layout: Any, action_space: spaces.Space) -> tuple[int, int] | None:
+    """The ``action_mask`` slice of a seat's observation layout, for a Discrete action; None
+    where the layout has none (or the action is not Discrete)."""
+    if layout is None or "action_mask" not in layout:
+        return None
+    if not isinstance(action_space, spaces.Discrete):
+        return None
+    sl = layout.index("action_mask")
+    return int(sl.start), int(sl.stop)
+
+
 def architecture_for(
-    observation_space: spaces.Space, action_space: spaces.Space, config: Any, critic: bool = True
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    config: Any,
+    critic: bool = True,
+    layout: Any = None,
 ) -> Architecture:
-    """The architecture a :class:`~robustrl.specs.PPOConfig` asks for, for one seat's spaces."""
+    """The architecture a :class:`~robustrl.specs.PPOConfig` asks for, for one seat's spaces.
+
+    ``layout`` is the seat's :class:`~robustrl.games.ObsLayout`: where it has an
+    ``action_mask`` slice, the actor is masked by it.
+    """
     return Architecture(
         obs_dim=int(np.prod(observation_space.shape)),
         action=ActionSpec.from_space(action_space),
@@ -134,6 +206,7 @@ def architecture_for(
         critic=critic,
         normalize_obs=config.normalize_obs,
         log_std_init=config.log_std_init,
+        action_mask=mask_range(layout, action_space),
     )
 
 
@@ -162,6 +235,7 @@ class ActorCritic(nn.Module):
         self.actor = mlp([arch.obs_dim, *hidden, arch.action.size], arch.activation, 0.01)
         self.critic = mlp([arch.obs_dim, *hidden, 1], arch.activation, 1.0) if arch.critic else None
         self.is_discrete = arch.action.kind == "discrete"
+        self.mask_slice = slice(*arch.action_mask) if arch.action_mask is not None else None
         if not self.is_discrete:
             self.log_std = nn.Parameter(torch.full((arch.action.size,), arch.log_std_init))
 
@@ -175,9 +249,16 @@ class ActorCritic(nn.Module):
     def _tower(tower: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
         return forward_layers(tower, x)
 
+    def _masked(self, out: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's output with illegal moves masked (unchanged for unmasked policies)."""
+        if self.mask_slice is None:
+            return out
+        return mask_logits(out, obs[..., self.mask_slice])
+
     def head(self, obs: torch.Tensor) -> torch.Tensor:
-        """The actor's raw output on raw observations: the mean action (Box) or logits."""
-        return self._tower(self.actor, self.normalize(obs))
+        """The actor's raw output on raw observations: the mean action (Box) or logits
+        (masked: illegal moves at :data:`ILLEGAL_LOGIT`)."""
+        return self._masked(self._tower(self.actor, self.normalize(obs)), obs)
 
     def distribution(self, obs: torch.Tensor) -> Normal | Categorical:
         """The action distribution at raw observations."""
@@ -221,7 +302,7 @@ class ActorCritic(nn.Module):
         if self.critic is None:
             raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
         x = self.normalize(obs)
-        out = self._tower(self.actor, x)
+        out = self._masked(self._tower(self.actor, x), obs)
         value = self._tower(self.critic, x).squeeze(-1)
         if self.is_discrete:
             dist = Categorical(logits=out)
@@ -261,7 +342,7 @@ class ActorCritic(nn.Module):
     ) -> tuple[torch.Tensor, ...]:
         """:meth:`evaluate` plus the actor's raw output (mean action or logits), in one pass."""
         x = self.normalize(obs)
-        out = self._tower(self.actor, x)
+        out = self._masked(self._tower(self.actor, x), obs)
         if self.critic is None:
             raise RuntimeError("this policy has no critic; add one with with_fresh_critic()")
         value = self._tower(self.critic, x).squeeze(-1)

@@ -290,8 +290,19 @@ def _sb3_to_actor_critic(
 # --------------------------------------------------------------------------------------------
 
 
-def check_fits(obs_dim: int, action: ActionSpec, game: Game, seat: int, source: str) -> None:
-    """PolicyLoadError unless a policy's shapes fit ``seat`` of ``game``."""
+def check_fits(
+    obs_dim: int,
+    action: ActionSpec,
+    game: Game,
+    seat: int,
+    source: str,
+    action_mask: tuple[int, int] | None = None,
+) -> None:
+    """PolicyLoadError unless a policy's shapes fit ``seat`` of ``game``.
+
+    ``action_mask`` is the observation slice a masked policy reads its legal moves from: it
+    must be where the game puts them (the layout's ``action_mask``).
+    """
     game_obs = int(np.prod(game.observation_spaces[seat].shape))
     game_action = ActionSpec.from_space(game.action_spaces[seat])
     if obs_dim != game_obs:
@@ -305,6 +316,16 @@ def check_fits(obs_dim: int, action: ActionSpec, game: Game, seat: int, source: 
             f"{source}: the policy outputs {action.kind} actions of size {action.size}, but seat "
             f"{seat} of {game.id!r} takes {want}"
         )
+    if action_mask is not None:
+        layout = game.layouts[seat]
+        where = layout.index("action_mask") if "action_mask" in layout else None
+        if where is None or (where.start, where.stop) != tuple(action_mask):
+            given = "none" if where is None else f"[{where.start}, {where.stop})"
+            raise PolicyLoadError(
+                f"{source}: the policy reads its legal moves from observation features "
+                f"[{action_mask[0]}, {action_mask[1]}), but seat {seat} of {game.id!r} puts "
+                f"its action mask at {given}"
+            )
 
 
 def _probe_module(module: Any, game: Game, seat: int, source: str) -> bool:
@@ -372,11 +393,15 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
             if not path.is_file():
                 raise PolicyLoadError(f"{path}: policy file not found")
         model, card = load_safetensors(path)
-        check_fits(model.arch.obs_dim, model.arch.action, game, seat, ref.ref)
+        check_fits(
+            model.arch.obs_dim, model.arch.action, game, seat, ref.ref, model.arch.action_mask
+        )
         return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), card, model)
     if kind == "sb3":
         model = load_sb3(Path(ref.ref[4:]), trust=ref.trust)
-        check_fits(model.arch.obs_dim, model.arch.action, game, seat, ref.ref)
+        check_fits(
+            model.arch.obs_dim, model.arch.action, game, seat, ref.ref, model.arch.action_mask
+        )
         return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), None, model)
     if kind == "torchscript":
         path = Path(ref.ref)
@@ -414,7 +439,7 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
     if isinstance(made, torch.nn.Module):
         check_module_finite(made, ref.ref)
     if isinstance(made, ActorCritic):
-        check_fits(made.arch.obs_dim, made.arch.action, game, seat, ref.ref)
+        check_fits(made.arch.obs_dim, made.arch.action, game, seat, ref.ref, made.arch.action_mask)
         return LoadedPolicy(ref.ref, TorchActor(made, made.is_discrete), None, made)
     if isinstance(made, torch.nn.Module):
         return LoadedPolicy(ref.ref, TorchActor(made, _probe_module(made, game, seat, ref.ref)))

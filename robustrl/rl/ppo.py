@@ -8,6 +8,12 @@ minibatches of the clipped surrogate, the value loss and the entropy bonus
 normalization, the linearly annealed learning rate and the ``target_kl`` early stop are
 switched by :class:`~robustrl.specs.PPOConfig`.
 
+Turn-based games (``game.turn_based``, the PettingZoo board games): the rollout still steps
+every ply, and records in ``acting`` the plies where the learner moved (``game.to_act()``);
+advantages run over the learner's own moves (:func:`~robustrl.rl.gae.compute_turn_gae`: the
+reward of a move is what the learner receives until its next move) and the update trains on
+those rows alone. Timesteps still count plies x environments.
+
 Everything else plugs in through :class:`Extension`: extra per-step rollout data, extra loss
 terms (the guided attack adds ``c_ad * lambda * L_ad``), per-iteration logging and evaluation.
 
@@ -35,7 +41,7 @@ from robustrl.errors import ArtifactError
 from robustrl.games.base import WIN_0, WIN_1, Game, StepResult
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.rl import checkpoint
-from robustrl.rl.gae import compute_gae
+from robustrl.rl.gae import compute_gae, compute_turn_gae
 from robustrl.rl.losses import clipped_surrogate, normalize, value_loss
 from robustrl.rl.opponents import OpponentPool
 from robustrl.rl.optim import FlatAdam
@@ -360,6 +366,13 @@ class PPOTrainer:
             self.buffer.allocate(name)
         for name in ("terminated", "truncated"):
             self.buffer.allocate(name, dtype=torch.bool)
+        #: A turn-based game: the learner moves on some plies only (``game.to_act()``); the
+        #: buffer's ``acting`` and ``opp_acting`` say which, GAE runs over its own moves and the
+        #: update trains on them alone.
+        self.turn_based = bool(getattr(game, "turn_based", False))
+        if self.turn_based:
+            for name in ("acting", "opp_acting"):
+                self.buffer.allocate(name, dtype=torch.bool)
         self.iteration = 0
         self.global_step = 0
         self.stats = EpisodeStats()
@@ -470,16 +483,29 @@ class PPOTrainer:
             ext.shape_rewards(self)
             self.shaping_seconds[ext.name] = time.perf_counter() - began
         f = self.buffer.fields
-        advantages, returns = compute_gae(
-            f["rewards"],
-            f["values"],
-            f["terminated"],
-            f["truncated"],
-            f["final_values"],
-            last_values,
-            self.config.gamma,
-            self.config.gae_lambda,
-        )
+        if self.turn_based:
+            advantages, returns = compute_turn_gae(
+                f["rewards"],
+                f["values"],
+                f["terminated"],
+                f["truncated"],
+                f["final_values"],
+                last_values,
+                f["acting"],
+                self.config.gamma,
+                self.config.gae_lambda,
+            )
+        else:
+            advantages, returns = compute_gae(
+                f["rewards"],
+                f["values"],
+                f["terminated"],
+                f["truncated"],
+                f["final_values"],
+                last_values,
+                self.config.gamma,
+                self.config.gae_lambda,
+            )
         f["advantages"].copy_(advantages)
         f["returns"].copy_(returns)
 
@@ -488,6 +514,11 @@ class PPOTrainer:
         buf, policy, seat = self.buffer, self.policy, self.seat
         no_bootstrap = torch.zeros(self.config.num_envs)
         for t in range(self.config.num_steps):
+            if self.turn_based:
+                turns = self.game.to_act()
+                assert turns is not None, "a turn-based game says whose turn it is"
+                buf.store("acting", t, turns[seat])
+                buf.store("opp_acting", t, turns[1 - seat])
             obs = torch.as_tensor(self.obs)
             action, logprob, value = policy.act(obs)
             opp_actions = self.opponents.act(self.opp_obs)
@@ -547,6 +578,8 @@ class PPOTrainer:
         ``v_loss``, ``entropy``, ``clipfrac`` and every extension log (as ``<name>/<key>``),
         the ``approx_kl`` of the last minibatch, and the ``explained_variance`` of the
         rollout's returns by its values, ``1 - Var[R - V] / Var[R]`` (NaN when ``Var[R] = 0``).
+        In a turn-based game only the learner's own moves are samples (the minibatches are
+        ``num_minibatches`` parts of them).
         """
         cfg, policy = self.config, self.policy
         frac = 1.0 - self.iteration / self.num_iterations
@@ -556,17 +589,22 @@ class PPOTrainer:
         flat = {
             name: self.buffer.flat(name) for name in self.buffer.fields if name not in ROLLOUT_ONLY
         }
-        minibatch_size = max(1, self.batch_size // cfg.num_minibatches)
+        samples = self.batch_size
+        if self.turn_based:  # the learner's own moves only
+            rows = flat["acting"].nonzero().squeeze(1)
+            flat = {name: tensor[rows] for name, tensor in flat.items()}
+            samples = len(rows)
+        minibatch_size = max(1, samples // cfg.num_minibatches)
         optimizer = self.optimizer
         logs: dict[str, list[float]] = {}
         clipfracs, approx_kl = [], 0.0
         stop = False
         for epoch in range(cfg.update_epochs):
             self.epoch = epoch
-            order = torch.randperm(self.batch_size)
+            order = torch.randperm(samples)
             # One gather per epoch; each minibatch is then a view of a slice of it.
             shuffled = {name: tensor[order] for name, tensor in flat.items()}
-            for start in range(0, self.batch_size, minibatch_size):
+            for start in range(0, samples, minibatch_size):
                 batch = {
                     name: tensor[start : start + minibatch_size]
                     for name, tensor in shuffled.items()

@@ -214,8 +214,8 @@ def planned_timesteps(
     """
     batch = ppo.num_envs * ppo.num_steps
     with make(game_spec, num_envs=1) as probe:
-        symmetric = probe.symmetric
-    if symmetric:
+        shared = _one_policy(probe)
+    if shared:
         planned = max(1, math.ceil(timesteps / batch)) * batch
         why = f"whole rollouts of {ppo.num_envs} envs x {ppo.num_steps} steps"
     else:
@@ -240,8 +240,8 @@ def selfplay(
 ) -> SelfPlayResult:
     """Train agents by self-play and save them (with cards) under ``out``.
 
-    Symmetric games write ``agent.safetensors``; asymmetric ones ``seat0.safetensors`` and
-    ``seat1.safetensors``. A run killed midway resumes from its checkpoints when run again.
+    Symmetric games write ``agent.safetensors``; asymmetric and turn-based ones
+    ``seat0.safetensors`` and ``seat1.safetensors``. A run killed midway resumes from its checkpoints when run again.
     """
     ppo = ppo or PPOConfig()
     config = config or SelfPlayConfig()
@@ -250,13 +250,23 @@ def selfplay(
     game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
     start = time.perf_counter()
     run = _Run(game, game_spec, timesteps, seed, out, ppo, config, resume, progress)
-    agents, steps = _selfplay_symmetric(run) if game.symmetric else _selfplay_alternating(run)
+    agents, steps = _selfplay_symmetric(run) if _one_policy(game) else _selfplay_alternating(run)
     wall = time.perf_counter() - start
     result = SelfPlayResult(
         game_spec.model_dump(mode="json"), steps, seed, wall, steps / wall, agents
     )
     write_json(out / "selfplay.json", result.to_dict())
     return result
+
+
+def _one_policy(game: Game) -> bool:
+    """Whether self-play trains one policy (at seat 0, against its snapshots at seat 1).
+
+    A symmetric simultaneous game, yes. A turn-based game, even a symmetric one, trains a policy
+    per seat in alternating rounds: moving first and moving second are different games (the
+    one-policy mode would only ever learn to move first).
+    """
+    return bool(game.symmetric and not game.turn_based)
 
 
 def _round_state(state: dict[str, Any]) -> None:
@@ -277,7 +287,9 @@ def _card(
 
 def _selfplay_symmetric(run: _Run) -> tuple[list[dict[str, Any]], int]:
     game, seat = run.game, 0
-    arch = architecture_for(game.observation_spaces[seat], game.action_spaces[seat], run.ppo)
+    arch = architecture_for(
+        game.observation_spaces[seat], game.action_spaces[seat], run.ppo, layout=game.layouts[seat]
+    )
     policy = ActorCritic(arch)
     scripted = _scripted_members(game, 1 - seat, run.config.scripted, run.seed)
     snapshots = SnapshotPool(arch, scripted, run.config, [copy.deepcopy(policy.state_dict())])
@@ -304,7 +316,10 @@ def _selfplay_symmetric(run: _Run) -> tuple[list[dict[str, Any]], int]:
 def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
     game, ppo, config, seed = run.game, run.ppo, run.config, run.seed
     archs = [
-        architecture_for(game.observation_spaces[s], game.action_spaces[s], ppo) for s in (0, 1)
+        architecture_for(
+            game.observation_spaces[s], game.action_spaces[s], ppo, layout=game.layouts[s]
+        )
+        for s in (0, 1)
     ]
     policies = [ActorCritic(a) for a in archs]
     pools = [[copy.deepcopy(p.state_dict())] for p in policies]  # snapshots of each seat
