@@ -570,13 +570,25 @@ def test_rock_paper_scissors_trains_and_is_attacked_from_the_command_line(cli, t
     assert 0.0 <= attack["per_seed"][0]["final"]["win_rate"] <= 1.0
 
 
-def test_adapter_rejects_an_aec_env_that_is_not_parallelizable() -> None:
+def test_an_aec_env_that_is_not_parallelizable_is_a_turn_based_game() -> None:
+    from robustrl.games.pettingzoo_turns import PettingZooTurnGame
+
     class Turns(AECEnv):
         metadata = {"name": "turns"}  # noqa: RUF012 - PettingZoo's API
         possible_agents = ["a", "b"]  # noqa: RUF012 - PettingZoo's API
 
+    # The parallel adapter itself still needs the parallel form, and says why it has none.
     with pytest.raises(GameError, match="is_parallelizable"):
         PettingZooGame(Turns, num_envs=1)
+    # Built by import path (as make does), such an env is supported: its seats take turns.
+    for path in ("pettingzoo.classic.connect_four_v3:env", "pettingzoo.classic.tictactoe_v3:env"):
+        game = PettingZooGame.from_import_path(path, num_envs=2)
+        assert isinstance(game, PettingZooTurnGame) and game.turn_based
+        game.close()
+        game = games.make({"id": path, "trust": True}, num_envs=2, seed=0)
+        assert isinstance(game, PettingZooTurnGame)
+        assert game.to_act()[0].all()
+        game.close()
 
 
 def test_adapter_rejects_bad_seeds_and_steps_before_reset() -> None:

@@ -1,7 +1,8 @@
 """Batched two-player games, their PettingZoo views, and adapters for external PettingZoo envs.
 
 ``make("pong", num_envs=64, seed=0)`` builds a built-in game; ``make(GameSpec(...))`` also takes
-an external PettingZoo environment named by import path (``mpe2.simple_push_v3:parallel_env``).
+an external PettingZoo environment named by import path (``mpe2.simple_push_v3:parallel_env``;
+a turn-based AEC one such as ``pettingzoo.classic.connect_four_v3:env`` too).
 An external game is code that robustrl imports and calls, so it needs trust:
 ``make({"id": "mpe2.simple_push_v3:parallel_env", "trust": True})`` or ``make(..., trust=True)``.
 """
@@ -74,9 +75,11 @@ def make(
         except TypeError as exc:
             raise GameError(f"game {spec.id!r}: {exc}") from None
     else:
-        from robustrl.games.pettingzoo_adapter import PettingZooGame
+        from robustrl.games.pettingzoo_adapter import pettingzoo_game
 
-        instance = PettingZooGame.from_import_path(
+        # A parallel (or parallelizable AEC) env gives a PettingZooGame, a turn-based AEC env
+        # (connect four, chess...) a PettingZooTurnGame.
+        instance = pettingzoo_game(
             spec.id, num_envs=num_envs, obs_slices=spec.obs_slices, env_kwargs=options
         )
     instance.reset(seed)

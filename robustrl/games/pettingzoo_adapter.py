@@ -2,11 +2,14 @@
 
 ``PettingZooGame.from_import_path("mpe2.simple_push_v3:parallel_env", num_envs=8)`` holds eight
 copies of the environment and steps them one after another (a Python loop: an adapter trades speed
-for generality; the built-in games are vectorized). Parallel and AEC environments are accepted
-(AEC ones are converted with ``aec_to_parallel``), with Box or Discrete actions and Box
-observations, or Discrete and MultiDiscrete ones, handed out one-hot encoded (rock paper
-scissors observes the opponent's last move as Discrete(4): four 0/1 features). Seat 0 and
-seat 1 are the environment's ``possible_agents`` in order.
+for generality; the built-in games are vectorized). Parallel and parallelizable AEC environments
+are accepted (AEC ones are converted with ``aec_to_parallel``); an AEC environment that is not
+marked ``is_parallelizable`` (connect four, tic-tac-toe, go, chess: the players take turns) is
+built by :func:`pettingzoo_game` as a
+:class:`~robustrl.games.pettingzoo_turns.PettingZooTurnGame` instead. Actions are Box or
+Discrete; observations are Box, or Discrete and MultiDiscrete, handed out one-hot encoded
+(rock paper scissors observes the opponent's last move as Discrete(4): four 0/1 features).
+Seat 0 and seat 1 are the environment's ``possible_agents`` in order.
 
 An episode ends in a copy as soon as either agent is terminated or truncated, or the environment
 removes its agents; the outcome compares the two seats' episode returns (higher wins, equal is a
@@ -170,6 +173,179 @@ def _check_action_space(space: spaces.Space, name: str, agent: str) -> None:
         )
 
 
+def _check_num_envs(num_envs: int, name: str) -> None:
+    """GameError for more copies than the adapters hold (Game.__init__ checks the type)."""
+    if isinstance(num_envs, (int, np.integer)) and num_envs > MAX_COPIES:
+        raise GameError(
+            f"external game {name!r}: num_envs {num_envs:,} is more copies than the "
+            f"adapter holds (at most {MAX_COPIES:,}; they are stepped one after another)"
+        )
+
+
+def _build_env(factory: Callable[[], Any], name: str) -> Any:
+    """One copy of the environment, as the factory returns it; GameError when it fails."""
+    try:
+        return factory()
+    except (KeyboardInterrupt, GameError):
+        raise
+    except BaseException as exc:  # bad env_kwargs and the like (SystemExit too): user input
+        raise GameError(
+            f"external game {name!r}: building the environment failed: {_describe(exc)}"
+        ) from None
+
+
+def _two_agents(env: Any, name: str) -> tuple[Any, Any]:
+    """The env's ``possible_agents``, which must be exactly two (seat 0, seat 1)."""
+    agents = list(getattr(env, "possible_agents", None) or [])
+    if len(agents) != 2:
+        raise GameError(
+            f"external game {name!r}: a game needs exactly two agents, the environment has "
+            f"{len(agents)} ({', '.join(map(str, agents)) or 'none'})"
+        )
+    return agents[0], agents[1]
+
+
+def _seat_slices(obs_slices: Slices, seat: int) -> Mapping[str, tuple[int, int]] | None:
+    """The user's named ranges for one seat (one mapping for both seats, or one per seat)."""
+    return obs_slices[seat] if isinstance(obs_slices, Sequence) else obs_slices
+
+
+def _user_layout(
+    size: int, ranges: Mapping[str, tuple[int, int]], seat: int, seat_name: str, name: str
+) -> ObsLayout:
+    """The layout of the user's ``obs_slices`` for one seat; GameError naming the seat."""
+    try:
+        return ObsLayout.from_ranges(size, dict(ranges))
+    except GameError as exc:
+        raise GameError(f"external game {name!r}, seat {seat} ({seat_name}): {exc}") from None
+
+
+def _seed_streams(seed: int | None, num_envs: int) -> list[np.random.Generator]:
+    """One random stream per copy, from ``(seed, i)``, or fresh entropy for ``seed=None``."""
+    if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise GameError(f"seed must be a non-negative integer or None, got {seed!r}")
+    if seed is None:
+        return [np.random.default_rng() for _ in range(num_envs)]
+    return [np.random.default_rng([int(seed), i]) for i in range(num_envs)]
+
+
+def _next_seed(rng: np.random.Generator) -> int:
+    """The seed of a copy's next episode, drawn from its stream."""
+    return int(rng.integers(_SEED_BOUND))
+
+
+def _call_env(name: str, method: Callable[..., Any], what: str, *args: Any, **kwargs: Any) -> Any:
+    """Call into a wrapped environment; what it raises becomes a GameError naming it."""
+    try:
+        return method(*args, **kwargs)
+    except (KeyboardInterrupt, GameError):
+        raise
+    except BaseException as exc:  # SystemExit too: an environment must not end the process
+        raise GameError(
+            f"external game {name!r}: the environment's {what} raised {_describe(exc)}"
+        ) from exc
+
+
+def _as_reward(value: Any, name: str, agent: Any) -> float:
+    """One agent's reward as a float; GameError when the environment gave something else."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise GameError(
+            f"external game {name!r}: agent {agent!r}'s reward is {value!r}, not a number"
+        ) from None
+
+
+def _encode_one_hot(
+    value: Any, space: spaces.Space, categories: list[int], name: str, agent: Any
+) -> np.ndarray:
+    """A Discrete or MultiDiscrete observation as concatenated one-hot vectors; GameError
+    for a value that is not whole or is outside its space."""
+    start = np.asarray(getattr(space, "start", 0)).reshape(-1)
+    try:
+        raw = np.asarray(value).reshape(-1)
+        index = raw.astype(np.int64) - start
+    except (TypeError, ValueError) as exc:
+        raise GameError(
+            f"external game {name!r}: agent {agent!r}'s observation {value!r} "
+            f"is not a whole number of {space} ({type(exc).__name__}: {exc})"
+        ) from None
+    if (
+        len(index) != len(categories)
+        or (raw != raw.astype(np.int64)).any()
+        or (index < 0).any()
+        or (index >= np.asarray(categories)).any()
+    ):
+        raise GameError(
+            f"external game {name!r}: agent {agent!r} was given the "
+            f"observation {value!r}, which is not in its space {space}"
+        )
+    out = np.zeros(sum(categories), dtype=np.float32)
+    offsets = np.cumsum([0, *categories[:-1]])
+    out[offsets + index] = 1.0
+    return out
+
+
+def _render_copy(envs: Sequence[Any], env_index: int) -> np.ndarray | None:
+    """Copy ``env_index``'s RGB frame when it was built with ``render_mode="rgb_array"``."""
+    if not 0 <= env_index < len(envs):
+        raise GameError(f"env_index must lie in [0, {len(envs)}), got {env_index}")
+    env = envs[env_index]
+    if getattr(env, "render_mode", None) != "rgb_array":
+        return None
+    frame = env.render()
+    return None if frame is None else np.asarray(frame)
+
+
+def _close_all(envs: Sequence[Any]) -> None:
+    """Close every copy; one failing to close must not keep the others open."""
+    for env in envs:
+        with contextlib.suppress(Exception):
+            env.close()
+
+
+def _is_turn_based(env: Any) -> bool:
+    """True for an AEC env not marked ``is_parallelizable``: its players must take turns."""
+    if not isinstance(env, AECEnv):
+        return False
+    metadata = getattr(env, "metadata", None)
+    return not (isinstance(metadata, Mapping) and metadata.get("is_parallelizable", False))
+
+
+def pettingzoo_game(
+    path: str,
+    num_envs: int,
+    obs_slices: Slices = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> Game:
+    """The batched Game of the PettingZoo environment that ``"module:factory"`` builds.
+
+    The first copy is built once and decides the adapter: an AEC environment that is not marked
+    ``is_parallelizable`` becomes a
+    :class:`~robustrl.games.pettingzoo_turns.PettingZooTurnGame` (the seats take turns),
+    anything else a :class:`PettingZooGame` (both seats act at every step). That copy is handed
+    on, not built again. Raises :class:`GameError` as the two adapters do.
+    """
+    factory = import_factory(path)
+    kwargs = dict(env_kwargs or {})
+    # A partial rather than a lambda, so a game of a module-level factory can be pickled.
+    build = functools.partial(factory, **kwargs)
+    _check_num_envs(num_envs, path)  # before anything is built
+    first = _build_env(build, path)
+    try:
+        if _is_turn_based(first):
+            from robustrl.games.pettingzoo_turns import PettingZooTurnGame
+
+            return PettingZooTurnGame(
+                build, num_envs, obs_slices=obs_slices, name=path, first=first
+            )
+        return PettingZooGame(build, num_envs, obs_slices=obs_slices, name=path, first=first)
+    except BaseException:
+        # The constructors close what they hold; this covers a failure before they took it.
+        _close_all([first])
+        raise
+
+
 def _max_cycles(env: ParallelEnv) -> int:
     """The env's ``max_cycles`` (on the env or its unwrapped core), or 0 when it has none."""
     for candidate in (env, getattr(env, "unwrapped", None)):
@@ -196,19 +372,21 @@ class PettingZooGame(Game):
         num_envs: int,
         obs_slices: Slices = None,
         name: str = "pettingzoo",
+        *,
+        first: Any = None,
     ) -> None:
         super().__init__(num_envs)
-        if self.num_envs > MAX_COPIES:
-            raise GameError(
-                f"external game {name!r}: num_envs {self.num_envs:,} is more copies than the "
-                f"adapter holds (at most {MAX_COPIES:,}; they are stepped one after another)"
-            )
+        _check_num_envs(self.num_envs, name)
         # An external game's id is its import path, so describe() and manifests name it.
         self.id = name  # type: ignore[misc]
         self._envs: list[ParallelEnv] = []
         try:
             # One copy first: its spaces are checked before the other num_envs - 1 are built.
-            self._envs.append(self._build(factory, name))
+            # ``first`` is a copy already built (by pettingzoo_game, to pick the adapter).
+            if first is not None:
+                self._envs.append(as_parallel(first, name))
+            else:
+                self._envs.append(self._build(factory, name))
             self._setup(obs_slices, name)
             for _ in range(1, self.num_envs):
                 self._envs.append(self._build(factory, name))
@@ -222,26 +400,13 @@ class PettingZooGame(Game):
     @staticmethod
     def _build(factory: Callable[[], Any], name: str) -> ParallelEnv:
         """One copy of the environment; GameError when the factory fails."""
-        try:
-            env = factory()
-        except (KeyboardInterrupt, GameError):
-            raise
-        except BaseException as exc:  # bad env_kwargs and the like (SystemExit too): user input
-            raise GameError(
-                f"external game {name!r}: building the environment failed: {_describe(exc)}"
-            ) from None
-        return as_parallel(env, name)
+        return as_parallel(_build_env(factory, name), name)
 
     def _setup(self, obs_slices: Slices, name: str) -> None:
         """Read agents, spaces, layouts and the step limit from the first copy."""
         env = self._envs[0]
-        agents = list(getattr(env, "possible_agents", None) or [])
-        if len(agents) != 2:
-            raise GameError(
-                f"external game {name!r}: a game needs exactly two agents, the environment has "
-                f"{len(agents)} ({', '.join(map(str, agents)) or 'none'})"
-            )
-        self.agents: tuple[Any, Any] = (agents[0], agents[1])
+        agents = _two_agents(env, name)
+        self.agents: tuple[Any, Any] = agents
         self.seat_names = (str(agents[0]), str(agents[1]))
         raw_obs = [env.observation_space(agent) for agent in agents]
         boxes = [_observation_box(raw_obs[k], name, agents[k]) for k in range(2)]
@@ -254,16 +419,11 @@ class PettingZooGame(Game):
         layouts = []
         for seat, box in enumerate(boxes):
             size = box.shape[0]
-            mine = obs_slices[seat] if isinstance(obs_slices, Sequence) else obs_slices
+            mine = _seat_slices(obs_slices, seat)
             if mine is None:
                 layouts.append(ObsLayout.from_sizes(all=size))
                 continue
-            try:
-                layouts.append(ObsLayout.from_ranges(size, dict(mine)))
-            except GameError as exc:
-                raise GameError(
-                    f"external game {name!r}, seat {seat} ({self.seat_names[seat]}): {exc}"
-                ) from None
+            layouts.append(_user_layout(size, mine, seat, self.seat_names[seat], name))
         self.layouts = (layouts[0], layouts[1])
         self.symmetric = bool(raw_obs[0] == raw_obs[1] and acts[0] == acts[1])
         self.max_steps = _max_cycles(env)
@@ -275,7 +435,7 @@ class PettingZooGame(Game):
         num_envs: int,
         obs_slices: Slices = None,
         env_kwargs: Mapping[str, Any] | None = None,
-    ) -> PettingZooGame:
+    ) -> Game:
         """Build ``num_envs`` copies of the environment that ``"module:factory"`` returns.
 
         ``env_kwargs`` are passed to the factory (``{"continuous_actions": True}``);
@@ -283,11 +443,12 @@ class PettingZooGame(Game):
         seats, or a sequence of two, one per seat; otherwise one slice,
         ``"all"``). Raises :class:`GameError` for anything that does not make a two-player
         PettingZoo environment with Box observations and Box or Discrete actions.
+
+        An AEC environment that is not ``is_parallelizable`` gives a
+        :class:`~robustrl.games.pettingzoo_turns.PettingZooTurnGame` (see
+        :func:`pettingzoo_game`).
         """
-        factory = import_factory(path)
-        kwargs = dict(env_kwargs or {})
-        # A partial rather than a lambda, so a game of a module-level factory can be pickled.
-        return cls(functools.partial(factory, **kwargs), num_envs, obs_slices=obs_slices, name=path)
+        return pettingzoo_game(path, num_envs, obs_slices=obs_slices, env_kwargs=env_kwargs)
 
     # -- episodes -----------------------------------------------------------------------------
 
@@ -320,37 +481,14 @@ class PettingZooGame(Game):
         return flat
 
     def _one_hot(self, value: Any, seat: int, categories: list[int]) -> np.ndarray:
-        """A Discrete or MultiDiscrete observation as concatenated one-hot vectors; GameError
-        for a value that is not whole or is outside its space."""
+        """A Discrete or MultiDiscrete observation as concatenated one-hot vectors."""
         space = self._raw_obs_spaces[seat]
-        start = np.asarray(getattr(space, "start", 0)).reshape(-1)
-        try:
-            raw = np.asarray(value).reshape(-1)
-            index = raw.astype(np.int64) - start
-        except (TypeError, ValueError) as exc:
-            raise GameError(
-                f"external game {self.id!r}: agent {self.agents[seat]!r}'s observation {value!r} "
-                f"is not a whole number of {space} ({type(exc).__name__}: {exc})"
-            ) from None
-        if (
-            len(index) != len(categories)
-            or (raw != raw.astype(np.int64)).any()
-            or (index < 0).any()
-            or (index >= np.asarray(categories)).any()
-        ):
-            raise GameError(
-                f"external game {self.id!r}: agent {self.agents[seat]!r} was given the "
-                f"observation {value!r}, which is not in its space {space}"
-            )
-        out = np.zeros(sum(categories), dtype=np.float32)
-        offsets = np.cumsum([0, *categories[:-1]])
-        out[offsets + index] = 1.0
-        return out
+        return _encode_one_hot(value, space, categories, self.id, self.agents[seat])
 
     def _reset_copy(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in copy ``i`` with the next seed of its stream."""
         assert self._rngs is not None
-        seed = int(self._rngs[i].integers(_SEED_BOUND))
+        seed = _next_seed(self._rngs[i])
         result = self._call(self._envs[i].reset, "reset()", seed=seed)
         # PettingZoo >= 1.24 returns (obs, infos); tolerate envs that still return obs alone.
         obs = result[0] if isinstance(result, tuple) else result
@@ -359,12 +497,7 @@ class PettingZooGame(Game):
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in every copy; copy ``i`` is seeded from ``(seed, i)``."""
-        if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
-            raise GameError(f"seed must be a non-negative integer or None, got {seed!r}")
-        if seed is None:
-            self._rngs = [np.random.default_rng() for _ in range(self.num_envs)]
-        else:
-            self._rngs = [np.random.default_rng([int(seed), i]) for i in range(self.num_envs)]
+        self._rngs = _seed_streams(seed, self.num_envs)
         firsts = [self._reset_copy(i) for i in range(self.num_envs)]
         self._obs = (
             np.stack([f[0] for f in firsts]).astype(np.float32, copy=False),
@@ -374,14 +507,7 @@ class PettingZooGame(Game):
 
     def _call(self, method: Callable[..., Any], what: str, *args: Any, **kwargs: Any) -> Any:
         """Call into the wrapped environment; what it raises becomes a GameError naming it."""
-        try:
-            return method(*args, **kwargs)
-        except (KeyboardInterrupt, GameError):
-            raise
-        except BaseException as exc:  # SystemExit too: an environment must not end the process
-            raise GameError(
-                f"external game {self.id!r}: the environment's {what} raised {_describe(exc)}"
-            ) from exc
+        return _call_env(self.id, method, what, *args, **kwargs)
 
     def _step_copy(
         self, env: ParallelEnv, actions: dict[Any, Any]
@@ -403,13 +529,7 @@ class PettingZooGame(Game):
 
     def _reward(self, rewards: Mapping[Any, Any], agent: Any) -> float:
         """One agent's reward as a float; GameError when the environment gave something else."""
-        value = rewards.get(agent, 0.0)
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            raise GameError(
-                f"external game {self.id!r}: agent {agent!r}'s reward is {value!r}, not a number"
-            ) from None
+        return _as_reward(rewards.get(agent, 0.0), self.id, agent)
 
     def _env_action(self, action: np.ndarray, seat: int) -> Any:
         """One copy's validated action in the form the environment expects."""
@@ -462,18 +582,9 @@ class PettingZooGame(Game):
 
     def render(self, env_index: int = 0) -> np.ndarray | None:
         """The copy's RGB frame when it was built with ``render_mode="rgb_array"``, else None."""
-        if not 0 <= env_index < len(self._envs):
-            raise GameError(f"env_index must lie in [0, {len(self._envs)}), got {env_index}")
-        env = self._envs[env_index]
-        if getattr(env, "render_mode", None) != "rgb_array":
-            return None
-        frame = env.render()
-        return None if frame is None else np.asarray(frame)
+        return _render_copy(self._envs, env_index)
 
     def close(self) -> None:
         """Close every copy of the environment."""
-        for env in self._envs:
-            # Best effort: one env failing to close must not keep the others open.
-            with contextlib.suppress(Exception):
-                env.close()
+        _close_all(self._envs)
         self._envs = []

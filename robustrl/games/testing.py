@@ -16,27 +16,36 @@ It closes the game when it is done (pass or fail). With ``num_envs=4`` it takes 
 second for pong and a few seconds for the MuJoCo games. What it checks, in order:
 
 1. Attributes: ``num_envs`` (a positive int), ``max_steps`` (a positive int: every episode ends by
-   then), ``id`` (a non-empty string), ``seat_names`` (two distinct non-empty strings),
+   then; a turn-based game may give 0, its episodes ending by its own rules), ``id`` (a non-empty
+   string), ``turn_based`` (a bool), ``seat_names`` (two distinct non-empty strings),
    ``symmetric`` (a bool; a symmetric game has the same spaces for both seats), two observation
    spaces (float32 ``Box``), two action spaces (``Box`` or ``Discrete``), two
    :class:`~robustrl.games.ObsLayout` whose ``size`` is the seat's flattened observation size and
    whose slices fit it without overlapping, and a JSON-serializable ``describe()``.
 2. Resets: ``reset()`` and ``reset(seed)`` return two float32 arrays of shape
    ``(num_envs, *observation_space.shape)``, finite and inside the space's bounds; the same seed
-   gives the same observations; with ``random_starts`` (the default) another seed gives other
-   ones (pass ``random_starts=False`` for a game whose first observations are fixed).
-3. Random play, ``min(steps, max_steps + 8)`` steps of uniform random valid actions (drawn from
-   ``seed``), checking every :class:`~robustrl.games.StepResult`: ``obs`` and ``final_obs`` as
-   in 2; ``reward`` two float arrays ``(N,)``, finite; ``terminated`` and ``truncated`` bool
-   ``(N,)``; ``outcome`` ints ``(N,)`` in {ONGOING, WIN_0, WIN_1, TIE}, not ONGOING exactly where
-   ``terminated | truncated``; ``final_obs == obs`` where the episode did not end; automatic
-   reset where it did: ``obs`` is not ``final_obs``, every feature that is the same in all the
-   observations ``reset`` returned (a time feature, a velocity that starts at zero...) has that
-   value again, and no environment stays done step after step; no episode runs longer than
-   ``max_steps``.
+   gives the same observations; with ``random_starts`` (the default for a simultaneous game)
+   another seed gives other ones (pass ``random_starts=False`` for a game whose first
+   observations are fixed; a turn-based game, a board game that starts from its empty board, is
+   not asked to vary unless ``random_starts=True`` is passed).
+3. Random play, ``min(steps, max_steps + 8)`` steps (``steps`` when ``max_steps`` is 0) of
+   uniform random valid actions (drawn from ``seed``; where a seat's layout has an
+   ``action_mask`` slice, one entry per Discrete action, the acting seat's action is drawn from
+   the actions its mask allows), checking every :class:`~robustrl.games.StepResult`: ``obs``
+   and ``final_obs`` as in 2; ``reward`` two float arrays ``(N,)``, finite; ``terminated`` and
+   ``truncated`` bool ``(N,)``; ``outcome`` ints ``(N,)`` in {ONGOING, WIN_0, WIN_1, TIE}, not
+   ONGOING exactly where ``terminated | truncated``; ``final_obs == obs`` where the episode did
+   not end; automatic reset where it did: ``obs`` is not ``final_obs``, every feature that is
+   the same in all the observations ``reset`` returned (a time feature, a velocity that starts
+   at zero...) has that value again, and no environment stays done step after step; no episode
+   runs longer than ``max_steps`` (with ``max_steps`` 0: every environment finishes an episode
+   within the steps played). ``to_act()`` is None for a simultaneous game; for a turn-based one
+   it is two bool arrays ``(N,)``, after every reset and step, with exactly one seat acting in
+   each environment, and that seat's action mask (if it has one) allows at least one action.
 4. Replay: ``reset(seed)`` again and the same actions give the same results, step for step, at
    least until one step after the first episode ended: a seed fixes the whole sequence of
-   episodes, automatic resets included.
+   episodes, automatic resets included. A turn-based game is replayed once more with other
+   actions for the seat that does not act: it must ignore them (the same results again).
 5. Bad actions, per seat: ``step`` raises :class:`~robustrl.errors.GameError` for a wrong batch
    size, a wrong shape, strings, Python objects, NaN and, for ``Discrete``, values out of range
    or not whole numbers; a refused step leaves the game as it was; out-of-range ``Box`` actions
@@ -101,7 +110,7 @@ def check_game(
     *,
     steps: int = DEFAULT_STEPS,
     seed: int = 0,
-    random_starts: bool = True,
+    random_starts: bool | None = None,
 ) -> None:
     """Check that ``game`` implements the batched two-player Game protocol; see the module doc.
 
@@ -112,7 +121,8 @@ def check_game(
     :param seed: the seed of the resets and of the random actions (seeds ``seed`` to
         ``seed + 15`` are used for resets).
     :param random_starts: whether different seeds must give different first observations; pass
-        False for a game whose episodes always start the same way.
+        False for a game whose episodes always start the same way. None (the default) asks it
+        of simultaneous games and not of turn-based ones (board games start from one position).
     :raises GameCheckError: at the first problem, naming what is wrong and where.
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
@@ -124,6 +134,8 @@ def check_game(
             f"check_game: {type(game).__name__} is not a robustrl.games.Game (subclass Game and "
             "implement reset() and _step())"
         )
+    if random_starts is None:
+        random_starts = getattr(game, "turn_based", False) is not True
     checker = _Checker(game, int(steps), int(seed), bool(random_starts))
     try:
         checker.run()
@@ -175,6 +187,21 @@ def _sample(space: spaces.Space, n: int, rng: np.random.Generator) -> np.ndarray
     return values.astype(space.dtype)
 
 
+def _sample_masked(mask: np.ndarray, start: int, rng: np.random.Generator) -> np.ndarray:
+    """One random action per row of ``mask`` (N, n) among the entries it allows (> 0.5); rows
+    that allow none (the seat not to move) draw among all ``n``. The same number of random
+    draws whatever the masks, so a replay with the same observations draws the same actions."""
+    allowed = mask > 0.5
+    none = ~allowed.any(axis=1)
+    allowed[none] = True
+    counts = allowed.sum(axis=1)
+    pick = np.minimum((rng.random(len(mask)) * counts).astype(np.int64), counts - 1)
+    # the pick-th allowed entry of each row
+    position = np.cumsum(allowed, axis=1) - 1
+    chosen = np.argmax(allowed & (position == pick[:, None]), axis=1)
+    return (chosen + start).astype(np.int64)
+
+
 class _Checker:
     """One run of :func:`check_game` over one game."""
 
@@ -187,6 +214,11 @@ class _Checker:
         self.label = label if isinstance(label, str) and label else type(game).__name__
         self.n = 1
         self.seat_names: tuple[str, str] | None = None
+        self.turn_based = False
+        #: The observations the last reset or step returned (the action masks are read there).
+        self.last_obs: tuple[np.ndarray, np.ndarray] | None = None
+        #: Per seat, the action mask's slice when its layout has one that fits a Discrete action.
+        self.masks: list[slice | None] = [None, None]
 
     # -- reporting ---------------------------------------------------------------------------
 
@@ -237,6 +269,8 @@ class _Checker:
         self.check_resets()
         self.play()
         self.replay()
+        if self.turn_based:
+            self.check_ignored_actions()
         self.check_bad_actions()
         self.check_clipping()
         for time in ("first", "second"):
@@ -261,15 +295,21 @@ class _Checker:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             self.fail(f"num_envs must be a positive int (the batch size N), got {n!r}")
         self.n = int(n)
+        turn_based = getattr(game, "turn_based", False)
+        if not isinstance(turn_based, (bool, np.bool_)):
+            self.fail(f"turn_based must be a bool, got {turn_based!r}")
+        self.turn_based = bool(turn_based)
         max_steps = getattr(game, "max_steps", None)
+        # A board game ends by its own rules (a full board, a win): no step limit to declare.
+        lowest = 0 if self.turn_based else 1
         if (
             isinstance(max_steps, bool)
             or not isinstance(max_steps, (int, np.integer))
-            or max_steps < 1
+            or max_steps < lowest
         ):
             self.fail(
                 "max_steps must be a positive int (every episode is truncated by then at the "
-                f"latest), got {max_steps!r}"
+                f"latest; 0 is allowed for a turn-based game), got {max_steps!r}"
             )
         self.max_steps = int(max_steps)
         game_id = getattr(game, "id", None)
@@ -325,6 +365,12 @@ class _Checker:
         for seat, layout in enumerate(layouts):
             self.check_layout(seat, layout)
         self.layouts: tuple[ObsLayout, ObsLayout] = (layouts[0], layouts[1])
+        for seat in (0, 1):
+            space, layout = self.act_spaces[seat], self.layouts[seat]
+            if "action_mask" in layout and isinstance(space, spaces.Discrete):
+                sl = layout.index("action_mask")
+                if sl.stop - sl.start == int(space.n):
+                    self.masks[seat] = sl
 
         if symmetric:
             if self.obs_spaces[0] != self.obs_spaces[1]:
@@ -440,7 +486,60 @@ class _Checker:
         at = "reset()" if seed is None else f"reset(seed={seed})"
         obs = self.call("reset", at, lambda: self.game.reset(seed))
         obs0, obs1 = self.check_obs(obs, at, "the observation")
+        self.last_obs = (obs0.copy(), obs1.copy())
+        self.check_to_act(at)
         return obs0.copy(), obs1.copy()
+
+    def check_to_act(self, at: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Check ``to_act()`` after a reset or step; returns it (None for simultaneous games)."""
+        acting = self.call("to_act()", at, self.game.to_act)
+        if not self.turn_based:
+            if acting is not None:
+                self.fail(
+                    f"to_act() returned {type(acting).__name__} but turn_based is False; a "
+                    "simultaneous game's to_act() must return None (both seats act)",
+                    at=at,
+                )
+            return None
+        if not isinstance(acting, (tuple, list)) or len(acting) != 2:
+            self.fail(
+                "to_act() must return a pair of bool arrays (one per seat) for a turn-based "
+                f"game, got {type(acting).__name__}",
+                at=at,
+            )
+        for seat, flags in enumerate(acting):
+            if not isinstance(flags, np.ndarray) or flags.dtype != np.bool_:
+                kind = flags.dtype if isinstance(flags, np.ndarray) else type(flags).__name__
+                self.fail(f"to_act() must give bool arrays, got {kind}", at=at, seat=seat)
+            if flags.shape != (self.n,):
+                self.fail(
+                    f"to_act() gave shape {flags.shape}, expected ({self.n},)", at=at, seat=seat
+                )
+        wrong = acting[0] == acting[1]
+        if wrong.any():
+            env = _first(wrong)[0]
+            both = "both seats act" if acting[0][env] else "no seat acts"
+            self.fail(
+                f"to_act() says {both}; in a turn-based game exactly one seat acts in every "
+                "environment",
+                at=at,
+                env=env,
+            )
+        assert self.last_obs is not None
+        for seat in (0, 1):
+            sl = self.masks[seat]
+            if sl is None:
+                continue
+            stuck = acting[seat] & ~(self.last_obs[seat][:, sl] > 0.5).any(axis=1)
+            if stuck.any():
+                self.fail(
+                    "the seat to act has an action mask that allows no action; a game must end "
+                    "when the player to move has no legal move",
+                    at=at,
+                    seat=seat,
+                    env=_first(stuck)[0],
+                )
+        return acting[0].copy(), acting[1].copy()
 
     def compare_obs(
         self,
@@ -500,15 +599,25 @@ class _Checker:
     # 3. random play ----------------------------------------------------------------------
 
     def actions(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        return (
-            _sample(self.act_spaces[0], self.n, rng),
-            _sample(self.act_spaces[1], self.n, rng),
-        )
+        """Random valid actions; from the action masks of the last observations where a seat
+        has one (random moves would otherwise end every game at its first illegal move)."""
+        drawn = []
+        for seat in (0, 1):
+            sl, space = self.masks[seat], self.act_spaces[seat]
+            if sl is None or self.last_obs is None:
+                drawn.append(_sample(space, self.n, rng))
+            else:
+                assert isinstance(space, spaces.Discrete)
+                drawn.append(_sample_masked(self.last_obs[seat][:, sl], int(space.start), rng))
+        return drawn[0], drawn[1]
 
     def step(self, actions: tuple[Any, Any], at: str) -> StepResult:
-        return self.call(
+        result = self.call(
             "step() with valid actions", at, lambda: self.game.step(actions[0], actions[1])
         )
+        if isinstance(result, StepResult) and isinstance(result.obs, (tuple, list)):
+            self.last_obs = (np.array(result.obs[0]), np.array(result.obs[1]))
+        return result
 
     def check_result(self, result: Any, at: str) -> np.ndarray:
         """Check one StepResult's fields and their consistency; returns ``done``."""
@@ -658,7 +767,7 @@ class _Checker:
 
     def play(self) -> None:
         n, max_steps = self.n, self.max_steps
-        total = min(self.steps, max_steps + _EXTRA_STEPS)
+        total = min(self.steps, max_steps + _EXTRA_STEPS) if max_steps else self.steps
         first = self.reset(self.seed)
         self.compare_obs(
             first,
@@ -670,6 +779,7 @@ class _Checker:
         rng = np.random.default_rng(self.seed)
         length = np.zeros(n, dtype=np.int64)
         streak = np.zeros(n, dtype=np.int64)
+        ended = np.zeros(n, dtype=bool)
         self.trace: list[tuple[Any, ...]] = []
         first_done = None
         for t in range(1, total + 1):
@@ -677,11 +787,13 @@ class _Checker:
             actions = self.actions(rng)
             result = self.step(actions, at)
             done = self.check_result(result, at)
+            self.check_to_act(at)
             if t == 1:
                 self.first_actions = actions
                 self.first_result = _copy_result(result)
             length += 1
-            late = (length >= max_steps) & ~done
+            ended |= done
+            late = (length >= max_steps) & ~done & (max_steps > 0)
             if late.any():
                 env = _first(late)[0]
                 self.fail(
@@ -693,7 +805,7 @@ class _Checker:
                 )
             length[done] = 0
             streak = np.where(done, streak + 1, 0)
-            if max_steps > 1 and (streak >= _STUCK_STEPS).any():
+            if max_steps != 1 and (streak >= _STUCK_STEPS).any():
                 env = _first(streak >= _STUCK_STEPS)[0]
                 self.fail(
                     f"the episode ended at each of the last {_STUCK_STEPS} steps (max_steps is "
@@ -706,6 +818,12 @@ class _Checker:
                 first_done = t
             if t <= max(_MIN_REPLAY, (first_done or total) + 1):
                 self.trace.append(self.record(result))
+        if max_steps == 0 and not ended.all():
+            self.fail(
+                f"no episode ended in {total} random steps and the game declares no max_steps "
+                "(0): a turn-based game without a step limit must end its episodes by its rules",
+                env=_first(~ended)[0],
+            )
 
     # 4. replay ---------------------------------------------------------------------------
 
@@ -727,6 +845,7 @@ class _Checker:
             at = f"step {t} after reset(seed={seed}) again"
             result = self.step(self.actions(rng), at)
             self.check_result(result, at)
+            self.check_to_act(at)
             got = self.record(result)
             for name, seat, a, b in zip(names, seats, got, want, strict=True):
                 diff = np.array([x != y for x, y in zip(a, b, strict=True)])
@@ -740,6 +859,49 @@ class _Checker:
                         seat=seat,
                         env=env,
                     )
+
+    def check_ignored_actions(self) -> None:
+        """Replay once more with other actions for the seat not to move: nothing may change."""
+        seed = self.seed
+        self.reset(seed)
+        rng = np.random.default_rng(seed)
+        other_rng = np.random.default_rng([seed, 1])
+        acting = self.check_to_act(f"reset(seed={seed})")
+        assert acting is not None
+        names = ("obs", "obs", "final_obs", "final_obs", "reward", "reward")
+        names = (*names, "terminated", "truncated", "outcome")
+        seats = (0, 1, 0, 1, 0, 1, None, None, None)
+        for t, want in enumerate(self.trace, start=1):
+            at = f"step {t} after reset(seed={seed}), other actions for the seat not to move"
+            actions = list(self.actions(rng))
+            for seat in (0, 1):
+                other = self.other_actions(seat, actions[seat], other_rng)
+                actions[seat] = np.where(
+                    acting[seat].reshape(-1, *([1] * (other.ndim - 1))), actions[seat], other
+                ).astype(other.dtype)
+            result = self.step((actions[0], actions[1]), at)
+            self.check_result(result, at)
+            got = self.record(result)
+            for name, seat, a, b in zip(names, seats, got, want, strict=True):
+                diff = np.array([x != y for x, y in zip(a, b, strict=True)])
+                if diff.any():
+                    self.fail(
+                        f"changing the action of the seat that to_act() says does not act "
+                        f"changed {name}: a turn-based game must ignore that seat's action",
+                        at=at,
+                        seat=seat,
+                        env=_first(diff)[0],
+                    )
+            acting = self.check_to_act(at)
+            assert acting is not None
+
+    def other_actions(self, seat: int, actions: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Valid actions of ``seat`` that differ from ``actions`` where the space allows it."""
+        space = self.act_spaces[seat]
+        if isinstance(space, spaces.Discrete):
+            start, count = int(space.start), int(space.n)
+            return ((actions - start + 1) % count + start).astype(np.int64)
+        return _sample(space, self.n, rng)
 
     # 5. bad actions ----------------------------------------------------------------------
 

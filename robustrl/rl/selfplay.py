@@ -241,7 +241,8 @@ def selfplay(
     """Train agents by self-play and save them (with cards) under ``out``.
 
     Symmetric games write ``agent.safetensors``; asymmetric and turn-based ones
-    ``seat0.safetensors`` and ``seat1.safetensors``. A run killed midway resumes from its checkpoints when run again.
+    ``seat0.safetensors`` and ``seat1.safetensors``. A run killed midway resumes from its
+    checkpoints when run again.
     """
     ppo = ppo or PPOConfig()
     config = config or SelfPlayConfig()

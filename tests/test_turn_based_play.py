@@ -1,0 +1,90 @@
+"""Turn-based board games end to end: masked play, PPO over own moves, self-play and attacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from robustrl.evaluation.matches import play_match
+from robustrl.games import make
+from robustrl.games.scripted import RandomPlayer
+from robustrl.policies.actor import ScriptedActor, TorchActor
+from robustrl.policies.actor_critic import ActorCritic, architecture_for
+from robustrl.rl.opponents import OpponentPool, PoolMember
+from robustrl.rl.ppo import PPOTrainer
+from robustrl.specs import PPOConfig
+
+pytest.importorskip("pettingzoo.classic")
+
+TICTACTOE = {"id": "pettingzoo.classic.tictactoe_v3:env", "trust": True}
+CONNECT_FOUR = {"id": "pettingzoo.classic.connect_four_v3:env", "trust": True}
+
+
+def masked(game, seat: int, seed: int) -> ActorCritic:
+    torch.manual_seed(seed)
+    arch = architecture_for(
+        game.observation_spaces[seat],
+        game.action_spaces[seat],
+        PPOConfig(),
+        layout=game.layouts[seat],
+    )
+    assert arch.action_mask is not None
+    return ActorCritic(arch)
+
+
+@pytest.mark.parametrize(
+    ("spec", "games", "envs"), [(TICTACTOE, 10_000, 500), (CONNECT_FOUR, 1_000, 200)]
+)
+def test_masked_policies_never_play_an_illegal_move(spec, games: int, envs: int) -> None:
+    # Two untrained masked policies, sampling (the widest spread of moves), for `games` games.
+    game = make(spec, num_envs=envs, seed=0)
+    players = [TorchActor(masked(game, seat, seed=seat), discrete=True) for seat in (0, 1)]
+    obs = game.reset(seed=0)
+    finished = 0
+    while finished < games:
+        actions = [players[s].act(obs[s], deterministic=False) for s in (0, 1)]
+        result = game.step(*actions)
+        finished += int(result.done.sum())
+        obs = result.obs
+    assert game.illegal_moves.tolist() == [0, 0]
+    game.close()
+
+
+def test_an_unmasked_random_player_is_caught_playing_illegal_moves() -> None:
+    # The counter can fail: a uniformly random player over all columns plays into full ones.
+    game = make(CONNECT_FOUR, num_envs=64, seed=0)
+    rng = np.random.default_rng(0)
+    obs = game.reset(seed=0)
+    for _ in range(400):
+        result = game.step(rng.integers(0, 7, 64), rng.integers(0, 7, 64))
+        obs = result.obs
+    assert obs[0].shape == (64, 91)
+    assert game.illegal_moves.sum() > 0
+    game.close()
+
+
+@pytest.mark.slow
+def test_ppo_learns_tictactoe_against_random_over_its_own_moves() -> None:
+    config = PPOConfig(num_envs=32, num_steps=64, learning_rate=1e-3, hidden_sizes=[64, 64])
+    game = make(TICTACTOE, num_envs=config.num_envs, seed=0)
+    policy = masked(game, 0, seed=0)
+    opponent = ScriptedActor(RandomPlayer(game, 1, seed=1))
+    pool = OpponentPool([PoolMember("random", opponent)], config.num_envs, seed=0)
+    before = play_match(game, 0, TorchActor(policy, True), opponent, 300, seed=10).win_rate
+    trainer = PPOTrainer(game, 0, policy, pool, config, 120_000, seed=0)
+    samples = []
+    original = trainer.update
+
+    def counting_update():
+        samples.append(int(trainer.buffer.fields["acting"].sum()))
+        return original()
+
+    trainer.update = counting_update  # type: ignore[method-assign]
+    trainer.train()
+    after = play_match(game, 0, TorchActor(policy, True), opponent, 300, seed=10).win_rate
+    # The learner moves on about half the plies: only those rows are its samples.
+    assert all(0.4 * trainer.batch_size < s < 0.65 * trainer.batch_size for s in samples)
+    assert after > max(0.85, before + 0.2), (before, after)
+    assert game.illegal_moves[0] == 0
+    game.close()
