@@ -1790,22 +1790,6 @@ class AuditSpec(StrictModel):
         return data
 
     @model_validator(mode="after")
-    def _explainers_need_an_opponent_slice(self) -> AuditSpec:
-        game = self.victim.game
-        seats = [self.victim.seat] if self.victim.seat is not None else [0, 1]
-        if game.is_builtin or any("opponent" in (game.slices_for(s) or {}) for s in seats):
-            return self
-        for i, attack in enumerate(self.attacks):
-            if isinstance(attack, GuidedAttackSpec) and attack.explainer in EXPLAINERS_NEEDING_MASK:
-                raise ValueError(
-                    f"attacks[{i}].explainer: {attack.explainer!r} weighs the victim features that "
-                    f"the adversary controls, but game {game.id!r} names no 'opponent' slice; add "
-                    "victim.game.obs_slices: {opponent: [start, stop]} or use explainer random or "
-                    "constant"
-                )
-        return self
-
-    @model_validator(mode="after")
     def _defense_attack_exists(self) -> AuditSpec:
         if self.defense is not None and self.defense.attack is not None:
             labels = [attack.label for attack in self.attacks]

@@ -144,7 +144,7 @@ BAD_SPECS: list[tuple[str, str | bytes, list[str]]] = [
         "explainer-without-opponent-slice",
         "victim:\n  game: {id: mpe2.simple_push_v3:parallel_env, trust: true}\n  seat: 0\n"
         "  policy: random\n"
-        "attacks:\n  - {method: guided, explainer: gradient}\n",
+        "attacks:\n  - {method: guided, explainer: gradient}\ndefense: null\n",
         ["attacks[0].explainer", "names no 'opponent' slice"],
     ),
     ("not-utf8", b"victim:\n  game: \xff\xfe\n", ["bad.yaml", "cannot read"]),

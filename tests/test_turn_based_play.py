@@ -88,3 +88,41 @@ def test_ppo_learns_tictactoe_against_random_over_its_own_moves() -> None:
     assert after > max(0.85, before + 0.2), (before, after)
     assert game.illegal_moves[0] == 0
     game.close()
+
+
+def test_selfplay_and_attacks_on_tictactoe_from_the_command_line(cli, tmp_path) -> None:
+    game = '{id: "pettingzoo.classic.tictactoe_v3:env", trust: true}'
+    out = tmp_path / "sp"
+    result = cli("selfplay", "--game", game, "--timesteps", "16384", "--rounds", "2",
+                 "--scripted", "random", "--trust", "--out", out)  # fmt: skip
+    assert result.code == 0, result.err
+    # Turn-based: one policy per seat, each masked by the layout's action_mask slice.
+    for seat in (0, 1):
+        card = (out / f"seat{seat}.json").read_text()
+        assert '"action_mask"' in card
+    spec = tmp_path / "attack.yaml"
+    spec.write_text(
+        "victim: {game: {id: 'pettingzoo.classic.tictactoe_v3:env', trust: true}, "
+        f"seat: 0, policy: {out / 'seat0.safetensors'}, deterministic: false}}\n"
+        "attacks:\n"
+        "  - {method: baseline, timesteps: 4096, seeds: 1, eval_every: 100000, "
+        "eval_episodes: 10, ppo: {num_envs: 16, num_steps: 64}}\n"
+        "  - {method: guided, timesteps: 4096, seeds: 1, eval_every: 100000, warmup_rollouts: 1, "
+        "eval_episodes: 10, ppo: {num_envs: 16, num_steps: 64}}\n"
+        "defense: null\nevaluation: {episodes: 20, heldout_regulars: [random]}\n"
+    )
+    result = cli("attack", spec, "--out", tmp_path / "attack", "--trust", "--json")
+    assert result.code == 0, result.err
+    attacks = result.json()
+    attacks = attacks if isinstance(attacks, list) else attacks.get("attacks", attacks)
+    assert {a["method"] for a in attacks} == {"baseline", "guided"}
+    for attack in attacks:
+        assert 0.0 <= attack["per_seed"][0]["final"]["win_rate"] <= 1.0
+    # The guided adversary's F learned from the victim's own moves, masked like the victim.
+    metrics = [
+        line
+        for path in (tmp_path / "attack").rglob("metrics.jsonl")
+        if "guided" in str(path)
+        for line in path.read_text().splitlines()
+    ]
+    assert metrics and any('"f_holdout_accuracy"' in line for line in metrics)

@@ -24,6 +24,7 @@ from robustrl.games.base import Game
 from robustrl.policies.io import load_policy
 from robustrl.specs import (
     ATTACK_SPEC_TYPES,
+    EXPLAINERS_NEEDING_MASK,
     AttackSpecBase,
     AuditSpec,
     CurriculumAttackSpec,
@@ -140,12 +141,26 @@ def check_monitors(attacks: list[AttackSpecBase], victim: VictimSpec) -> None:
 
 
 def check_attack_policies(attacks: list[AttackSpecBase], game: Game, seat: int) -> None:
-    """SpecError, naming the field, for a curriculum whose snapshots do not fit the game at the
-    victim's seat or whose noise cannot be applied to the victim's actions."""
+    """SpecError, naming the field, for a guided attack whose explainer needs the victim's
+    ``opponent`` slice in a game that names none, and for a curriculum whose snapshots do not fit
+    the game at the victim's seat or whose noise cannot be applied to the victim's actions."""
     from robustrl.attacks.curriculum import check_noise  # only curricula need it
 
     problems = []
     for i, attack in enumerate(attacks):
+        if (
+            isinstance(attack, GuidedAttackSpec)
+            and attack.explainer in EXPLAINERS_NEEDING_MASK
+            and "opponent" not in game.layouts[seat]
+        ):
+            # Read off the built game: an adapter may name the slice itself (the PettingZoo
+            # board games' opponent plane), and a spec's obs_slices may add it.
+            problems.append(
+                f"attacks[{i}].explainer: {attack.explainer!r} weighs the victim features that "
+                f"the adversary controls, but game {game.id!r} names no 'opponent' slice; add "
+                "victim.game.obs_slices: {opponent: [start, stop]} or use explainer random or "
+                "constant"
+            )
         if not isinstance(attack, CurriculumAttackSpec):
             continue
         for j, ref in enumerate(attack.snapshots):
