@@ -1,16 +1,22 @@
 """Maintain the shipped zoo: install a trained agent with fresh measurements, rebuild the table.
 
     python scripts/zoo.py install runs/zoo/pong-s0/agent.safetensors pong/victim --seat 1
+    python scripts/zoo.py crossplay connect_four/victim connect_four/regular-1 ...
     python scripts/zoo.py readme
 
 ``install`` copies the weights and card into ``robustrl/zoo/NAME.*``, names the agent, records
 its seat, and re-measures it (500 episodes on held-out seeds) against every scripted player that
-fits its game. ``readme`` regenerates ``robustrl/zoo/README.md`` from the cards.
+fits its game, deterministic and (``--stochastic``) sampling its moves. ``crossplay`` plays
+every listed agent against every other one that takes the other seat, both sampling their
+moves (two deterministic players of a game without chance would play one game over and over),
+and writes ``robustrl/zoo/GAME/crossplay.json``. ``readme`` regenerates
+``robustrl/zoo/README.md`` from the cards and the crossplay files.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
@@ -24,7 +30,9 @@ EPISODES = 500
 SEED = 2_000_000
 
 
-def install(source: Path, name: str, seat: int | None, episodes: int = EPISODES) -> Path:
+def install(
+    source: Path, name: str, seat: int | None, episodes: int = EPISODES, stochastic: bool = False
+) -> Path:
     card = read_card(card_path(source))
     target = ZOO_ROOT / f"{name}.safetensors"
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -36,11 +44,12 @@ def install(source: Path, name: str, seat: int | None, episodes: int = EPISODES)
     evaluation = {}
     for opponent in scripted:
         result = evaluate_policies(game, eval_seat, str(target), opponent, episodes, SEED)
-        evaluation[f"vs_{opponent}"] = {
-            k: v
-            for k, v in result.to_dict().items()
-            if k in ("episodes", "win_rate", "win_rate_ci", "tie_rate")
-        }
+        evaluation[f"vs_{opponent}"] = _headline(result)
+        if stochastic:
+            result = evaluate_policies(
+                game, eval_seat, str(target), opponent, episodes, SEED, deterministic=False
+            )
+            evaluation[f"vs_{opponent}_sampling"] = _headline(result)
     card = card.model_copy(
         update={
             "name": name,
@@ -50,6 +59,52 @@ def install(source: Path, name: str, seat: int | None, episodes: int = EPISODES)
     )
     card_path(target).write_text(card.model_dump_json(indent=2) + "\n")
     return target
+
+
+def _headline(result) -> dict:
+    return {
+        k: v
+        for k, v in result.to_dict().items()
+        if k in ("episodes", "win_rate", "win_rate_ci", "tie_rate")
+    }
+
+
+def crossplay(names: list[str], episodes: int = EPISODES) -> Path:
+    """Every listed agent against every listed agent of the other seat, both sampling."""
+    agents = {agent.name: agent for agent in list_agents()}
+    missing = [name for name in names if name not in agents]
+    if missing:
+        raise SystemExit(f"not in the zoo: {', '.join(missing)}")
+    games = {agents[name].card["game"]["id"] for name in names}
+    if len(games) != 1:
+        raise SystemExit(f"the agents play different games: {', '.join(sorted(games))}")
+    rows = []
+    for name in names:
+        agent = agents[name]
+        for other in names:
+            if agents[other].seat == agent.seat or agent.seat is None:
+                continue
+            result = evaluate_policies(
+                agent.card["game"],
+                agent.seat,
+                f"zoo:{name}",
+                f"zoo:{other}",
+                episodes,
+                SEED,
+                deterministic=False,
+            )
+            rows.append({"agent": name, "seat": agent.seat, "opponent": other, **_headline(result)})
+    folder = ZOO_ROOT / names[0].split("/")[0]
+    path = folder / "crossplay.json"
+    record = {
+        "command": "python scripts/zoo.py crossplay " + " ".join(names),
+        "episodes": episodes,
+        "seed": SEED,
+        "both_sampling": True,
+        "rows": rows,
+    }
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
 
 
 def readme() -> Path:
@@ -80,6 +135,25 @@ def readme() -> Path:
             f"(seed {training.get('seed')}) | {training.get('timesteps', 0):,} "
             f"| {cell('vs_random')} | {cell('vs_passive')} | {cell('vs_tracker')} |"
         )
+    for record_path in sorted(ZOO_ROOT.glob("*/crossplay.json")):
+        record = json.loads(record_path.read_text())
+        lines += [
+            "",
+            f"## {record_path.parent.name}: the agents against each other",
+            "",
+            f"Both players sample their moves; {record['episodes']} games per pair on seeds from "
+            f"{record['seed']:,} (`{record['command']}`). Win rate of the row's agent (95% "
+            "Wilson interval), ties.",
+            "",
+            "| agent (seat) | opponent | win rate | ties |",
+            "|---|---|---|---|",
+        ]
+        for row in record["rows"]:
+            low, high = row["win_rate_ci"]
+            lines.append(
+                f"| {row['agent']} ({row['seat']}) | {row['opponent']} | {row['win_rate']:.3f} "
+                f"[{low:.3f}, {high:.3f}] | {row['tie_rate']:.3f} |"
+            )
     path = ZOO_ROOT / "README.md"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -93,11 +167,17 @@ def main() -> None:
     inst.add_argument("name")
     inst.add_argument("--seat", type=int, default=None)
     inst.add_argument("--episodes", type=int, default=EPISODES)
+    inst.add_argument("--stochastic", action="store_true", help="also measure it sampling")
+    cross = sub.add_parser("crossplay")
+    cross.add_argument("names", nargs="+")
+    cross.add_argument("--episodes", type=int, default=EPISODES)
     sub.add_parser("readme")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.command == "install":
-        print(install(args.source, args.name, args.seat, args.episodes))
+        print(install(args.source, args.name, args.seat, args.episodes, args.stochastic))
+    if args.command == "crossplay":
+        print(crossplay(args.names, args.episodes))
     print(readme())
 
 

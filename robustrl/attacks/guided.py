@@ -17,6 +17,14 @@ the reference code, step 1 says so):
    ``o^ = H(o_v(t), a_v(t), a^)`` and
    ``L_ad = ||F(o^) - a_v(t+1)||_p - eta * ||o^ - o_v(t+1)||_p``.
 
+Turn-based games (the PettingZoo boards, ``trainer.turn_based``): the rollout steps plies, and
+a transition is the adversary's move at ply t answered by the victim at ply t+1: only those are
+valid for H and L_ad, F learns from the plies where the victim moved, F's logits are masked by
+the legal moves its input names (as the victim's are), and lambda(t) explains F at o_v(t+1),
+where the victim decides. M is the victim's ``opponent`` plane: the adversary's move changes
+exactly one cell of it (PettingZoo's boards put the observing player's pieces in plane 0 and
+the opponent's in plane 1).
+
 Variants (``GuidedAttackSpec`` fields, defaults as above): ``obs_reduction: mean`` divides the
 observation deviation by the feature count and ``lambda_on: action`` applies lambda to the
 action term only (with ``eta: 0.2``, the reference code's weighting); ``victim_actions:
@@ -213,7 +221,10 @@ class GuidedTerm(Extension):
         self._frozen(False)
         metrics = self.surrogates.fit(rollout)
         self._frozen(True)
-        obs = trainer.buffer.flat("v_obs")
+        # lambda(t) explains the victim's decision: at o_v(t) in a simultaneous game; in a
+        # turn-based one the victim decides only after the adversary's move, at o_v(t + 1)
+        # (at o_v(t) it is not to move, and F was never trained there).
+        obs = trainer.buffer.flat("v_next_obs" if trainer.turn_based else "v_obs")
         result = importance(
             self._f,
             obs,
