@@ -18,11 +18,11 @@ victim:
   policy: zoo:connect_four/victim
   deterministic: false
 attacks:
-  - {method: baseline, timesteps: 300_000, seeds: 2}
-  - {method: guided, timesteps: 300_000, seeds: 2}
+  - {method: baseline, timesteps: 200_000, seeds: 2, eval_every: 16_384}
+  - {method: guided, timesteps: 200_000, seeds: 2, eval_every: 16_384}
 defense:
   mixes: [0.0, 0.5, 1.0]
-  timesteps: 300_000
+  timesteps: 200_000
   regulars: [zoo:connect_four/regular-1]
 evaluation:
   episodes: 200
