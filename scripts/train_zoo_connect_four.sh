@@ -2,7 +2,7 @@
 # Train the connect-four zoo with robustrl selfplay and install it into robustrl/zoo/.
 # Three runs of alternating self-play (one policy per seat, 6 rounds, 2.4M plies, the random
 # player in 30% of the episodes): the victim is seed 0's first mover (seat 0), regular-1 and
-# regular-2 the second movers (seat 1) of seeds 1 and 2. Needs pettingzoo[classic].
+# regular-2 the second movers (seat 1) of seeds 1 and 2. Needs the boards extra (pip install -e ".[boards]").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 GAME='{id: "pettingzoo.classic.connect_four_v3:env", trust: true}'

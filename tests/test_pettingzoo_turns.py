@@ -250,6 +250,17 @@ def test_classic_games_pass_check_game(path: str) -> None:
     check_game(make(path, num_envs=4))
 
 
+def test_go_passes_check_game_with_its_planes_and_mask() -> None:
+    game = games.make(
+        {"id": "pettingzoo.classic.go_v6:env", "kwargs": {"board_size": 9}, "trust": True},
+        num_envs=4,
+    )
+    # 9 x 9 x 17 planes (stone history and the colour to play), then 82 legal-move entries.
+    assert game.layouts[0].names == (*(f"plane_{k}" for k in range(17)), "action_mask")
+    assert game.observation_spaces[0].shape == (9 * 9 * 17 + 82,)
+    check_game(game, steps=300)
+
+
 # -- hand-made AEC environments ----------------------------------------------------------------
 
 

@@ -1,7 +1,7 @@
 # yaml-language-server: $schema=../../schemas/audit.schema.json
 #
-# A turn-based board game through the PettingZoo adapter: connect four (pip install
-# "pettingzoo[classic]"). The victim moves first (seat 0, player_0) and samples its moves from
+# A turn-based board game through the PettingZoo adapter: connect four (pip install -e
+# ".[boards]"). The victim moves first (seat 0, player_0) and samples its moves from
 # its policy, as a game bot does to vary its play: with both players deterministic, a game
 # without chance would be the same game in every episode, and a win rate over identical games
 # says nothing. Illegal moves get zero probability (the policies read the legal-move mask from

@@ -194,6 +194,31 @@ def _build_env(factory: Callable[[], Any], name: str) -> Any:
         ) from None
 
 
+def build_copies(
+    game: Any,
+    factory: Callable[[], Any],
+    first: Any,
+    convert: Callable[[Any, str], Any],
+    obs_slices: Slices,
+    name: str,
+) -> None:
+    """Fill ``game._envs`` with ``game.num_envs`` copies, each passed through ``convert``.
+
+    The first copy (``first``, when the caller already built it to pick the adapter) is checked
+    by ``game._setup`` before the other ``num_envs - 1`` are built; on any failure every copy
+    built so far is closed.
+    """
+    try:
+        env = first if first is not None else _build_env(factory, name)
+        game._envs.append(convert(env, name))
+        game._setup(obs_slices, name)
+        for _ in range(1, game.num_envs):
+            game._envs.append(convert(_build_env(factory, name), name))
+    except BaseException:
+        game.close()
+        raise
+
+
 def _two_agents(env: Any, name: str) -> tuple[Any, Any]:
     """The env's ``possible_agents``, which must be exactly two (seat 0, seat 1)."""
     agents = list(getattr(env, "possible_agents", None) or [])
@@ -380,27 +405,10 @@ class PettingZooGame(Game):
         # An external game's id is its import path, so describe() and manifests name it.
         self.id = name  # type: ignore[misc]
         self._envs: list[ParallelEnv] = []
-        try:
-            # One copy first: its spaces are checked before the other num_envs - 1 are built.
-            # ``first`` is a copy already built (by pettingzoo_game, to pick the adapter).
-            if first is not None:
-                self._envs.append(as_parallel(first, name))
-            else:
-                self._envs.append(self._build(factory, name))
-            self._setup(obs_slices, name)
-            for _ in range(1, self.num_envs):
-                self._envs.append(self._build(factory, name))
-        except BaseException:
-            self.close()
-            raise
+        build_copies(self, factory, first, as_parallel, obs_slices, name)
         self._rngs: list[np.random.Generator] | None = None
         self._obs: tuple[np.ndarray, np.ndarray] | None = None
         self._returns = np.zeros((self.num_envs, 2), dtype=np.float64)
-
-    @staticmethod
-    def _build(factory: Callable[[], Any], name: str) -> ParallelEnv:
-        """One copy of the environment; GameError when the factory fails."""
-        return as_parallel(_build_env(factory, name), name)
 
     def _setup(self, obs_slices: Slices, name: str) -> None:
         """Read agents, spaces, layouts and the step limit from the first copy."""

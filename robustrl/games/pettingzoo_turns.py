@@ -51,7 +51,6 @@ from robustrl.games.pettingzoo_adapter import (
     MAX_OBS_FEATURES,
     Slices,
     _as_reward,
-    _build_env,
     _call_env,
     _check_action_space,
     _check_num_envs,
@@ -66,6 +65,7 @@ from robustrl.games.pettingzoo_adapter import (
     _seed_streams,
     _two_agents,
     _user_layout,
+    build_copies,
 )
 
 __all__ = ["PettingZooTurnGame"]
@@ -275,17 +275,7 @@ class PettingZooTurnGame(Game):
         # An external game's id is its import path, so describe() and manifests name it.
         self.id = name  # type: ignore[misc]
         self._envs: list[AECEnv] = []
-        try:
-            # One copy first (or the one pettingzoo_game already built): its spaces are checked
-            # before the other num_envs - 1 are built.
-            env = first if first is not None else _build_env(factory, name)
-            self._envs.append(_as_aec(env, name))
-            self._setup(obs_slices, name)
-            for _ in range(1, self.num_envs):
-                self._envs.append(_as_aec(_build_env(factory, name), name))
-        except BaseException:
-            self.close()
-            raise
+        build_copies(self, factory, first, _as_aec, obs_slices, name)
         #: Moves made against the mover's action mask, per seat, since the game was built.
         self.illegal_moves = np.zeros(2, dtype=np.int64)
         self._rngs: list[np.random.Generator] | None = None

@@ -483,29 +483,12 @@ class PPOTrainer:
             ext.shape_rewards(self)
             self.shaping_seconds[ext.name] = time.perf_counter() - began
         f = self.buffer.fields
-        if self.turn_based:
-            advantages, returns = compute_turn_gae(
-                f["rewards"],
-                f["values"],
-                f["terminated"],
-                f["truncated"],
-                f["final_values"],
-                last_values,
-                f["acting"],
-                self.config.gamma,
-                self.config.gae_lambda,
-            )
+        episodes = (f["rewards"], f["values"], f["terminated"], f["truncated"], f["final_values"])
+        discount = (self.config.gamma, self.config.gae_lambda)
+        if self.turn_based:  # over the learner's own moves
+            advantages, returns = compute_turn_gae(*episodes, last_values, f["acting"], *discount)
         else:
-            advantages, returns = compute_gae(
-                f["rewards"],
-                f["values"],
-                f["terminated"],
-                f["truncated"],
-                f["final_values"],
-                last_values,
-                self.config.gamma,
-                self.config.gae_lambda,
-            )
+            advantages, returns = compute_gae(*episodes, last_values, *discount)
         f["advantages"].copy_(advantages)
         f["returns"].copy_(returns)
 
