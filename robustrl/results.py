@@ -114,6 +114,13 @@ def first_problem(error: ValidationError) -> str:
     return f"{error_location(first['loc'])}: {first['msg']}"
 
 
+#: Fewer seeds than this never give "better" or "worse", nor set one attack above another: a
+#: bootstrap interval of two or three differences excludes 0 whenever they share a sign (a
+#: chance of 1/2 or 1/4 under no difference at all), and the across-seed interval of one seed is
+#: the seed's own value.
+MIN_VERDICT_SEEDS = 4
+
+
 class ResultModel(BaseModel):
     """Base of every result model: unknown keys are errors; NaN stays NaN in JSON."""
 

@@ -232,6 +232,22 @@ def test_a_separated_top_method_is_called(attacks):
     )
 
 
+def test_intervals_of_fewer_than_four_seeds_separate_nothing(attacks):
+    by = {a.label: a for a in attacks}
+    few = {}
+    for label in ("baseline", "guided"):
+        short = by[label].model_copy(deep=True)
+        short.final.win_rate.n = 2  # the same far-apart intervals, from two seeds
+        short.versus_baseline = None
+        few[label] = short
+    method = worst_case_method([few["baseline"], few["guided"]])
+    assert few["guided"].final.win_rate.ci[0] > few["baseline"].final.win_rate.ci[1]
+    assert not method.called and method.contenders == [few["baseline"]]
+    assert "their intervals, apart as they are, rest on fewer than 4 seeds" in method.text()
+    # The same intervals over four seeds each do separate them.
+    assert worst_case_method([by["baseline"], by["guided"]]).called
+
+
 def test_the_paired_comparison_alone_can_separate(attacks):
     by = {a.label: a for a in attacks}
     # A baseline whose interval reaches into guided's: only the paired comparison separates.

@@ -504,7 +504,8 @@ def test_html_holds_verdict_and_tables(page: str) -> None:
     attacks = found["Attack"]
     assert [row[1][0] for row in attacks[1:]] == ["baseline", "guided-gradient-l1"]
     best = attacks[2]
-    assert best[0] == "best"
+    # Two seeds each: however far apart their across-seed intervals, no method is singled out.
+    assert best[0] == ""
     assert best[1][7] == "seed 0: 32,768\nseed 1: 24,576"
     assert attacks[1][1][7] == "seed 0: not reached\nseed 1: not reached"
     assert "1 of 2 seeds reached a win rate of 0.500: seed 0 after 24,576 timesteps" in page

@@ -31,7 +31,13 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from robustrl.evaluation.stats import bootstrap_interval
-from robustrl.results import AttackResult, Comparison, PairedDifference, PairedMeasure
+from robustrl.results import (
+    MIN_VERDICT_SEEDS,
+    AttackResult,
+    Comparison,
+    PairedDifference,
+    PairedMeasure,
+)
 
 #: The power at which the minimum detectable difference is computed.
 POWER = 0.8
@@ -107,12 +113,6 @@ def direction_counts(differences: Sequence[float], higher_is_better: bool) -> tu
     up, down = int(np.sum(d > 0)), int(np.sum(d < 0))
     equal = len(d) - up - down
     return (up, down, equal) if higher_is_better else (down, up, equal)
-
-
-#: Fewer paired seeds than this never give "better" or "worse": a bootstrap interval of two
-#: or three differences excludes 0 whenever they share a sign (a chance of 1/2 or 1/4 under no
-#: difference at all), which is no evidence.
-MIN_VERDICT_SEEDS = 4
 
 
 def verdict(

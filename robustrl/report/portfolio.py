@@ -17,10 +17,10 @@ names:
   learning curve had reached the threshold by each timestep.
 
 Two attacks are "told apart" only by evidence: their across-seed intervals of the final win
-rate do not overlap, or their paired comparisons with the run's baseline attack (the
-``versus_baseline`` of :mod:`robustrl.evaluation.paired`) put them on opposite sides (one
-better, the other the baseline itself or worse). A higher mean alone never makes a winner: the
-texts then say "not distinguishable".
+rate do not overlap (each over at least MIN_VERDICT_SEEDS seeds), or their paired comparisons
+with the run's baseline attack (the ``versus_baseline`` of :mod:`robustrl.evaluation.paired`)
+put them on opposite sides (one better, the other the baseline itself or worse). A higher mean
+alone never makes a winner: the texts then say "not distinguishable".
 """
 
 from __future__ import annotations
@@ -29,7 +29,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from robustrl.results import AttackResult, PairedDifference, seed_order, strongest
+from robustrl.results import (
+    MIN_VERDICT_SEEDS,
+    AttackResult,
+    PairedDifference,
+    seed_order,
+    strongest,
+)
 
 #: A median whose middle seeds all reached the threshold, one that leans on a censored seed
 #: (a lower bound), or one that is the budget itself (more than half never reached it).
@@ -195,11 +201,20 @@ class WorstMethod:
             f"{a.final.win_rate.ci[1]:.3f}])"
             for a in self.contenders
         )
+        apart = [
+            a for a in self.contenders if self.top.final.win_rate.ci[0] > a.final.win_rate.ci[1]
+        ]
+        intervals = (
+            f"their intervals, apart as they are, rest on fewer than {MIN_VERDICT_SEEDS} seeds"
+            if len(apart) == len(self.contenders)
+            else f"their intervals overlap or rest on fewer than {MIN_VERDICT_SEEDS} seeds"
+            if apart
+            else "their intervals overlap"
+        )
         why = (
-            "their intervals overlap and their paired comparisons with the baseline do not "
-            "separate them"
+            f"{intervals} and their paired comparisons with the baseline do not separate them"
             if self.compared
-            else "their intervals overlap (these results hold no paired comparison)"
+            else f"{intervals} (these results hold no paired comparison)"
         )
         tied = [self.top, *self.contenders]
         among = "between" if len(tied) == 2 else "among"
@@ -211,17 +226,24 @@ class WorstMethod:
         )
 
 
+def _seeds_enough(*attacks: AttackResult) -> bool:
+    """Whether every attack has the seeds for its across-seed interval to be evidence (two or
+    three seeds' bootstrap interval hugs their values; one seed's is the value itself)."""
+    return all(a.final.win_rate.n >= MIN_VERDICT_SEEDS for a in attacks)
+
+
 def worst_case_method(attacks: Sequence[AttackResult]) -> WorstMethod:
     """The strongest attack (:func:`robustrl.results.strongest`: highest mean final win rate,
     first on ties) and, for every other attack, whether the evidence puts it below: their
-    across-seed intervals do not overlap, or the paired comparisons with the baseline do
-    (:func:`paired_ahead`). ValueError for no attacks."""
+    across-seed intervals do not overlap (both with at least MIN_VERDICT_SEEDS seeds), or the
+    paired comparisons with the baseline do (:func:`paired_ahead`). ValueError for no
+    attacks."""
     top = strongest(attacks)
     contenders, separated = [], []
     for other in attacks:
         if other is top:
             continue
-        if top.final.win_rate.ci[0] > other.final.win_rate.ci[1]:
+        if _seeds_enough(top, other) and top.final.win_rate.ci[0] > other.final.win_rate.ci[1]:
             separated.append((other, "the intervals do not overlap"))
         elif paired_ahead(top, other, "final_win_rate"):
             separated.append((other, "by the paired comparisons with the baseline"))
