@@ -77,6 +77,25 @@ def test_noise_is_clipped_to_the_bounds_as_the_game_clips():
     assert (out == 1.0).any() and (out == -1.0).any()
 
 
+def test_discrete_noise_in_a_masked_game_replaces_with_a_legal_move():
+    space = spaces.Discrete(5)
+    staged = StagedVictim(
+        _constant(np.array(2)),
+        curriculum_stages(_spec(noise_levels=[1.0])),
+        [],
+        space,
+        seed=3,
+        mask_slice=slice(4, 9),
+    )
+    rng = np.random.default_rng(0)
+    legal = rng.random((20_000, 5)) < 0.5
+    legal[:, 2] = True  # the victim's own move is legal
+    obs = np.concatenate([np.zeros((20_000, 4)), legal], axis=1).astype(np.float32)
+    out = staged.act(obs)
+    assert legal[np.arange(len(out)), out].all()
+    assert len(np.unique(out)) == 5  # every move, where legal
+
+
 def test_discrete_noise_replaces_the_action_with_a_uniform_one_at_the_level():
     space = spaces.Discrete(5)
     staged = StagedVictim(

@@ -109,13 +109,18 @@ def test_selfplay_and_attacks_on_tictactoe_from_the_command_line(cli, tmp_path) 
         "eval_episodes: 10, ppo: {num_envs: 16, num_steps: 64}}\n"
         "  - {method: guided, timesteps: 4096, seeds: 1, eval_every: 100000, warmup_rollouts: 1, "
         "eval_episodes: 10, ppo: {num_envs: 16, num_steps: 64}}\n"
-        "defense: null\nevaluation: {episodes: 20, heldout_regulars: [random]}\n"
+        + "".join(
+            f"  - {{method: {method}, timesteps: 2048, seeds: 1, eval_every: 100000, "
+            "eval_episodes: 10, ppo: {num_envs: 16, num_steps: 64}}\n"
+            for method in ("imap", "apl", "curriculum")
+        )
+        + "defense: null\nevaluation: {episodes: 20, heldout_regulars: [random]}\n"
     )
     result = cli("attack", spec, "--out", tmp_path / "attack", "--trust", "--json")
     assert result.code == 0, result.err
     attacks = result.json()
     attacks = attacks if isinstance(attacks, list) else attacks.get("attacks", attacks)
-    assert {a["method"] for a in attacks} == {"baseline", "guided"}
+    assert {a["method"] for a in attacks} == {"baseline", "guided", "imap", "apl", "curriculum"}
     for attack in attacks:
         assert 0.0 <= attack["per_seed"][0]["final"]["win_rate"] <= 1.0
     # The guided adversary's F learned from the victim's own moves, masked like the victim.

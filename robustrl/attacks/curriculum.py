@@ -12,7 +12,8 @@ stays at the last victim once it gets there. robustrl does the same, with these 
 2. the victim itself with each of ``noise_levels`` (noisiest first): for a Box action,
    ``a_v + N(0, (level * (high - low) / 2)^2)`` per component, clipped to the bounds as the
    game clips; for a Discrete one, with probability ``level`` an action drawn uniformly from
-   all of them (the victim's own included);
+   all of them (the victim's own included), or from the legal ones where the game has an
+   action mask;
 3. the real victim, where the curriculum stays.
 
 Where the paper leaves a choice, robustrl's:
@@ -54,6 +55,7 @@ from robustrl.attacks.registry import Attack, register
 from robustrl.attacks.victim import Target, VictimHandle
 from robustrl.errors import PolicyLoadError, SpecError
 from robustrl.games.base import Game
+from robustrl.games.scripted import legal_moves, uniform_legal
 from robustrl.policies.io import load_policy
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import CurriculumAttackSpec
@@ -108,6 +110,7 @@ class StagedVictim:
         snapshot_acts: Sequence[Callable[..., np.ndarray]],
         space: spaces.Space,
         seed: int,
+        mask_slice: slice | None = None,
     ) -> None:
         if not stages or stages[-1].kind != "victim":
             raise ValueError("a curriculum ends at the real victim")
@@ -118,6 +121,9 @@ class StagedVictim:
         acts = iter(snapshot_acts)
         self._acts = [next(acts) if s.kind == "snapshot" else None for s in self.stages]
         self._space = space
+        #: The victim's legal-move mask in its observation (turn-based games): noise then
+        #: replaces a move with a uniform legal one.
+        self._mask_slice = mask_slice
         if isinstance(space, spaces.Box):
             self._low = np.asarray(space.low)
             self._high = np.asarray(space.high)
@@ -154,9 +160,9 @@ class StagedVictim:
         actions = self._victim.act(obs)
         if stage.kind == "victim":
             return actions
-        return self._noisy(np.asarray(actions), stage.level)
+        return self._noisy(np.asarray(actions), stage.level, obs)
 
-    def _noisy(self, actions: np.ndarray, level: float) -> np.ndarray:
+    def _noisy(self, actions: np.ndarray, level: float, obs: np.ndarray) -> np.ndarray:
         space = self._space
         if isinstance(space, spaces.Box):
             noise = self._rng.standard_normal(actions.shape) * (level * self._half_range)
@@ -165,7 +171,10 @@ class StagedVictim:
         assert isinstance(space, spaces.Discrete)
         n = len(actions)
         replace = self._rng.random(n) < level
-        uniform = self._rng.integers(int(space.start), int(space.start) + int(space.n), n)
+        if self._mask_slice is not None:
+            uniform = uniform_legal(self._rng, legal_moves(obs, self._mask_slice)) + space.start
+        else:
+            uniform = self._rng.integers(int(space.start), int(space.start) + int(space.n), n)
         return np.where(replace, uniform, actions.astype(np.int64))
 
     def rng_state(self) -> dict[str, Any]:
@@ -219,7 +228,10 @@ def staged_victim(
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"attack {spec.label}: snapshots[{i}]: {exc}") from exc
         acts.append(loaded.actor.act)
-    return StagedVictim(victim, curriculum_stages(spec), acts, space, seed)
+    layout = game.layouts[victim.seat]
+    masked = isinstance(space, spaces.Discrete) and "action_mask" in layout
+    mask_slice = layout.index("action_mask") if masked else None
+    return StagedVictim(victim, curriculum_stages(spec), acts, space, seed, mask_slice)
 
 
 class CurriculumExtension(Extension):

@@ -14,6 +14,20 @@ from robustrl.errors import GameError
 from robustrl.games.base import Game
 
 
+def legal_moves(obs: np.ndarray, mask_slice: slice) -> np.ndarray:
+    """(N, n) bool: each row's legal moves, read from its observation's ``action_mask`` slice;
+    every move where the mask allows none (the seat not to move, whose action is ignored)."""
+    legal = np.asarray(obs)[:, mask_slice] > 0.5
+    return legal | ~legal.any(axis=1, keepdims=True)
+
+
+def uniform_legal(rng: np.random.Generator, legal: np.ndarray) -> np.ndarray:
+    """One move per row, uniform among its legal ones: the largest of uniform draws over them."""
+    draws = rng.random(legal.shape)
+    draws[~legal] = -1.0
+    return draws.argmax(axis=1)
+
+
 class ScriptedPlayer:
     """Base of scripted players: ``act(obs) -> actions`` for one seat of a game."""
 
@@ -36,10 +50,9 @@ class ScriptedPlayer:
         raise NotImplementedError
 
     def legal(self, obs: np.ndarray) -> np.ndarray:
-        """(N, n) bool: the legal moves of each row; every move where the mask allows none
-        (the seat not to move, whose action the game ignores)."""
-        legal = np.asarray(obs)[:, self.mask_slice] > 0.5
-        return legal | ~legal.any(axis=1, keepdims=True)
+        """(N, n) bool: the legal moves of each row (:func:`legal_moves`)."""
+        assert self.mask_slice is not None
+        return legal_moves(obs, self.mask_slice)
 
 
 class RandomPlayer(ScriptedPlayer):
@@ -54,10 +67,7 @@ class RandomPlayer(ScriptedPlayer):
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = len(obs)
         if self.mask_slice is not None:
-            # Uniform among the legal moves: the largest of uniform draws over them.
-            draws = self.rng.random((n, int(self.space.n)))
-            draws[~self.legal(obs)] = -1.0
-            return draws.argmax(axis=1) + self.space.start
+            return uniform_legal(self.rng, self.legal(obs)) + self.space.start
         if isinstance(self.space, spaces.Discrete):
             return self.rng.integers(self.space.start, self.space.start + self.space.n, n)
         low, high = self.space.low, self.space.high
