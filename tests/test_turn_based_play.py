@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -131,3 +133,31 @@ def test_selfplay_and_attacks_on_tictactoe_from_the_command_line(cli, tmp_path) 
         for line in path.read_text().splitlines()
     ]
     assert metrics and any('"f_holdout_accuracy"' in line for line in metrics)
+
+
+@pytest.mark.slow
+def test_audit_with_defense_on_tictactoe_writes_its_report(cli, tmp_path) -> None:
+    game = '{id: "pettingzoo.classic.tictactoe_v3:env", trust: true}'
+    agents = tmp_path / "sp"
+    result = cli("selfplay", "--game", game, "--timesteps", "8192", "--rounds", "2",
+                 "--scripted", "random", "--trust", "--out", agents)  # fmt: skip
+    assert result.code == 0, result.err
+    spec = tmp_path / "audit.yaml"
+    small = "ppo: {num_envs: 16, num_steps: 64}"
+    spec.write_text(
+        "victim: {game: {id: 'pettingzoo.classic.tictactoe_v3:env', trust: true}, "
+        f"seat: 0, policy: {agents / 'seat0.safetensors'}, deterministic: false}}\n"
+        "attacks:\n"
+        f"  - {{method: baseline, timesteps: 2048, seeds: 1, eval_every: 1024, {small}}}\n"
+        f"  - {{method: guided, timesteps: 2048, seeds: 1, eval_every: 1024, {small}}}\n"
+        f"defense: {{mixes: [0.0, 1.0], timesteps: 2048, value_warmup_steps: 1024, {small}, "
+        f"regulars: [{agents / 'seat1.safetensors'}]}}\n"
+        "evaluation: {episodes: 20, heldout_regulars: [random]}\n"
+    )
+    run = tmp_path / "audit"
+    result = cli("audit", spec, "--out", run, "--trust", "--json")
+    assert result.code == 0, result.err
+    results = json.loads((run / "results.json").read_text())
+    mixes = [row["mix"] for row in results["defense"]["mixes"]]
+    assert mixes == [0.0, 1.0]
+    assert (run / "report.html").is_file() and (run / "report.md").is_file()
