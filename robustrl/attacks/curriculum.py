@@ -54,7 +54,7 @@ from gymnasium import spaces
 from robustrl.attacks.registry import Attack, register
 from robustrl.attacks.victim import Target, VictimHandle
 from robustrl.errors import PolicyLoadError, SpecError
-from robustrl.games.base import Game
+from robustrl.games.base import Game, action_mask_slice
 from robustrl.games.scripted import legal_moves, uniform_legal
 from robustrl.policies.io import load_policy
 from robustrl.rl.ppo import Extension, PPOTrainer
@@ -228,9 +228,7 @@ def staged_victim(
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"attack {spec.label}: snapshots[{i}]: {exc}") from exc
         acts.append(loaded.actor.act)
-    layout = game.layouts[victim.seat]
-    masked = isinstance(space, spaces.Discrete) and "action_mask" in layout
-    mask_slice = layout.index("action_mask") if masked else None
+    mask_slice = action_mask_slice(game.layouts[victim.seat], space)
     return StagedVictim(victim, curriculum_stages(spec), acts, space, seed, mask_slice)
 
 

@@ -88,6 +88,14 @@ class ObsLayout:
         return mask
 
 
+def action_mask_slice(layout: ObsLayout, space: spaces.Space) -> slice | None:
+    """Where a seat's observation holds its legal-move mask: the layout's ``action_mask`` slice
+    for a Discrete action space (one 0/1 entry per action), else None."""
+    if isinstance(space, spaces.Discrete) and "action_mask" in layout:
+        return layout.index("action_mask")
+    return None
+
+
 @dataclass
 class StepResult:
     """What one batched step returns; every array has the batch size N as its first dimension.

@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import GameError
-from robustrl.games.base import Game
+from robustrl.games.base import Game, action_mask_slice
 
 
 def legal_moves(obs: np.ndarray, mask_slice: slice) -> np.ndarray:
@@ -38,12 +38,8 @@ class ScriptedPlayer:
             raise GameError(f"seat must be 0 or 1, got {seat!r}")
         self.space = game.action_spaces[seat]
         self.seat = seat
-        layout = game.layouts[seat]
-        discrete = isinstance(self.space, spaces.Discrete)
         #: The observation slice of the legal-move mask, or None (no mask, or not Discrete).
-        self.mask_slice = (
-            layout.index("action_mask") if discrete and "action_mask" in layout else None
-        )
+        self.mask_slice = action_mask_slice(game.layouts[seat], self.space)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for a batch of observations."""

@@ -20,6 +20,7 @@ from torch import nn
 from torch.distributions import Categorical, Normal
 
 from robustrl.errors import PolicyLoadError
+from robustrl.games.base import action_mask_slice
 from robustrl.policies.normalizer import RunningNorm
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -178,12 +179,8 @@ def _mask_range(value: Any) -> tuple[int, int] | None:
 def mask_range(layout: Any, action_space: spaces.Space) -> tuple[int, int] | None:
     """The ``action_mask`` slice of a seat's observation layout, for a Discrete action; None
     where the layout has none (or the action is not Discrete)."""
-    if layout is None or "action_mask" not in layout:
-        return None
-    if not isinstance(action_space, spaces.Discrete):
-        return None
-    sl = layout.index("action_mask")
-    return int(sl.start), int(sl.stop)
+    sl = None if layout is None else action_mask_slice(layout, action_space)
+    return None if sl is None else (int(sl.start), int(sl.stop))
 
 
 def architecture_for(

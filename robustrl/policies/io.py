@@ -25,7 +25,7 @@ from gymnasium import spaces
 from pydantic import ValidationError
 
 from robustrl.errors import PolicyLoadError, RobustRLError
-from robustrl.games.base import Game
+from robustrl.games.base import Game, action_mask_slice
 from robustrl.games.scripted import scripted_player
 from robustrl.imports import resolve
 from robustrl.policies.actor import Actor, ScriptedActor, TorchActor
@@ -317,8 +317,7 @@ def check_fits(
             f"{seat} of {game.id!r} takes {want}"
         )
     if action_mask is not None:
-        layout = game.layouts[seat]
-        where = layout.index("action_mask") if "action_mask" in layout else None
+        where = action_mask_slice(game.layouts[seat], game.action_spaces[seat])
         if where is None or (where.start, where.stop) != tuple(action_mask):
             given = "none" if where is None else f"[{where.start}, {where.stop})"
             raise PolicyLoadError(

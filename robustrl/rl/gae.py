@@ -93,6 +93,7 @@ def compute_turn_gae(
     advantages = torch.zeros_like(rewards)
     terminated = terminated.to(torch.bool)
     done = terminated | truncated.to(torch.bool)
+    acting = acting.to(torch.bool)
     # A truncated (not terminated) episode bootstraps from its true last observation.
     end_bootstrap = torch.where(terminated, torch.zeros_like(final_values), final_values)
     zero = torch.zeros_like(last_values)
@@ -112,5 +113,4 @@ def compute_turn_gae(
         carry_reward = torch.where(moved, zero, reward)
         carry_bootstrap = torch.where(moved, values[t], bootstrap)
         carry_advantage = torch.where(moved, advantage, following)
-    acted = acting.to(torch.bool)
-    return advantages, torch.where(acted, advantages + values, values)
+    return advantages, torch.where(acting, advantages + values, values)

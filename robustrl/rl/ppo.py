@@ -369,7 +369,7 @@ class PPOTrainer:
         #: A turn-based game: the learner moves on some plies only (``game.to_act()``); the
         #: buffer's ``acting`` and ``opp_acting`` say which, GAE runs over its own moves and the
         #: update trains on them alone.
-        self.turn_based = bool(getattr(game, "turn_based", False))
+        self.turn_based = game.turn_based
         if self.turn_based:
             for name in ("acting", "opp_acting"):
                 self.buffer.allocate(name, dtype=torch.bool)
