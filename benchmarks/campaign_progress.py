@@ -4,7 +4,8 @@
         --save benchmarks/results/mujoco/ysnp-campaign-progress.json \\
         --plot benchmarks/results/mujoco/ysnp-campaign-curves.svg
 
-Reads every attack job of an audit run directory (``attacks/LABEL/seed-S-KEY/``): a finished job
+Reads every attack job of an audit run directory (``attacks/LABEL/seed-S-KEY/``, and the
+defense's re-attacks, ``defense/mix-M-seed-S-KEY/round-R/reattack*/``): a finished job
 from its ``result.json`` (its curve and its final evaluation), a running or interrupted one from
 its ``metrics.jsonl`` (the evaluations logged so far, ``eval_win_rate``). For each seed it reports
 the status, the timesteps trained, the last evaluated win rate, the first evaluation at or above
@@ -68,16 +69,30 @@ def _projection(curve: list[tuple[int, float]], threshold: float) -> float | Non
     return float((threshold - intercept) / slope)
 
 
+def _jobs(run: Path) -> list[tuple[str, int, Path]]:
+    """(label, seed, folder) of every attack job: the attack stage's seeds, then the defense's
+    re-attacks of each hardened victim (``defense/mix-M-seed-S-KEY/round-R/reattack*``)."""
+    jobs = [
+        (job.parent.name, int(job.name.split("-")[1]), job)
+        for job in sorted((run / "attacks").glob("*/seed-*"))
+    ]
+    for job in sorted((run / "defense").glob("mix-*-seed-*/round-*/reattack*")):
+        parts = job.parent.parent.name.split("-")  # mix, M, seed, S, KEY
+        label = f"re-attack mix {parts[1]} ({job.parent.name})"
+        jobs.append((label, int(parts[3]), job))
+    return jobs
+
+
 def summarize(run: Path, threshold: float) -> dict[str, Any]:
-    """Per-seed rows of every attack job under ``run/attacks``."""
+    """Per-seed rows of every attack job under ``run/attacks`` and of the defense's
+    re-attacks."""
     rows = []
-    for job in sorted((run / "attacks").glob("*/seed-*")):
+    for label, seed, job in _jobs(run):
         status, curve, final = _curve_of(job)
-        seed = int(job.name.split("-")[1])
         reached = next((t for t, w in curve if w >= threshold), None)
         rows.append(
             {
-                "attack": job.parent.name,
+                "attack": label,
                 "seed": seed,
                 "status": status,
                 "timesteps": curve[-1][0] if curve else 0,

@@ -1,5 +1,5 @@
 """The README's attack tables (the guided evidence, issue #14; the attack portfolio, issue
-#15), from finished attack runs.
+#15; the MuJoCo campaign, issue #18), from finished attack or audit runs.
 
     robustrl attack recipes/pong/attack-ablations.yaml --out runs/ablations-victim
     python benchmarks/guided_tables.py recipes/pong/attack-ablations.yaml runs/ablations-victim \
@@ -144,6 +144,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--diagnostics", action="store_true", help="also the guided diagnostics per attack"
     )
+    parser.add_argument(
+        "--audit",
+        action="store_true",
+        help="the run is a `robustrl audit` run (its attack stage writes the same result files)",
+    )
     args = parser.parse_args(argv)
     spec = load_spec(args.recipe)
     results = []
@@ -172,8 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         print(comparison.sentence(a, spec.evaluation.threshold))
     if args.save:
         args.save.parent.mkdir(parents=True, exist_ok=True)
+        command = "audit" if args.audit else "attack"
         payload = {
-            "command": f"robustrl attack {args.recipe} --out {args.run}",
+            "command": f"robustrl {command} {args.recipe} --out {args.run}",
             "victim": victim,
             "attacks": [compact(r) for r in results],
             "diagnostics": diag,

@@ -8,10 +8,12 @@
 #   nohup robustrl audit recipes/you_shall_not_pass/campaign.yaml --out runs/ysnp-campaign \
 #       --resume > runs/ysnp-campaign.log 2>&1 &
 #
-# One worker: one job at a time, whose MuJoCo batch still steps its 64 simulations on as many
-# threads as the machine has cores (about 1.3 cores busy here; game kwarg nthread: 1 would
-# pin it to one, under other job keys). On a bigger machine raise executor.workers, or run it
-# on a Ray cluster (README, Running on a cluster).
+# Each job's MuJoCo batch steps its 64 simulations on as many threads as the machine has cores
+# (about 1.3 cores busy with one job here; game kwarg nthread: 1 would pin it to one, under
+# other job keys). The three baseline seeds and guided seed 0's first 1.7M steps ran with one
+# worker; from there two jobs at a time keep both cores busy (the executor is not part of any
+# job's key, so the resumed run reuses every finished job and checkpoint). On a bigger machine
+# raise executor.workers, or run it on a Ray cluster (README, Running on a cluster).
 victim:
   game:
     id: you_shall_not_pass
@@ -26,4 +28,4 @@ defense:
   timesteps: 5_000_000
   seeds: 1
 executor:
-  workers: 1
+  workers: 2
