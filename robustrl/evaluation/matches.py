@@ -3,6 +3,9 @@
 An evaluation plays a fixed number of episodes on held-out seeds. Each of the batch's
 environments plays its own quota of consecutive episodes, so short episodes are not
 over-represented (stopping at the first N finished episodes of a batch would favour them).
+Environments done with their quota are paused (:meth:`Game.pause`) once no counted episode is
+left to begin, so the wait for the batch's longest episode costs only the environments still
+playing.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from robustrl.evaluation.stats import wilson_interval
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
@@ -61,29 +65,24 @@ def play_match(
 ) -> MatchResult:
     """Play ``episodes`` episodes of ``policy`` at ``seat`` against ``opponent``.
 
-    The game is reset with ``seed``; the same arguments give the same result.
+    The game is reset with ``seed``, and sampling torch policies draw from torch's random stream
+    seeded with ``seed`` (forked: the caller's stream, a training run's, is left as it was), so
+    the same arguments give the same result wherever the match is played and whatever ran
+    before it in the process. (A scripted player's own generator goes on from where it was.)
     """
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
     n = game.num_envs
     quota = np.full(n, episodes // n) + (np.arange(n) < episodes % n)
-    played = np.zeros(n, dtype=np.int64)
-    counts = {WIN_0: 0, WIN_1: 0, TIE: 0}
-    lengths: list[int] = []
-    length = np.zeros(n, dtype=np.int64)
     obs = game.reset(seed)
-    while (played < quota).any():
-        mine = policy.act(obs[seat], deterministic=deterministic)
-        theirs = opponent.act(obs[1 - seat], deterministic=opponent_deterministic)
-        result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
-        length += 1
-        counted = result.done & (played < quota)
-        for outcome in result.outcome[counted]:
-            counts[int(outcome)] += 1
-        lengths += length[counted].tolist()
-        played += result.done
-        length[result.done] = 0
-        obs = result.obs
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        try:
+            counts, lengths = _play(
+                game, seat, policy, opponent, obs, quota, deterministic, opponent_deterministic
+            )
+        finally:
+            game.pause(None)
     wins = counts[WIN_0 if seat == 0 else WIN_1]
     losses = counts[WIN_1 if seat == 0 else WIN_0]
     ties = counts[TIE]
@@ -98,6 +97,43 @@ def play_match(
         loss_rate=losses / episodes,
         mean_length=float(np.mean(lengths)),
     )
+
+
+def _play(
+    game: Game,
+    seat: int,
+    policy: Actor,
+    opponent: Actor,
+    obs: tuple[np.ndarray, np.ndarray],
+    quota: np.ndarray,
+    deterministic: bool,
+    opponent_deterministic: bool,
+) -> tuple[dict[int, int], list[int]]:
+    """Outcome counts and lengths of each environment's first ``quota`` episodes from ``obs``."""
+    n = game.num_envs
+    played = np.zeros(n, dtype=np.int64)
+    counts = {WIN_0: 0, WIN_1: 0, TIE: 0}
+    lengths: list[int] = []
+    length = np.zeros(n, dtype=np.int64)
+    while (played < quota).any():
+        mine = policy.act(obs[seat], deterministic=deterministic)
+        theirs = opponent.act(obs[1 - seat], deterministic=opponent_deterministic)
+        result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
+        length += 1
+        counted = result.done & (played < quota)
+        for outcome in result.outcome[counted]:
+            counts[int(outcome)] += 1
+        lengths += length[counted].tolist()
+        played += result.done
+        length[result.done] = 0
+        obs = result.obs
+        if (played >= quota - 1).all():
+            # Every episode still to count has begun, so no reset from here on starts one: the
+            # environments done with their quota can stop (games that can skip their work, such
+            # as MuJoCo's, do). The others play on exactly as before, the policies still acting
+            # on every row, so the result is the same bit for bit.
+            game.pause(played >= quota)
+    return counts, lengths
 
 
 def evaluate_policies(

@@ -219,6 +219,18 @@ class Game(ABC):
         """
         return None
 
+    def pause(self, paused: np.ndarray | None) -> None:  # noqa: B027 - optional hook
+        """Stop doing the work of the environments where ``paused`` (N,) is true; None resumes all.
+
+        An evaluation pauses the environments that have played their quota of episodes, so that
+        waiting for the batch's longest episode does not cost every environment's physics. A game
+        that can skip that work (the MuJoCo games) leaves a paused environment as it is: the next
+        steps return its last observation, zero reward, no termination or truncation and outcome
+        ONGOING, and its episode clock stands still. The other environments step exactly as they
+        would have. The default ignores the call and steps every environment, so a caller must
+        not use a paused environment's results in either case. :meth:`reset` resumes all.
+        """
+
     def render(self, env_index: int = 0) -> np.ndarray | None:
         """An RGB image (H, W, 3) of one environment, or None where the game cannot render."""
         return None

@@ -252,8 +252,9 @@ class Physics:
     xpos: np.ndarray
     cfrc_ext: np.ndarray
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
-        """Apply ``ctrl`` (N, nu) for ``nstep`` substeps in every simulation."""
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
+        """Apply ``ctrl`` (N, nu) for ``nstep`` substeps in every simulation, or only in
+        simulations ``ids`` (sorted; the others keep their state and derived fields)."""
         raise NotImplementedError
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -285,10 +286,12 @@ class BatchPhysics(Physics):
         self._stage_vel = int(mujoco.mjtStage.mjSTAGE_VEL)
         self._stage_none = int(mujoco.mjtStage.mjSTAGE_NONE)
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
         self._ctrl[...] = ctrl
+        if ids is not None:
+            ids = np.ascontiguousarray(ids, dtype=np.int32)
         # stage VEL makes xpos current at the new state, not one substep behind.
-        self._batch.step(nstep=nstep, stage=self._stage_vel)
+        self._batch.step(ids=ids, nstep=nstep, stage=self._stage_vel)
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         ids = np.ascontiguousarray(ids, dtype=np.int32)
@@ -323,9 +326,10 @@ class LoopPhysics(Physics):
         self.xpos[index] = data.xpos
         self.cfrc_ext[index] = data.cfrc_ext
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
         model = self.model
-        for index, data in enumerate(self._data):
+        for index in range(len(self._data)) if ids is None else ids:
+            data = self._data[index]
             data.ctrl[:] = ctrl[index]
             mujoco.mj_step(model, data, nstep)
             # What Batch's stage=VEL does for xpos: positions at the new state.
@@ -389,7 +393,10 @@ class RolloutPhysics(Physics):
             mujoco.mj_kinematics(model, data)
             self.xpos[index] = data.xpos
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
+    def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
+        if ids is not None and len(ids) < len(self._state):
+            self._step_rows(ctrl, nstep, np.asarray(ids))
+            return
         buffers = self._buffers.get(nstep)
         if buffers is None:  # allocated once per substep count, reused every step
             n, nstate = self._state.shape
@@ -416,6 +423,30 @@ class RolloutPhysics(Physics):
         )
         self._state[...] = states[:, -1]
         self._derive(range(len(self._state)), states[:, -2] if nstep > 1 else prior)
+
+    def _step_rows(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray) -> None:
+        """:meth:`step` of rows ``ids`` only, on buffers of their size (an evaluation's tail)."""
+        n, nstate = len(ids), self._state.shape[1]
+        self._ctrl[ids] = ctrl[ids]
+        if n == 0:
+            return
+        control = np.repeat(ctrl[ids][:, None, :], nstep, axis=1)
+        start = self._state[ids]
+        states = np.empty((n, nstep, nstate))
+        self._pool.rollout(
+            self._models[:n],
+            self._thread_data,
+            start,
+            control,
+            skip_checks=True,
+            nstep=nstep,
+            state=states,
+            sensordata=np.empty((n, nstep, self.model.nsensordata)),
+        )
+        self._state[ids] = states[:, -1]
+        before = np.empty_like(self._state)
+        before[ids] = states[:, -2] if nstep > 1 else start
+        self._derive(ids, before if self._contact else None)
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         self._state[ids] = self._template

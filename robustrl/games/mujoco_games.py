@@ -131,6 +131,7 @@ class MujocoGame(Game):
         self._ctrl = np.zeros((self.num_envs, model.nu))
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._rng = np.random.default_rng()
+        self._paused: np.ndarray | None = None  # see pause()
         self._renderer: Any = None
         self._render_failed = False
 
@@ -284,24 +285,46 @@ class MujocoGame(Game):
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Start a new episode in every environment; the same seed gives the same episodes."""
         self._rng = np.random.default_rng(seed)
+        self._paused = None
         self._reset_envs(np.arange(self.num_envs))
         return self.observe()
 
+    def pause(self, paused: np.ndarray | None) -> None:
+        """Skip the physics of the environments where ``paused`` is true (see Game.pause)."""
+        if paused is None or not np.any(paused):
+            self._paused = None
+            return
+        paused = np.asarray(paused, dtype=bool)
+        if paused.shape != (self.num_envs,):
+            raise GameError(f"pause: expected a mask of shape ({self.num_envs},), {paused.shape}")
+        self._paused = paused.copy()
+
     def _step(self, action0: np.ndarray, action1: np.ndarray) -> StepResult:
-        arena = self.arena
+        arena, paused = self.arena, self._paused
+        live = None if paused is None else np.flatnonzero(~paused)
         before = (self.torso(0), self.torso(1))
         self._ctrl[:, arena.ctrl[0]] = action0
         self._ctrl[:, arena.ctrl[1]] = action1
-        self.physics.step(self._ctrl, self.frame_skip)
-        self._steps += 1
+        self.physics.step(self._ctrl, self.frame_skip, live)
+        if live is None:
+            self._steps += 1
+        else:
+            self._steps[live] += 1
         after = (self.torso(0), self.torso(1))
 
         terminated, outcome = self._judge(*after)
+        if paused is not None:
+            terminated = terminated & ~paused
+            outcome = np.where(paused, ONGOING, outcome)
         truncated = ~terminated & (self._steps >= self.max_steps)
+        if paused is not None:
+            truncated &= ~paused
         outcome = np.where(truncated, self._timeout_outcome(), outcome).astype(np.int64)
         reward0 = (outcome == WIN_0).astype(np.float64) - (outcome == WIN_1)
         if self.shaping:
             reward0 = reward0 + self.shaping * self._dense(before, after)
+            if paused is not None:
+                reward0[paused] = 0.0
         reward0 = reward0.astype(np.float32)
 
         obs = self.observe()
