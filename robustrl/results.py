@@ -259,7 +259,21 @@ class SeedResult(ResultModel):
 
     seed: int = Field(description="The training seed.")
     timesteps: int = Field(description="Timesteps trained.")
-    wall_s: float = Field(description="Wall time of the training, in seconds.")
+    wall_s: float = Field(
+        description=(
+            "Wall time of the training, in seconds, over every process that ran it (a resumed "
+            "run adds the time its checkpoint recorded)."
+        )
+    )
+    wall_complete: bool = Field(
+        default=True,
+        description=(
+            "False (the only value written) when the run resumed from a checkpoint of an "
+            "older release, which did not record its time: wall_s and timing then cover only "
+            "the last process. Older releases never wrote it; their wall_s and timing are the "
+            "last process's."
+        ),
+    )
     steps_per_s: float = Field(
         description="Training throughput of this process (0.0 when the run only resumed)."
     )
@@ -277,9 +291,9 @@ class SeedResult(ResultModel):
     timing: dict[str, float] = Field(
         default_factory=dict,
         description=(
-            "Where this process's training time went: seconds of rollout, update and each "
-            "extension (evaluation: the learning curve; guided: surrogates and explainer), and "
-            "env-steps/s of rollout and update alone (empty when the run only resumed)."
+            "Where the training time went, over the same processes as wall_s: seconds of "
+            "rollout, update and each extension (evaluation: the learning curve; guided: "
+            "surrogates and explainer), and env-steps/s of rollout and update alone."
         ),
     )
     stages: list[StageChange] | None = Field(
@@ -292,6 +306,8 @@ class SeedResult(ResultModel):
         data = handler(self)
         if isinstance(data, dict) and data.get("stages", 0) is None:
             del data["stages"]  # only curricula have stages; older results have none
+        if isinstance(data, dict) and data.get("wall_complete") is True:
+            del data["wall_complete"]  # written only where it is false, as results were
         return data
 
 
@@ -543,7 +559,9 @@ class RetrainRecord(ResultModel):
 
     timesteps: int = Field(description="Timesteps retrained.")
     warmup_timesteps: int = Field(description="Timesteps of the value-head warm-up (0: none).")
-    wall_s: float = Field(description="Wall time, in seconds.")
+    wall_s: float = Field(
+        description="Wall time, in seconds, over every process that ran it (warm-up included)."
+    )
     steps_per_s: float = Field(description="Throughput.")
     fresh_critic: bool = Field(description="Whether the victim got a fresh value head.")
     last_metrics: Metrics = Field(description="The last training iteration's numeric metrics.")

@@ -377,3 +377,16 @@ def test_a_two_method_attack_run_carries_the_comparison(victim_file: Path, tmp_p
     assert written["versus_baseline"] == c.model_dump(mode="json")
     baseline_written = tmp_path / "run" / "attacks" / base.label / "result.json"
     assert "versus_baseline" not in json.loads(baseline_written.read_text(encoding="utf-8"))
+
+
+def test_no_wall_time_ratio_when_a_seed_time_before_its_resume_is_unknown():
+    curves = {0: [(1000, 0.3), (2000, 0.5)], 1: [(1000, 0.2), (2000, 0.4)]}
+    base = make_attack("baseline", "baseline", curves, budget=2000, wall_s=10.0)
+    guided = make_attack("guided", "guided", curves, budget=2000, wall_s=20.0)
+    assert compare_attacks(guided, base, samples=200).wall_time_ratio == pytest.approx(2.0)
+    resumed = guided.model_copy(deep=True)
+    resumed.per_seed[1].wall_complete = False  # resumed from an older release's checkpoint
+    c = compare_attacks(resumed, base, samples=200)
+    assert c.wall_time_ratio is None
+    assert "guided seed 1" in c.absent["wall_time_ratio"]
+    assert c.final_win_rate is not None  # the rest of the comparison stands

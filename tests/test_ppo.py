@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -308,3 +309,36 @@ def test_minibatch_loss_is_the_ppo_objective_plus_extension_terms():
     trainer.frozen_actor = True  # the value warm-up: the value term alone (plus extensions)
     frozen = trainer.minibatch_loss(dict(batch))
     torch.testing.assert_close(frozen.loss.detach(), cfg.vf_coef * v + 0.25)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _slow_then_killed(metrics, trainer):
+    time.sleep(0.3)  # time the first process spends, which a resumed one must report
+    if metrics["iteration"] == 4:  # killed right after the checkpoint at iteration 4
+        raise _Stop
+
+
+def test_a_resumed_run_reports_the_wall_time_of_every_process(tmp_path: Path):
+    with pytest.raises(_Stop):
+        _trainer(3, tmp_path).train(_slow_then_killed)
+    resumed = _trainer(3, tmp_path, resume=True).train()
+    assert resumed.resumed_from == 4 and resumed.wall_complete
+    assert resumed.wall_s >= 4 * 0.3  # the first process's four iterations are counted
+    assert resumed.seconds["rollout"] > 0
+
+
+def test_a_checkpoint_without_recorded_time_gives_an_incomplete_wall_time(tmp_path: Path):
+    from robustrl.rl import checkpoint
+
+    with pytest.raises(_Stop):
+        _trainer(3, tmp_path).train(_slow_then_killed)
+    path = tmp_path / "checkpoint.pt"
+    state = checkpoint.load(path, lambda s: None)
+    state.pop("elapsed")  # as an older release wrote it
+    checkpoint.save(path, state)
+    result = _trainer(3, tmp_path, resume=True).train()
+    assert result.resumed_from == 4 and not result.wall_complete
+    assert result.wall_s < 4 * 0.3  # only the resumed process's own time

@@ -10,7 +10,6 @@ one is reused, is the audit's business (:mod:`robustrl.audit.jobs`).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -111,11 +110,9 @@ def train_adversary(
             trainer = PPOTrainer(
                 game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
             )
-            start = time.perf_counter()
             label = f"{attack.label} seed {seed}"
             with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
                 trained = trainer.train(bar)
-            wall = time.perf_counter() - start
         with game_for(victim.game, evaluation) as final_game:
             final = match(final_game, seat, TorchActor(policy), handle, evaluation, FINAL_OFFSET)
         observation_shape = list(game.observation_spaces[seat].shape)
@@ -139,7 +136,8 @@ def train_adversary(
     return SeedResult(
         seed=seed,
         timesteps=trainer.global_step,
-        wall_s=round(wall, 2),
+        wall_s=round(trained.wall_s, 2),
+        wall_complete=trained.wall_complete,
         steps_per_s=round(trained.steps_per_s, 1),
         curve=[CurvePoint(**point) for point in curve.curve],
         final=MatchRecord(**final.to_dict()),
@@ -150,7 +148,10 @@ def train_adversary(
             for k, v in trained.last_metrics.items()
             if isinstance(v, (int, float)) and not isinstance(v, bool)
         },
-        timing=phase_timing(trained.seconds, trained.trained_steps),
+        # the phase seconds cover the whole run when its time is complete, else this call
+        timing=phase_timing(
+            trained.seconds, trained.timesteps if trained.wall_complete else trained.trained_steps
+        ),
         **method.seed_details(seed),
     )
 

@@ -8,7 +8,6 @@ advantages computed from an untrained value function and undo what the victim kn
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,8 +79,7 @@ def retrain_policy(
         policy = policy.with_fresh_critic(seed)
     batch = make(game, num_envs=ppo.num_envs, seed=seed)
     pool = OpponentPool(list(opponents), ppo.num_envs, seed)
-    start = time.perf_counter()
-    warmed = 0
+    warmed, warmed_up = 0, None
     if warmup_steps > 0 and (fresh or always_warm_up):
         warmup = PPOTrainer(
             batch,
@@ -96,13 +94,15 @@ def retrain_policy(
             frozen_actor=True,
         )
         with TrainingProgress(f"{label} value warm-up", warmup.total_timesteps, progress) as bar:
-            warmed = warmup.train(bar).timesteps
+            warmed_up = warmup.train(bar)
+        warmed = warmed_up.timesteps
     trainer = PPOTrainer(
         batch, seat, policy, pool, ppo, timesteps, seed, out / TRAIN_DIR, extensions, resume=resume
     )
     with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
         trained: TrainResult = trainer.train(bar)
-    wall = time.perf_counter() - start
+    # each trainer's time over every process that ran it (a resumed job adds its checkpoint's)
+    wall = trained.wall_s + (0.0 if warmed_up is None else warmed_up.wall_s)
     batch.close()
     return policy, RetrainResult(
         timesteps=trained.timesteps,

@@ -267,7 +267,18 @@ def compare_attacks(
             **stats,
         )
         base_wall = _wall_time(baseline, set(common))
-        if base_wall > 0:
+        partial = [
+            f"{r.label} seed {s.seed}"
+            for r in (method, baseline)
+            for s in r.per_seed
+            if s.seed in set(common) and not s.wall_complete
+        ]
+        if partial:
+            absent["wall_time_ratio"] = (
+                f"the time before a resume is not recorded for {', '.join(partial)} (resumed "
+                "from a checkpoint of an older release)"
+            )
+        elif base_wall > 0:
             ratio = _wall_time(method, set(common)) / base_wall
         else:
             absent["wall_time_ratio"] = "the baseline's paired seeds took no recorded time"

@@ -220,15 +220,21 @@ class TrainResult:
 
     timesteps: int
     iterations: int
+    #: Wall seconds of the whole run: this call's, plus, after a resume, those recorded in the
+    #: checkpoint up to where it was taken (work redone after a kill counts once).
     wall_s: float
+    #: Throughput of this call: its timesteps over its seconds.
     steps_per_s: float
     resumed_from: int | None
     last_metrics: dict[str, Any]
-    #: Seconds this process spent per phase: ``rollout``, ``update`` and each extension's hooks
-    #: (``evaluation``: the learning curve; ``guided``: surrogates and explainer).
+    #: Seconds per phase, over the whole run as ``wall_s``: ``rollout``, ``update`` and each
+    #: extension's hooks (``evaluation``: the learning curve; ``guided``: surrogates, explainer).
     seconds: dict[str, float] = field(default_factory=dict)
     #: Timesteps trained by this call (fewer than ``timesteps`` after a resume).
     trained_steps: int = 0
+    #: False when the run resumed from a checkpoint of an older release, which did not record
+    #: its time: ``wall_s`` and ``seconds`` then cover only what ran since.
+    wall_complete: bool = True
 
 
 @dataclass
@@ -381,6 +387,10 @@ class PPOTrainer:
         self.obs: np.ndarray
         self.opp_obs: np.ndarray
         self._resumed_metrics: dict[str, Any] = {}
+        # Time spent before this call (from the checkpoint; None: not recorded there) and the
+        # running call's start and phase seconds, which save_checkpoint adds to it.
+        self._earlier: dict[str, Any] | None = {"wall_s": 0.0, "seconds": {}}
+        self._call: tuple[float, dict[str, float]] | None = None
 
     # -- seeding and checkpoints -----------------------------------------------------------
 
@@ -412,8 +422,21 @@ class PPOTrainer:
             "extensions": {ext.name: ext.state_dict() for ext in self.extensions},
             # A run resumed at its end reports the same last metrics as an uninterrupted one.
             "last_metrics": json.dumps(last_metrics or {}),
+            "elapsed": json.dumps(self._elapsed()),
         }
         checkpoint.save(path, state)
+
+    def _elapsed(self) -> dict[str, Any] | None:
+        """The run's wall and phase seconds so far (None if time before a resume is unknown)."""
+        if self._earlier is None:
+            return None
+        wall, seconds = float(self._earlier["wall_s"]), dict(self._earlier["seconds"])
+        if self._call is not None:
+            start, spent = self._call
+            wall += time.perf_counter() - start
+            for name, value in spent.items():
+                seconds[name] = seconds.get(name, 0.0) + value
+        return {"wall_s": wall, "seconds": seconds}
 
     def _identity(self) -> dict[str, Any]:
         """What a checkpoint must match to be resumed by this trainer."""
@@ -452,6 +475,8 @@ class PPOTrainer:
         self.iteration = int(state["iteration"])
         self.global_step = int(state["global_step"])
         self._resumed_metrics = json.loads(state.get("last_metrics") or "{}")
+        # Checkpoints of earlier releases did not record the time spent (null, or no key).
+        self._earlier = json.loads(state["elapsed"]) if state.get("elapsed") else None
         self._truncate_metrics(self.iteration)
         return self.iteration
 
@@ -713,6 +738,7 @@ class PPOTrainer:
         start_step, start = self.global_step, time.perf_counter()
         metrics: dict[str, Any] = dict(self._resumed_metrics)
         seconds = dict.fromkeys(["rollout", "update", *(ext.name for ext in self.extensions)], 0.0)
+        self._call = (start, seconds)
         while self.iteration < self.num_iterations:
             if self.iteration % self.checkpoint_every == 0 or self.iteration == resumed:
                 self._restart_streams()
@@ -768,13 +794,17 @@ class PPOTrainer:
             events.close()
         wall = time.perf_counter() - start
         done_steps = self.global_step - start_step
+        elapsed = self._elapsed()
+        self._call = None
+        total = elapsed if elapsed is not None else {"wall_s": wall, "seconds": seconds}
         return TrainResult(
             self.global_step,
             self.iteration,
-            wall,
+            total["wall_s"],
             done_steps / wall if wall > 0 else 0.0,
             resumed,
             metrics,
-            {k: round(v, 3) for k, v in seconds.items()},
+            {k: round(v, 3) for k, v in total["seconds"].items()},
             done_steps,
+            wall_complete=elapsed is not None,
         )
