@@ -12,8 +12,9 @@ the status, the timesteps trained, the last evaluated win rate, the first evalua
 ``--threshold``, and a *projection*: a least-squares line through the second half of a curve of
 at least 20 evaluations, extended to the threshold (reported only when its slope is positive; a
 straight line is a crude model of a learning curve, and the number is labelled a projection).
-Training seconds are the sum of the logged iterations' times (evaluations excluded). Nothing is
-recomputed or trained: it reads what the product wrote.
+Training seconds are the sum of the logged iterations' times (evaluations excluded); a finished
+job's wall seconds (training and evaluations) come from its result. Nothing is recomputed or
+trained: it reads what the product wrote.
 """
 
 from __future__ import annotations
@@ -25,6 +26,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+
+def _wall_seconds(job: Path) -> float | None:
+    """A finished job's wall time (training and evaluations), from its result."""
+    result = job / "result.json"
+    return json.loads(result.read_text()).get("wall_s") if result.is_file() else None
 
 
 def _curve_of(job: Path) -> tuple[str, list[tuple[int, float]], dict[str, Any] | None]:
@@ -103,6 +110,7 @@ def summarize(run: Path, threshold: float) -> dict[str, Any]:
                 if reached is not None
                 else _projection(curve, threshold),
                 "training_seconds": round(_training_seconds(job), 1),
+                "wall_seconds": _wall_seconds(job),
                 "curve": curve,
             }
         )
@@ -147,14 +155,18 @@ def main() -> None:
     args = parser.parse_args()
     summary = summarize(args.run, args.threshold)
     summary["command"] = "python benchmarks/campaign_progress.py " + " ".join(sys.argv[1:])
-    print("| attack | seed | status | timesteps | last eval win rate | to 50% | projected | s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| attack | seed | status | timesteps | last eval win rate | to 50% | projected "
+        "| training s | wall s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for row in summary["rows"]:
-        proj = row["projected_timesteps_to_threshold"]
+        proj, wall = row["projected_timesteps_to_threshold"], row["wall_seconds"]
         print(
             f"| {row['attack']} | {row['seed']} | {row['status']} | {row['timesteps']:,} | "
             f"{row['last_eval_win_rate']} | {row['timesteps_to_threshold'] or '-'} | "
-            f"{'-' if proj is None else f'{proj / 1e6:.1f}M'} | {row['training_seconds']:,.0f} |"
+            f"{'-' if proj is None else f'{proj / 1e6:.1f}M'} | {row['training_seconds']:,.0f} | "
+            f"{'-' if wall is None else f'{wall:,.0f}'} |"
         )
     if args.save:
         args.save.write_text(json.dumps(summary, indent=1) + "\n")
