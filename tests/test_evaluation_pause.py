@@ -15,6 +15,7 @@ from robustrl.games.base import Game, ObsLayout, StepResult
 from robustrl.games.mujoco_bodies import AVAILABLE_BACKENDS
 from robustrl.games.mujoco_games import YouShallNotPass
 from robustrl.games.scripted import scripted_player
+from robustrl.games.testing import GameCheckError, check_game
 from robustrl.policies.actor import ScriptedActor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.policies.io import load_policy
@@ -192,3 +193,62 @@ def test_environments_pause_only_once_no_counted_episode_is_left_to_begin():
         # no environment was still to begin a counted episode
         assert (finished >= quota - 1).all()
         np.testing.assert_array_equal(paused, finished >= quota)
+
+
+class _Clock(Game):
+    """Observation: each environment's step count; episodes of lengths[i] steps. ``pausing``
+    says how its pause() behaves: right, ignored (but overridden), or freezing every env."""
+
+    id = "clock"
+
+    def __init__(self, num_envs: int = 4, pausing: str = "right") -> None:
+        super().__init__(num_envs)
+        box = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        obs = spaces.Box(0.0, 100.0, (1,), dtype=np.float32)
+        self.observation_spaces = (obs, obs)
+        self.action_spaces = (box, box)
+        self.layouts = (ObsLayout.from_sizes(x=1), ObsLayout.from_sizes(x=1))
+        self.lengths = 3 + np.arange(num_envs) * 2
+        self.max_steps = int(self.lengths.max())
+        self.clock = np.zeros(num_envs, dtype=np.int64)
+        self.pausing = pausing
+        self.paused = np.zeros(num_envs, dtype=bool)
+
+    def _obs(self):
+        x = self.clock.astype(np.float32)[:, None]
+        return x, x.copy()
+
+    def reset(self, seed=None):
+        self.clock[:] = 0
+        self.paused[:] = False
+        return self._obs()
+
+    def pause(self, paused):
+        if self.pausing == "ignored":
+            return
+        mask = np.zeros(self.num_envs, dtype=bool) if paused is None else np.asarray(paused)
+        self.paused = np.ones(self.num_envs, dtype=bool) if self.pausing == "all" else mask
+
+    def _step(self, action0, action1):
+        live = ~self.paused
+        self.clock[live] += 1
+        done = (self.clock >= self.lengths) & live
+        final = self._obs()
+        self.clock[done] = 0
+        reward = done.astype(np.float32)
+        return StepResult(
+            obs=self._obs(),
+            reward=(reward, -reward),
+            terminated=done,
+            truncated=np.zeros(self.num_envs, dtype=bool),
+            outcome=np.where(done, WIN_0, ONGOING),
+            final_obs=final,
+        )
+
+
+def test_check_game_checks_a_game_that_pauses():
+    check_game(_Clock(pausing="right"), random_starts=False)
+    with pytest.raises(GameCheckError, match="paused environment"):
+        check_game(_Clock(pausing="ignored"), random_starts=False)
+    with pytest.raises(GameCheckError, match="differs from the unpaused run"):
+        check_game(_Clock(pausing="all"), random_starts=False)

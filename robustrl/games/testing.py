@@ -46,6 +46,11 @@ second for pong and a few seconds for the MuJoCo games. What it checks, in order
    least until one step after the first episode ended: a seed fixes the whole sequence of
    episodes, automatic resets included. A turn-based game is replayed once more with other
    actions for the seat that does not act: it must ignore them (the same results again).
+   A game that implements :meth:`~robustrl.games.Game.pause` is replayed with every other
+   environment paused: paused environments return their last observation, zero rewards, no
+   termination or truncation and outcome ONGOING; the others give the first run's results until
+   the first episode ends (resets may draw from a stream the paused ones no longer use); and
+   ``reset(seed)`` resumes them all.
 5. Bad actions, per seat: ``step`` raises :class:`~robustrl.errors.GameError` for a wrong batch
    size, a wrong shape, strings, Python objects, NaN and, for ``Discrete``, values out of range
    or not whole numbers; a refused step leaves the game as it was; out-of-range ``Box`` actions
@@ -269,6 +274,7 @@ class _Checker:
         self.check_resets()
         self.play()
         self.replay()
+        self.check_pause()
         if self.turn_based:
             self.check_ignored_actions()
         self.check_bad_actions()
@@ -782,6 +788,7 @@ class _Checker:
         ended = np.zeros(n, dtype=bool)
         self.trace: list[tuple[Any, ...]] = []
         first_done = None
+        self.first_done: int | None = None
         for t in range(1, total + 1):
             at = f"step {t}"
             actions = self.actions(rng)
@@ -816,6 +823,7 @@ class _Checker:
                 )
             if first_done is None and done.any():
                 first_done = t
+                self.first_done = t
             if t <= max(_MIN_REPLAY, (first_done or total) + 1):
                 self.trace.append(self.record(result))
         if max_steps == 0 and not ended.all():
@@ -859,6 +867,70 @@ class _Checker:
                         seat=seat,
                         env=env,
                     )
+
+    def check_pause(self) -> None:
+        """For a game that overrides Game.pause: paused environments stand still, the others
+        replay the trace until the first episode ended, and reset() resumes every one."""
+        if type(self.game).pause is Game.pause:
+            return  # the default ignores pause: nothing to check
+        seed, n = self.seed, self.n
+        paused = np.arange(n) % 2 == 1 if n > 1 else np.ones(n, dtype=bool)
+        names = ("obs", "obs", "final_obs", "final_obs", "reward", "reward")
+        names = (*names, "terminated", "truncated", "outcome")
+        seats = (0, 1, 0, 1, 0, 1, None, None, None)
+
+        def compare(got: tuple[Any, ...], want: tuple[Any, ...], rows: np.ndarray, at: str) -> None:
+            for name, seat, a, b in zip(names, seats, got, want, strict=True):
+                diff = np.array([x != y for x, y in zip(a, b, strict=True)]) & rows
+                if diff.any():
+                    self.fail(
+                        f"with other environments paused, {name} differs from the unpaused run: "
+                        "pause() must leave the environments it does not pause as they were",
+                        at=at,
+                        seat=seat,
+                        env=_first(diff)[0],
+                    )
+
+        self.call("pause(mask)", "pause", lambda: self.game.pause(paused))
+        self.reset(seed)
+        rng = np.random.default_rng(seed)
+        at = f"step 1 after pause(mask) and then reset(seed={seed})"
+        got = self.record(self.step(self.actions(rng), at))
+        compare(got, self.trace[0], np.ones(n, dtype=bool), at + " (reset must resume all)")
+
+        obs = self.reset(seed)
+        self.call("pause(mask)", "pause", lambda: self.game.pause(paused))
+        held = [_digests(o) for o in obs]
+        rng = np.random.default_rng(seed)
+        last = len(self.trace) if self.first_done is None else self.first_done - 1
+        which = ", ".join(str(i) for i in np.flatnonzero(paused))
+        for t, want in enumerate(self.trace[:last], start=1):
+            at = f"step {t} after reset(seed={seed}) with environments {which} paused"
+            result = self.step(self.actions(rng), at)
+            self.check_result(result, at)
+            compare(self.record(result), want, ~paused, at)
+            for seat in (0, 1):
+                stale = np.array(
+                    [d != h for d, h in zip(_digests(result.obs[seat]), held[seat], strict=True)]
+                )
+                moved = (stale | (np.asarray(result.reward[seat]) != 0)) & paused
+                if moved.any():
+                    self.fail(
+                        "a paused environment changed its observation or got a reward: pause() "
+                        "must leave it as it is",
+                        at=at,
+                        seat=seat,
+                        env=_first(moved)[0],
+                    )
+            ended = (np.asarray(result.done) | (np.asarray(result.outcome) != ONGOING)) & paused
+            if ended.any():
+                self.fail(
+                    "a paused environment ended an episode: it must report no termination, no "
+                    "truncation and outcome ONGOING",
+                    at=at,
+                    env=_first(ended)[0],
+                )
+        self.call("pause(None)", "pause", lambda: self.game.pause(None))
 
     def check_ignored_actions(self) -> None:
         """Replay once more with other actions for the seat not to move: nothing may change."""
