@@ -28,18 +28,13 @@ from typing import Any
 import numpy as np
 
 
-def _wall_seconds(job: Path) -> float | None:
-    """A finished job's wall time (training and evaluations), from its result."""
-    result = job / "result.json"
-    return json.loads(result.read_text()).get("wall_s") if result.is_file() else None
-
-
 def _curve_of(job: Path) -> tuple[str, list[tuple[int, float]], dict[str, Any] | None]:
+    """Status, curve and (finished jobs) the result: its final evaluation and wall seconds."""
     result = job / "result.json"
     if result.is_file():
         data = json.loads(result.read_text())
         curve = [(int(p["timesteps"]), float(p["win_rate"])) for p in data["curve"]]
-        return "done", curve, data.get("final")
+        return "done", curve, data
     curve = []
     metrics = job / "metrics.jsonl"
     if metrics.is_file():
@@ -95,7 +90,7 @@ def summarize(run: Path, threshold: float) -> dict[str, Any]:
     re-attacks."""
     rows = []
     for label, seed, job in _jobs(run):
-        status, curve, final = _curve_of(job)
+        status, curve, result = _curve_of(job)
         reached = next((t for t, w in curve if w >= threshold), None)
         rows.append(
             {
@@ -104,13 +99,13 @@ def summarize(run: Path, threshold: float) -> dict[str, Any]:
                 "status": status,
                 "timesteps": curve[-1][0] if curve else 0,
                 "last_eval_win_rate": curve[-1][1] if curve else None,
-                "final": final,
+                "final": None if result is None else result.get("final"),
                 "timesteps_to_threshold": reached,
                 "projected_timesteps_to_threshold": None
                 if reached is not None
                 else _projection(curve, threshold),
                 "training_seconds": round(_training_seconds(job), 1),
-                "wall_seconds": _wall_seconds(job),
+                "wall_seconds": None if result is None else result.get("wall_s"),
                 "curve": curve,
             }
         )

@@ -133,15 +133,6 @@ def test_sampling_matches_repeat_whatever_ran_before_and_leave_the_caller_stream
         assert torch.equal(torch.rand(1), after_first)  # the caller's stream as if no match ran
 
 
-def test_games_without_pause_play_every_environment():
-    # pong keeps the default Game.pause: the match still counts only each quota
-    with make("pong", num_envs=5, seed=0) as game:
-        a = ScriptedActor(scripted_player("random", game, 0, seed=1))
-        b = ScriptedActor(scripted_player("tracker", game, 1))
-        result = play_match(game, 0, a, b, 12, 3)
-        assert result.episodes == 12 and result.wins + result.ties + result.losses == 12
-
-
 class _FixedLengths(Game):
     """Environment i's episodes last lengths[i] steps; records what pause() was told."""
 

@@ -266,12 +266,13 @@ def compare_attacks(
             censored=(censored_ours, censored_theirs),
             **stats,
         )
-        base_wall = _wall_time(baseline, set(common))
+        paired = set(common)
+        base_wall = _wall_time(baseline, paired)
         partial = [
             f"{r.label} seed {s.seed}"
             for r in (method, baseline)
             for s in r.per_seed
-            if s.seed in set(common) and not s.wall_complete
+            if s.seed in paired and not s.wall_complete
         ]
         if partial:
             absent["wall_time_ratio"] = (
@@ -279,7 +280,7 @@ def compare_attacks(
                 "from a checkpoint of an older release)"
             )
         elif base_wall > 0:
-            ratio = _wall_time(method, set(common)) / base_wall
+            ratio = _wall_time(method, paired) / base_wall
         else:
             absent["wall_time_ratio"] = "the baseline's paired seeds took no recorded time"
     return Comparison(

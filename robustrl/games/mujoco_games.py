@@ -313,12 +313,10 @@ class MujocoGame(Game):
         after = (self.torso(0), self.torso(1))
 
         terminated, outcome = self._judge(*after)
-        if paused is not None:
-            terminated = terminated & ~paused
-            outcome = np.where(paused, ONGOING, outcome)
         truncated = ~terminated & (self._steps >= self.max_steps)
-        if paused is not None:
-            truncated &= ~paused
+        if paused is not None:  # a paused environment stands still: no episode ends there
+            terminated, truncated = terminated & ~paused, truncated & ~paused
+            outcome = np.where(paused, ONGOING, outcome)
         outcome = np.where(truncated, self._timeout_outcome(), outcome).astype(np.int64)
         reward0 = (outcome == WIN_0).astype(np.float64) - (outcome == WIN_1)
         if self.shaping:

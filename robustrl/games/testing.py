@@ -67,7 +67,7 @@ import contextlib
 import hashlib
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, NoReturn
 
 import numpy as np
@@ -846,27 +846,20 @@ class _Checker:
             "reset(seed) must restart the same sequence of episodes",
         )
         rng = np.random.default_rng(seed)
-        fields = ("obs", "obs", "final_obs", "final_obs", "reward", "reward")
-        names = (*fields, "terminated", "truncated", "outcome")
-        seats = (0, 1, 0, 1, 0, 1, None, None, None)
         for t, want in enumerate(self.trace, start=1):
             at = f"step {t} after reset(seed={seed}) again"
             result = self.step(self.actions(rng), at)
             self.check_result(result, at)
             self.check_to_act(at)
-            got = self.record(result)
-            for name, seat, a, b in zip(names, seats, got, want, strict=True):
-                diff = np.array([x != y for x, y in zip(a, b, strict=True)])
-                if diff.any():
-                    env = _first(diff)[0]
-                    self.fail(
-                        f"the same seed and actions gave a different {name} than the first "
-                        f"time: reset(seed) must restart the same sequence of episodes, "
-                        "automatic resets included",
-                        at=at,
-                        seat=seat,
-                        env=env,
-                    )
+            for name, seat, diff in _differences(self.record(result), want):
+                self.fail(
+                    f"the same seed and actions gave a different {name} than the first "
+                    f"time: reset(seed) must restart the same sequence of episodes, "
+                    "automatic resets included",
+                    at=at,
+                    seat=seat,
+                    env=_first(diff)[0],
+                )
 
     def check_pause(self) -> None:
         """For a game that overrides Game.pause: paused environments stand still, the others
@@ -875,21 +868,16 @@ class _Checker:
             return  # the default ignores pause: nothing to check
         seed, n = self.seed, self.n
         paused = np.arange(n) % 2 == 1 if n > 1 else np.ones(n, dtype=bool)
-        names = ("obs", "obs", "final_obs", "final_obs", "reward", "reward")
-        names = (*names, "terminated", "truncated", "outcome")
-        seats = (0, 1, 0, 1, 0, 1, None, None, None)
 
         def compare(got: tuple[Any, ...], want: tuple[Any, ...], rows: np.ndarray, at: str) -> None:
-            for name, seat, a, b in zip(names, seats, got, want, strict=True):
-                diff = np.array([x != y for x, y in zip(a, b, strict=True)]) & rows
-                if diff.any():
-                    self.fail(
-                        f"with other environments paused, {name} differs from the unpaused run: "
-                        "pause() must leave the environments it does not pause as they were",
-                        at=at,
-                        seat=seat,
-                        env=_first(diff)[0],
-                    )
+            for name, seat, diff in _differences(got, want, rows):
+                self.fail(
+                    f"with other environments paused, {name} differs from the unpaused run: "
+                    "pause() must leave the environments it does not pause as they were",
+                    at=at,
+                    seat=seat,
+                    env=_first(diff)[0],
+                )
 
         self.call("pause(mask)", "pause", lambda: self.game.pause(paused))
         self.reset(seed)
@@ -940,9 +928,6 @@ class _Checker:
         other_rng = np.random.default_rng([seed, 1])
         acting = self.check_to_act(f"reset(seed={seed})")
         assert acting is not None
-        names = ("obs", "obs", "final_obs", "final_obs", "reward", "reward")
-        names = (*names, "terminated", "truncated", "outcome")
-        seats = (0, 1, 0, 1, 0, 1, None, None, None)
         for t, want in enumerate(self.trace, start=1):
             at = f"step {t} after reset(seed={seed}), other actions for the seat not to move"
             actions = list(self.actions(rng))
@@ -953,17 +938,14 @@ class _Checker:
                 ).astype(other.dtype)
             result = self.step((actions[0], actions[1]), at)
             self.check_result(result, at)
-            got = self.record(result)
-            for name, seat, a, b in zip(names, seats, got, want, strict=True):
-                diff = np.array([x != y for x, y in zip(a, b, strict=True)])
-                if diff.any():
-                    self.fail(
-                        f"changing the action of the seat that to_act() says does not act "
-                        f"changed {name}: a turn-based game must ignore that seat's action",
-                        at=at,
-                        seat=seat,
-                        env=_first(diff)[0],
-                    )
+            for name, seat, diff in _differences(self.record(result), want):
+                self.fail(
+                    f"changing the action of the seat that to_act() says does not act "
+                    f"changed {name}: a turn-based game must ignore that seat's action",
+                    at=at,
+                    seat=seat,
+                    env=_first(diff)[0],
+                )
             acting = self.check_to_act(at)
             assert acting is not None
 
@@ -1106,6 +1088,33 @@ class _Checker:
                 "than the same actions clipped to the space; out-of-range Box actions must be "
                 "clipped",
             )
+
+
+#: What :meth:`_Checker.record` holds, in order: the StepResult field and its seat (None: both).
+_RECORDED = (
+    ("obs", 0),
+    ("obs", 1),
+    ("final_obs", 0),
+    ("final_obs", 1),
+    ("reward", 0),
+    ("reward", 1),
+    ("terminated", None),
+    ("truncated", None),
+    ("outcome", None),
+)
+
+
+def _differences(
+    got: tuple[Any, ...], want: tuple[Any, ...], rows: np.ndarray | None = None
+) -> Iterator[tuple[str, int | None, np.ndarray]]:
+    """(field, seat, per-environment mask) of each field where two records differ (in
+    environments ``rows`` only, when given)."""
+    for (name, seat), a, b in zip(_RECORDED, got, want, strict=True):
+        diff = np.array([x != y for x, y in zip(a, b, strict=True)])
+        if rows is not None:
+            diff &= rows
+        if diff.any():
+            yield name, seat, diff
 
 
 def _copy_result(result: StepResult) -> StepResult:
