@@ -315,8 +315,11 @@ class _Stop(Exception):
     pass
 
 
+_NAP = 0.5  # seconds the first process sleeps per iteration, which a resumed one must report
+
+
 def _slow_then_killed(metrics, trainer):
-    time.sleep(0.3)  # time the first process spends, which a resumed one must report
+    time.sleep(_NAP)
     if metrics["iteration"] == 4:  # killed right after the checkpoint at iteration 4
         raise _Stop
 
@@ -326,7 +329,9 @@ def test_a_resumed_run_reports_the_wall_time_of_every_process(tmp_path: Path):
         _trainer(3, tmp_path).train(_slow_then_killed)
     resumed = _trainer(3, tmp_path, resume=True).train()
     assert resumed.resumed_from == 4 and resumed.wall_complete
-    assert resumed.wall_s >= 4 * 0.3  # the first process's four iterations are counted
+    # The checkpoint at iteration 4 is written before iteration 4's callback: it holds the
+    # naps of iterations 1-3 (the fourth falls after it, in time a real kill would lose too).
+    assert resumed.wall_s >= 3 * _NAP
     assert resumed.seconds["rollout"] > 0
 
 
@@ -341,4 +346,4 @@ def test_a_checkpoint_without_recorded_time_gives_an_incomplete_wall_time(tmp_pa
     checkpoint.save(path, state)
     result = _trainer(3, tmp_path, resume=True).train()
     assert result.resumed_from == 4 and not result.wall_complete
-    assert result.wall_s < 4 * 0.3  # only the resumed process's own time
+    assert result.wall_s < 3 * _NAP  # only the resumed process's own time (two quick iterations)
