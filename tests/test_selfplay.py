@@ -61,3 +61,26 @@ def test_alternating_selfplay_for_an_asymmetric_game(tmp_path: Path):
     # a second call resumes: both rounds are finished, nothing is trained again
     again = selfplay(spec, 16 * 32 * 2, 1, tmp_path, ppo=SMALL, config=config, progress=False)
     assert again.timesteps == result.timesteps
+    # ... and still reports the rounds' training time, which the first call spent
+    trained_s = json.loads((tmp_path / "seat0.json").read_text())["training"]["wall_s"]
+    assert 0 < trained_s <= result.wall_s
+    assert again.wall_s >= trained_s - 0.1 and again.steps_per_s == 0.0
+    assert "wall_complete" not in json.loads((tmp_path / "selfplay.json").read_text())
+
+
+@pytest.mark.slow
+def test_a_round_finished_by_an_older_release_leaves_the_wall_time_incomplete(tmp_path: Path):
+    from robustrl.rl import checkpoint
+
+    torch.set_num_threads(1)
+    spec = GameSpec(id="mpe2.simple_push_v3:parallel_env", trust=True)
+    config = SelfPlayConfig(rounds=2, eval_episodes=2)
+    selfplay(spec, 16 * 32 * 2, 1, tmp_path, ppo=SMALL, config=config, progress=False)
+    marker = tmp_path / "round-00" / "done.pt"
+    state = checkpoint.load(marker)
+    del state["wall_s"]  # as an older release wrote it
+    checkpoint.save(marker, state)
+    again = selfplay(spec, 16 * 32 * 2, 1, tmp_path, ppo=SMALL, config=config, progress=False)
+    assert not again.wall_complete
+    assert json.loads((tmp_path / "selfplay.json").read_text())["wall_complete"] is False
+    assert json.loads((tmp_path / "seat1.json").read_text())["training"]["wall_complete"] is False

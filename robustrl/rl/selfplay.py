@@ -126,12 +126,36 @@ class SelfPlayResult:
     timesteps: int
     seed: int
     wall_s: float
+    """Training seconds of every process that trained (a resumed run counts the earlier
+    ones), plus this call's evaluations and saving."""
     steps_per_s: float
+    """Steps trained by this call per second of its training (0 if it trained nothing)."""
     agents: list[dict[str, Any]] = field(default_factory=list)
+    wall_complete: bool = True
+    """False when a resumed checkpoint or round came from an older release, which recorded no
+    time: ``wall_s`` then misses that time."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (the ``--json`` output of ``robustrl selfplay``)."""
-        return self.__dict__.copy()
+        out = self.__dict__.copy()
+        if self.wall_complete:
+            del out["wall_complete"]  # written only when false, as in the attack results
+        return out
+
+
+@dataclass
+class _Trained:
+    """What one self-play mode trained: its agents, and the steps and seconds it took."""
+
+    agents: list[dict[str, Any]]
+    steps: int
+    wall_s: float
+    """Training seconds over every process (earlier ones from the checkpoints)."""
+    wall_complete: bool
+    here_s: float
+    """Seconds this process spent training."""
+    here_steps: int
+    """Steps this process trained."""
 
 
 def evaluate_against_scripted(
@@ -251,10 +275,17 @@ def selfplay(
     game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
     start = time.perf_counter()
     run = _Run(game, game_spec, timesteps, seed, out, ppo, config, resume, progress)
-    agents, steps = _selfplay_symmetric(run) if _one_policy(game) else _selfplay_alternating(run)
-    wall = time.perf_counter() - start
+    trained = _selfplay_symmetric(run) if _one_policy(game) else _selfplay_alternating(run)
+    # This call's own time outside training (evaluations, cards) plus every process's training.
+    wall = time.perf_counter() - start - trained.here_s + trained.wall_s
     result = SelfPlayResult(
-        game_spec.model_dump(mode="json"), steps, seed, wall, steps / wall, agents
+        game_spec.model_dump(mode="json"),
+        trained.steps,
+        seed,
+        round(wall, 2),
+        round(trained.here_steps / trained.here_s, 1) if trained.here_s > 0 else 0.0,
+        trained.agents,
+        trained.wall_complete,
     )
     write_json(out / "selfplay.json", result.to_dict())
     return result
@@ -308,10 +339,22 @@ def _selfplay_symmetric(run: _Run) -> tuple[list[dict[str, Any]], int]:
         resume=run.resume,
     )
     label = f"selfplay {game.id} seed {run.seed}"
+    began = time.perf_counter()
     with TrainingProgress(label, trainer.total_timesteps, run.progress) as bar:
         result = trainer.train(bar)
-    training = run.training("selfplay", trainer.global_step, wall_s=round(result.wall_s, 1))
-    return [run.save_agent(policy, None, "agent.safetensors", training)], trainer.global_step
+    here = time.perf_counter() - began
+    training = run.training(
+        "selfplay", trainer.global_step, **_wall_fields(result.wall_s, result.wall_complete)
+    )
+    agents = [run.save_agent(policy, None, "agent.safetensors", training)]
+    return _Trained(
+        agents, trainer.global_step, result.wall_s, result.wall_complete, here, result.trained_steps
+    )
+
+
+def _wall_fields(wall_s: float, complete: bool) -> dict[str, Any]:
+    """The card's training time: its seconds, and a flag only when they miss earlier time."""
+    return {"wall_s": round(wall_s, 1), **({} if complete else {"wall_complete": False})}
 
 
 def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
@@ -325,7 +368,9 @@ def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
     policies = [ActorCritic(a) for a in archs]
     pools = [[copy.deepcopy(p.state_dict())] for p in policies]  # snapshots of each seat
     per_round = max(1, run.timesteps // config.rounds)
-    steps = 0
+    steps = here_steps = 0
+    wall = here = 0.0
+    complete = True
     for r in range(config.rounds):
         seat = r % 2
         round_dir = run.out / f"round-{r:02d}"
@@ -335,6 +380,10 @@ def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
             policies[seat].load_state_dict(state["policy"])
             pools[seat] = list(state["pool"])
             steps += int(state["timesteps"])
+            if "wall_s" in state:
+                wall += float(state["wall_s"])
+            else:  # a round an older release finished: its time was not recorded
+                complete = False
             continue
         scripted = _scripted_members(game, 1 - seat, config.scripted, seed + r)
         other = SnapshotPool(archs[1 - seat], scripted, config, pools[1 - seat])
@@ -352,21 +401,29 @@ def _selfplay_alternating(run: _Run) -> tuple[list[dict[str, Any]], int]:
             resume=run.resume,
         )
         label = f"selfplay {game.id} round {r + 1}/{config.rounds} ({game.seat_names[seat]})"
+        began = time.perf_counter()
         with TrainingProgress(label, trainer.total_timesteps, run.progress) as bar:
-            trainer.train(bar)
+            result = trainer.train(bar)
+        here += time.perf_counter() - began
+        here_steps += result.trained_steps
+        wall += result.wall_s
+        complete = complete and result.wall_complete
         mine.add(policies[seat])
         pools[seat] = mine.snapshots
         steps += trainer.global_step
-        checkpoint.save(
-            done_marker,
-            {
-                "policy": policies[seat].state_dict(),
-                "pool": pools[seat],
-                "timesteps": trainer.global_step,
-            },
-        )
-    training = run.training("selfplay-alternating", steps, rounds=config.rounds)
+        state = {
+            "policy": policies[seat].state_dict(),
+            "pool": pools[seat],
+            "timesteps": trainer.global_step,
+            "wall_s": result.wall_s,
+        }
+        if not result.wall_complete:
+            del state["wall_s"]  # missing time stays missing when the run is resumed again
+        checkpoint.save(done_marker, state)
+    training = run.training(
+        "selfplay-alternating", steps, rounds=config.rounds, **_wall_fields(wall, complete)
+    )
     agents = [
         run.save_agent(policies[seat], seat, f"seat{seat}.safetensors", training) for seat in (0, 1)
     ]
-    return agents, steps
+    return _Trained(agents, steps, wall, complete, here, here_steps)
