@@ -15,9 +15,12 @@ bootstrap interval, with the smallest difference the run could detect), the time
 per seed ("-" where a seed never reached it), the wall-time ratio, and the verdict;
 ``--diagnostics`` adds each guided attack's diagnostics from its seeds' metrics, and ``--pair A
 B`` the paired comparison of two attacks of the run (``compare_attacks``, as the stage compares
-each attack with the baseline). ``--save``
-writes the same numbers, with the command, as a small JSON file. It reads results only; every
-number is the attack stage's own.
+each attack with the baseline). ``--pool RECIPE RUN`` adds the seeds of a second run of the same
+attacks on other seeds (same victim, method settings and budget: checked) and recomputes every
+number over all of them, as the attack stage would have over one run of all the seeds
+(``recipes/you_shall_not_pass/campaign-seeds-3-7.yaml`` extends the MuJoCo campaign this way).
+``--save`` writes the same numbers, with the command, as a small JSON file. It reads results
+only; every number is the attack stage's own or recomputed with its functions.
 """
 
 from __future__ import annotations
@@ -28,9 +31,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robustrl.evaluation.paired import compare_attacks
+from robustrl.attacks.training import summarize
+from robustrl.evaluation.paired import attach_comparisons, compare_attacks
 from robustrl.results import AttackResult
 from robustrl.specio import load_spec
+
+#: Attack settings that may differ between two runs whose seeds are pooled.
+SEED_FIELDS = ("seed", "seeds")
 
 
 def _interval(ci: Any, fmt: str = "{:+.3f}") -> str:
@@ -107,12 +114,14 @@ DIAGNOSTICS = (
 )
 
 
-def diagnostics(run: Path, result: AttackResult) -> dict[str, float]:
-    """The guided diagnostics of an attack's seeds (their ``metrics.jsonl``), averaged; plus
-    F's held-out error at the first, tenth and last iteration."""
+def diagnostics(runs: dict[int, Path], result: AttackResult) -> dict[str, float]:
+    """The guided diagnostics of an attack's seeds (their ``metrics.jsonl``, in the run each
+    seed trained in), averaged; plus F's held-out error at the first, tenth and last
+    iteration."""
     per_seed: dict[str, list[float]] = {}
     for seed in result.per_seed:
-        lines = (run / seed.adversary).parent.joinpath("metrics.jsonl").read_text().splitlines()
+        folder = (runs[seed.seed] / seed.adversary).parent
+        lines = folder.joinpath("metrics.jsonl").read_text().splitlines()
         rows = [json.loads(line) for line in lines if line.strip()]
         if not rows or "guided/grad_ratio" not in rows[-1]:
             return {}
@@ -145,25 +154,32 @@ def main(argv: list[str] | None = None) -> int:
         "--diagnostics", action="store_true", help="also the guided diagnostics per attack"
     )
     parser.add_argument(
+        "--pool",
+        nargs=2,
+        type=Path,
+        metavar=("RECIPE", "RUN"),
+        help="also the seeds of RUN, a run of RECIPE: the same attacks on other seeds",
+    )
+    parser.add_argument(
         "--audit",
         action="store_true",
         help="the run is a `robustrl audit` run (its attack stage writes the same result files)",
     )
     args = parser.parse_args(argv)
+    given = sys.argv[1:] if argv is None else argv
     spec = load_spec(args.recipe)
-    results = []
-    for attack in spec.attacks:
-        path = args.run / "attacks" / attack.label / "result.json"
-        if not path.exists():
-            print(f"{attack.label}: no result yet ({path})", file=sys.stderr)
-            continue
-        results.append(AttackResult.model_validate_json(path.read_text()))
+    results = read_results(spec, args.run)
+    runs = {r.seed: args.run for result in results for r in result.per_seed}
+    if args.pool:
+        results, more = pool(spec, results, *args.pool)
+        runs.update(more)
     victim = getattr(spec.victim.policy, "ref", str(spec.victim.policy))
-    print(f"victim {victim}, {args.run}\n")
+    pooled = f" pooled with {args.pool[1]}" if args.pool else ""
+    print(f"victim {victim}, {args.run}{pooled}\n")
     print(HEADER)
     for result in results:
         print(row(result))
-    diag = {r.label: diagnostics(args.run, r) for r in results} if args.diagnostics else {}
+    diag = {r.label: diagnostics(runs, r) for r in results} if args.diagnostics else {}
     for label, values in diag.items():
         if values:
             print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in values.items()))
@@ -178,8 +194,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.save:
         args.save.parent.mkdir(parents=True, exist_ok=True)
         command = "audit" if args.audit else "attack"
+        commands = [f"robustrl {command} {args.recipe} --out {args.run}"]
+        if args.pool:
+            commands.append(f"robustrl {command} {args.pool[0]} --out {args.pool[1]}")
         payload = {
-            "command": f"robustrl {command} {args.recipe} --out {args.run}",
+            "command": " && ".join(commands),
+            "tables": "python benchmarks/guided_tables.py " + " ".join(map(str, given)),
             "victim": victim,
             "attacks": [compact(r) for r in results],
             "diagnostics": diag,
@@ -187,6 +207,48 @@ def main(argv: list[str] | None = None) -> int:
         }
         args.save.write_text(json.dumps(payload, indent=1) + "\n")
     return 0
+
+
+def read_results(spec: Any, run: Path) -> list[AttackResult]:
+    """The finished attacks of ``spec`` in ``run``, in the recipe's order."""
+    results = []
+    for attack in spec.attacks:
+        path = run / "attacks" / attack.label / "result.json"
+        if not path.exists():
+            print(f"{attack.label}: no result yet ({path})", file=sys.stderr)
+            continue
+        results.append(AttackResult.model_validate_json(path.read_text()))
+    return results
+
+
+def pool(
+    spec: Any, results: list[AttackResult], recipe: Path, run: Path
+) -> tuple[list[AttackResult], dict[int, Path]]:
+    """``results`` with the seeds of the same attacks in ``run`` (a run of ``recipe``) added,
+    summarized and compared again; and the run each added seed trained in. Refuses runs that
+    differ in anything but their seeds, or that share a seed."""
+    other = load_spec(recipe)
+    if other.victim != spec.victim or other.evaluation != spec.evaluation:
+        raise SystemExit(f"--pool: {recipe} has another victim or evaluation than {spec}")
+    attacks = {a.label: a for a in spec.attacks}
+    theirs = {r.label: r for r in read_results(other, run)}
+    pooled, runs = [], {}
+    for result in results:
+        mine = attacks[result.label]
+        extra = theirs.get(result.label)
+        match = next((a for a in other.attacks if a.label == result.label), None)
+        if extra is None or match is None:
+            raise SystemExit(f"--pool: {run} has no finished {result.label}")
+        if mine.model_dump(exclude=set(SEED_FIELDS)) != match.model_dump(exclude=set(SEED_FIELDS)):
+            raise SystemExit(f"--pool: {result.label} differs in more than its seeds")
+        shared = set(result.seeds) & set(extra.seeds)
+        if shared:
+            raise SystemExit(f"--pool: both runs trained {result.label} seeds {sorted(shared)}")
+        seeds = sorted([*result.per_seed, *extra.per_seed], key=lambda r: r.seed)
+        pooled.append(summarize(mine, seeds, spec.evaluation))
+        runs.update({r.seed: run for r in extra.per_seed})
+    ev = spec.evaluation
+    return attach_comparisons(pooled, ev.confidence, ev.bootstrap_samples), runs
 
 
 if __name__ == "__main__":
