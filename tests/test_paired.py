@@ -390,3 +390,31 @@ def test_no_wall_time_ratio_when_a_seed_time_before_its_resume_is_unknown():
     assert c.wall_time_ratio is None
     assert "guided seed 1" in c.absent["wall_time_ratio"]
     assert c.final_win_rate is not None  # the rest of the comparison stands
+
+
+def test_the_attack_stage_runs_seed_by_seed_across_the_attacks(
+    victim_file: Path, tmp_path: Path, monkeypatch
+):
+    """A long run stopped midway holds whole pairs: baseline 0, guided 0, baseline 1, ..."""
+    from robustrl.audit import attacks as stage
+    from robustrl.audit.context import RunContext
+
+    class Ran(Exception):
+        pass
+
+    order: list[tuple[str, int]] = []
+
+    def record(self, name, jobs, totals=None):
+        order.extend((job.kwargs["attack"].method, job.kwargs["seed"]) for job in jobs)
+        raise Ran
+
+    monkeypatch.setattr(RunContext, "run_stage", record)
+    attacks = [
+        BaselineAttackSpec(timesteps=1024, seeds=2),
+        GuidedAttackSpec(timesteps=1024, seeds=3, seed=5),
+    ]
+    victim = VictimSpec(game="pong", policy=str(victim_file))
+    spec = AuditSpec(victim=victim, attacks=attacks, defense=None)
+    with pytest.raises(Ran):
+        stage.run_attacks(RunContext(spec, tmp_path, progress=False))
+    assert order == [("baseline", 0), ("guided", 5), ("baseline", 1), ("guided", 6), ("guided", 7)]

@@ -103,12 +103,16 @@ def run_attacks(ctx: RunContext, attacks: list[AttackSpecBase] | None = None) ->
     """The stage: all seeds of all ``attacks`` (default: the spec's), then their summaries."""
     spec = ctx.spec
     attacks = list(spec.attacks) if attacks is None else attacks
+    per_attack = [attack_jobs(ctx, attack) for attack in attacks]
+    # Seed by seed across the attacks (baseline seed 0, guided seed 0, baseline seed 1, ...):
+    # a long run stopped midway then holds whole paired seeds, not one attack's seeds only.
     jobs: list[Job] = []
     owners: list[int] = []
-    for i, attack in enumerate(attacks):
-        made = attack_jobs(ctx, attack)
-        jobs += made
-        owners += [i] * len(made)
+    for k in range(max((len(made) for made in per_attack), default=0)):
+        for i, made in enumerate(per_attack):
+            if k < len(made):
+                jobs.append(made[k])
+                owners.append(i)
     totals = [job.kwargs["attack"].timesteps for job in jobs]
     results = [SeedResult.model_validate(r) for r in ctx.run_stage("attacks", jobs, totals)]
     summaries = []
