@@ -14,6 +14,10 @@
 # worker; from there two jobs at a time keep both cores busy (the executor is not part of any
 # job's key, so the resumed run reuses every finished job and checkpoint). On a bigger machine
 # raise executor.workers, or run it on a Ray cluster (README, Running on a cluster).
+#
+# Mix 0.0 (the victim retrained as long, against regular agents only) was added after mixes 0.5
+# and 1.0 had finished: the control that tells adversarial training from more training. Each
+# (mix, seed) is its own job, so the resumed run reused the two finished mixes.
 victim:
   game:
     id: you_shall_not_pass
@@ -24,7 +28,7 @@ attacks:
   - {method: baseline, timesteps: 5_000_000, seeds: 3}
   - {method: guided, timesteps: 5_000_000, seeds: 3}
 defense:
-  mixes: [0.5, 1.0]
+  mixes: [0.0, 0.5, 1.0]
   timesteps: 5_000_000
   seeds: 1
 executor:
