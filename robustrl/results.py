@@ -976,6 +976,47 @@ class DefenseSummary(ResultModel):
         """The recommended mix's row."""
         return self.row(self.pareto.recommended)
 
+    def recommendation_caveat(self) -> str | None:
+        """Why the evidence does not single out the recommended mix, or None if it does.
+
+        The rule picks the highest mean robustness against the re-attack among the mixes that
+        keep the generalization target (all mixes when none does). That mean singles the mix
+        out only when its across-seed interval lies above every other candidate's, over at
+        least MIN_VERDICT_SEEDS defense seeds each: one seed's Wilson interval counts only the
+        games, not how another training seed would have turned out, and two or three seeds'
+        bootstrap interval hugs their values.
+        """
+        pareto, best = self.pareto, self.recommended_row()
+        candidates = [
+            row
+            for row in self.mixes
+            if row is not best
+            and (not pareto.target_met or row.generalization_retained.mean >= pareto.retain_target)
+        ]
+        if not candidates:
+            return None
+        mine = best.robustness_vs_reattack
+
+        def others(rows: list[DefenseRow]) -> str:
+            return ", ".join(f"mix {r.mix:.2f} ({r.robustness_vs_reattack.mean:.3f})" for r in rows)
+
+        seeds = min(len(row.seeds) for row in [best, *candidates])
+        if seeds < MIN_VERDICT_SEEDS:
+            return (
+                f"The recommendation rests on {seeds} defense seed{'s' if seeds != 1 else ''} "
+                f"per mix: with fewer than {MIN_VERDICT_SEEDS} the means do not separate mix "
+                f"{best.mix:.2f} (robustness against the re-attack {mine.mean:.3f}) from "
+                f"{others(candidates)}."
+            )
+        tied = [row for row in candidates if row.robustness_vs_reattack.ci[1] >= mine.ci[0]]
+        if not tied:
+            return None
+        return (
+            f"Mix {best.mix:.2f} (robustness against the re-attack {mine.mean:.3f} "
+            f"[{mine.ci[0]:.3f}, {mine.ci[1]:.3f}]) is not separated from {others(tied)}: "
+            "their intervals across defense seeds overlap."
+        )
+
 
 # --------------------------------------------------------------------------------------------
 # Verdict
@@ -1105,6 +1146,9 @@ class Verdict(ResultModel):
             )
             if not pareto.target_met:
                 text += f" No mix kept {pareto.retain_target:.0%} of the generalization."
+            caveat = defense.recommendation_caveat()
+            if caveat is not None:
+                text += f" {caveat}"
             extra = {
                 "recommended_mix": pareto.recommended,
                 "recommended": row,

@@ -234,3 +234,46 @@ def test_a_manifest_of_format_1_reads_its_guided_attacks_as_every_epoch() -> Non
     assert manifest.format == "robustrl-manifest/2"
     # A spec written today without the field gets the new default.
     assert GuidedAttackSpec().term_epochs == 1
+
+
+def _defense(seeds: int, intervals: list[tuple[float, float]], retained: list[float] | None = None):
+    """The tiny fixture's defense (mix 0.0 recommended at 1.000, mix 1.0 at 0.950) with
+    ``seeds`` defense seeds per mix and the given robustness intervals."""
+    defense = AuditResults.model_validate(load(FIXTURES / "results-tiny.json")).defense
+    rows = []
+    for i, (row, ci) in enumerate(zip(defense.mixes, intervals, strict=True)):
+        update: dict[str, Any] = {
+            "seeds": list(range(seeds)),
+            "robustness_vs_reattack": row.robustness_vs_reattack.model_copy(update={"ci": ci}),
+        }
+        if retained is not None:
+            kept = row.generalization_retained.model_copy(update={"mean": retained[i]})
+            update["generalization_retained"] = kept
+        rows.append(row.model_copy(update=update))
+    return defense.model_copy(update={"mixes": rows})
+
+
+def test_the_recommendation_says_when_the_evidence_does_not_single_it_out():
+    one_seed = _defense(1, [(0.84, 1.0), (0.76, 0.99)]).recommendation_caveat()
+    assert one_seed is not None
+    assert one_seed.startswith("The recommendation rests on 1 defense seed per mix")
+    assert "mix 0.00 (robustness against the re-attack 1.000) from mix 1.00 (0.950)" in one_seed
+    overlapping = _defense(4, [(0.95, 1.0), (0.90, 0.99)]).recommendation_caveat()
+    assert overlapping == (
+        "Mix 0.00 (robustness against the re-attack 1.000 [0.950, 1.000]) is not separated "
+        "from mix 1.00 (0.950): their intervals across defense seeds overlap."
+    )
+    assert _defense(4, [(0.98, 1.0), (0.90, 0.97)]).recommendation_caveat() is None
+    # A mix that misses the generalization target is no candidate, however robust.
+    below_target = _defense(1, [(0.84, 1.0), (0.76, 0.99)], retained=[1.4, 0.5])
+    assert below_target.recommendation_caveat() is None
+
+
+def test_the_report_states_the_caveat_under_the_recommendation_rule():
+    from robustrl.report import render_html, render_markdown
+
+    data = load(FIXTURES / "results-tiny.json")
+    defense = render_markdown(data).split("## Defense")[1]
+    rule = defense.index("**Recommendation rule:**")
+    assert defense.index("The recommendation rests on 1 defense seed per mix") > rule
+    assert "The recommendation rests on 1 defense seed per mix" in render_html(data)

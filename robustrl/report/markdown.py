@@ -125,6 +125,8 @@ def render_markdown(
         out += [f"Robustness-vs-generalization frontier: {PLOTS_NOTE}", ""]
         if defense.rule:
             out += [f"**Recommendation rule:** {escape(defense.rule)}.", ""]
+        if defense.caveat:
+            out += [escape(defense.caveat), ""]
         if defense.target:
             out += [f"**{escape(defense.target)}**", ""]
         if defense.exploitability is not None:

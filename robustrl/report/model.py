@@ -646,6 +646,8 @@ class DefenseView:
     exploitability: Table | None = None
     exploitability_verdict: str | None = None
     rounds: Table | None = None
+    caveat: str | None = None
+    """Why the evidence does not single out the recommended mix (None if it does)."""
 
 
 def _cost_cells(cost: ReattackCost | None, threshold: float) -> list[Cell]:
@@ -857,6 +859,7 @@ def defense_view(results: AuditResults) -> DefenseView:
         exploitability=explain,
         exploitability_verdict=sentence,
         rounds=rounds_table(defense),
+        caveat=defense.recommendation_caveat(),
     )
 
 
