@@ -37,7 +37,7 @@ from robustrl.results import AttackResult
 from robustrl.specio import load_spec
 
 #: Attack settings that may differ between two runs whose seeds are pooled.
-SEED_FIELDS = ("seed", "seeds")
+SEED_FIELDS = {"seed", "seeds"}
 
 
 def _interval(ci: Any, fmt: str = "{:+.3f}") -> str:
@@ -114,13 +114,13 @@ DIAGNOSTICS = (
 )
 
 
-def diagnostics(runs: dict[int, Path], result: AttackResult) -> dict[str, float]:
+def diagnostics(runs: dict[tuple[str, int], Path], result: AttackResult) -> dict[str, float]:
     """The guided diagnostics of an attack's seeds (their ``metrics.jsonl``, in the run each
     seed trained in), averaged; plus F's held-out error at the first, tenth and last
     iteration."""
     per_seed: dict[str, list[float]] = {}
     for seed in result.per_seed:
-        folder = (runs[seed.seed] / seed.adversary).parent
+        folder = (runs[result.label, seed.seed] / seed.adversary).parent
         lines = folder.joinpath("metrics.jsonl").read_text().splitlines()
         rows = [json.loads(line) for line in lines if line.strip()]
         if not rows or "guided/grad_ratio" not in rows[-1]:
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     given = sys.argv[1:] if argv is None else argv
     spec = load_spec(args.recipe)
     results = read_results(spec, args.run)
-    runs = {r.seed: args.run for result in results for r in result.per_seed}
+    runs = {(result.label, r.seed): args.run for result in results for r in result.per_seed}
     if args.pool:
         results, more = pool(spec, results, *args.pool)
         runs.update(more)
@@ -223,32 +223,33 @@ def read_results(spec: Any, run: Path) -> list[AttackResult]:
 
 def pool(
     spec: Any, results: list[AttackResult], recipe: Path, run: Path
-) -> tuple[list[AttackResult], dict[int, Path]]:
+) -> tuple[list[AttackResult], dict[tuple[str, int], Path]]:
     """``results`` with the seeds of the same attacks in ``run`` (a run of ``recipe``) added,
-    summarized and compared again; and the run each added seed trained in. Refuses runs that
-    differ in anything but their seeds, or that share a seed."""
+    summarized and compared again; and the run each added (attack, seed) trained in. Refuses
+    runs that differ in anything but their seeds, or that share a seed."""
     other = load_spec(recipe)
     if other.victim != spec.victim or other.evaluation != spec.evaluation:
-        raise SystemExit(f"--pool: {recipe} has another victim or evaluation than {spec}")
-    attacks = {a.label: a for a in spec.attacks}
-    theirs = {r.label: r for r in read_results(other, run)}
+        raise SystemExit(f"--pool: {recipe} has another victim or evaluation than the first recipe")
+    mine = {a.label: a for a in spec.attacks}
+    settings = {a.label: a for a in other.attacks}
+    theirs = {r.label: r for r in read_results(other, run)}  # labels of other.attacks only
     pooled, runs = [], {}
     for result in results:
-        mine = attacks[result.label]
-        extra = theirs.get(result.label)
-        match = next((a for a in other.attacks if a.label == result.label), None)
-        if extra is None or match is None:
+        attack, extra = mine[result.label], theirs.get(result.label)
+        if extra is None:
             raise SystemExit(f"--pool: {run} has no finished {result.label}")
-        if mine.model_dump(exclude=set(SEED_FIELDS)) != match.model_dump(exclude=set(SEED_FIELDS)):
+        if attack.model_dump(exclude=SEED_FIELDS) != settings[result.label].model_dump(
+            exclude=SEED_FIELDS
+        ):
             raise SystemExit(f"--pool: {result.label} differs in more than its seeds")
         shared = set(result.seeds) & set(extra.seeds)
         if shared:
             raise SystemExit(f"--pool: both runs trained {result.label} seeds {sorted(shared)}")
         seeds = sorted([*result.per_seed, *extra.per_seed], key=lambda r: r.seed)
-        pooled.append(summarize(mine, seeds, spec.evaluation))
-        runs.update({r.seed: run for r in extra.per_seed})
-    ev = spec.evaluation
-    return attach_comparisons(pooled, ev.confidence, ev.bootstrap_samples), runs
+        pooled.append(summarize(attack, seeds, spec.evaluation))
+        runs.update({(result.label, r.seed): run for r in extra.per_seed})
+    evaluation = spec.evaluation
+    return attach_comparisons(pooled, evaluation.confidence, evaluation.bootstrap_samples), runs
 
 
 if __name__ == "__main__":
