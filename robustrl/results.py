@@ -660,6 +660,23 @@ class MetaRecord(ResultModel):
     )
 
 
+class DistillRecord(ResultModel):
+    """Method psro with ``ship: distilled``: how a round's mixture became one network."""
+
+    samples: int = Field(description="Victim steps of play imitated (the seat to move).")
+    epochs: int = Field(description="Passes over them.")
+    kl_before: float = Field(
+        description="Mean KL(member || network) over the data before the fit (the heaviest "
+        "member's copy)."
+    )
+    kl_after: float = Field(description="The same after the fit.")
+    agreement: float = Field(
+        description="Discrete: the share of steps where the network's most likely action is "
+        "the playing member's; Box: 1 - the mean action's relative error."
+    )
+    wall_s: float = Field(description="Seconds of play and fit.")
+
+
 class MetaGameRecord(ResultModel):
     """Method psro: a round's meta-game, victim versions x adversaries, and its equilibria."""
 
@@ -711,6 +728,14 @@ class HardenedRound(ResultModel):
         default=None,
         description="Method psro: the round's mixture policy (relative to the run directory).",
     )
+    distilled: str | None = Field(
+        default=None,
+        description="Method psro, ship: distilled: the network distilled from the round's "
+        "mixture, which the round ships (relative to the run directory).",
+    )
+    distillation: DistillRecord | None = Field(
+        default=None, description="Method psro, ship: distilled: the distillation."
+    )
     held_in: WinCount | None = Field(default=None, description="The guard's measure.")
     held_in_original: float | None = Field(default=None, description="The original's.")
     held_in_retained: float | None = Field(default=None, description="held_in / original.")
@@ -727,14 +752,17 @@ class HardenedRound(ResultModel):
 
     @property
     def shipped(self) -> str:
-        """What the round ships and its re-attacks target: the mixture, else the victim."""
-        return self.mixture or self.victim
+        """What the round ships and its re-attacks target: the distilled network, else the
+        mixture, else the victim."""
+        return self.distilled or self.mixture or self.victim
 
 
 #: Fields of a round that only method population has.
 _POPULATION_ROUND_FIELDS = (
     "metagame",
     "mixture",
+    "distilled",
+    "distillation",
     "reattack",
     "reattacks",
     "meta",
@@ -775,9 +803,20 @@ class DefenseRound(ResultModel):
     mixture: str | None = Field(
         default=None,
         description=(
-            "Method psro: the round's shipped mixture policy (relative to the run directory), "
-            "which the round's re-attacks trained against."
+            "Method psro: the round's mixture policy (relative to the run directory), which "
+            "the round ships (and its re-attacks train against) unless it ships its distilled "
+            "network."
         ),
+    )
+    distilled: str | None = Field(
+        default=None,
+        description=(
+            "Method psro, ship: distilled: the network distilled from the round's mixture, "
+            "which the round ships and its re-attacks trained against."
+        ),
+    )
+    distillation: DistillRecord | None = Field(
+        default=None, description="Method psro, ship: distilled: the distillation."
     )
     held_in: WinCount | None = Field(
         default=None,
@@ -1065,6 +1104,15 @@ class PopulationSettings(ResultModel):
     anchor_coef: float = Field(description="The anchor's weight (0: none).")
     retain_target: float = Field(description="The guard's share of held-in generalization.")
     seed_rule: str = Field(description="How the fresh re-attack seeds are chosen.")
+    ship: Literal["mixture", "distilled"] | None = Field(
+        default=None,
+        description="Method psro: what each round ships (its Nash mixture, or one network "
+        "distilled from it).",
+    )
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> Any:
+        return _omit_none(handler(self), ("ship",))
 
 
 class DefensePools(ResultModel):

@@ -1476,6 +1476,12 @@ MetaSolver = Literal["pfsp", "uniform"]
 #: The population defense's fields: ignored by methods ppo and guided, and left out of their
 #: job keys (:meth:`DefenseSpec.key_fields`).
 POPULATION_FIELDS = ("population_seeds", "meta", "meta_episodes", "meta_floor", "anchor_coef")
+#: What method psro ships (:class:`DefenseSpec`): the versions' Nash mixture, or one network
+#: distilled from it.
+PSROShip = Literal["mixture", "distilled"]
+#: Bounds of method psro's distillation: the victim steps of play it imitates, and its epochs.
+MAX_DISTILL_STEPS = 10_000_000
+MAX_DISTILL_EPOCHS = 1_000
 #: Bounds of the population defense: rounds and fresh seeds per round fit the re-attack seed
 #: rule (:meth:`DefenseSpec.population_seed`).
 MAX_POPULATION_ROUNDS = 10
@@ -1615,14 +1621,45 @@ class DefenseSpec(StrictModel):
         ),
     )
 
-    # Added with method population; at these values they are left out of digest(), and for
-    # methods ppo and guided (which ignore them) out of the job keys (key_fields).
+    ship: PSROShip = Field(
+        default="mixture",
+        description=(
+            "Method psro: what each round ships (and its fresh seeds re-attack). mixture: the "
+            "versions' Nash mixture, a randomized policy that plays one version per episode; "
+            "distilled: one network trained to imitate that mixture (policy distillation, "
+            "Rusu et al. 2016) on distill_steps victim steps of the round's training play, "
+            "saved as round-R/victim.distilled.safetensors."
+        ),
+    )
+    distill_steps: StrictInt = Field(
+        default=50_000,
+        ge=1,
+        le=MAX_DISTILL_STEPS,
+        description=(
+            "Method psro with ship: distilled: victim steps of play (the mixture against the "
+            "round's training opponents) whose action distributions the distilled network "
+            "learns."
+        ),
+    )
+    distill_epochs: StrictInt = Field(
+        default=20,
+        ge=1,
+        le=MAX_DISTILL_EPOCHS,
+        description="Method psro with ship: distilled: passes over the distillation data.",
+    )
+
+    # Added with method population (and psro's ship); at these values they are left out of
+    # digest(), and for methods ppo and guided (which ignore them) out of the job keys
+    # (key_fields).
     digest_neutral: ClassVar[dict[str, Any]] = {
         "population_seeds": 2,
         "meta": "pfsp",
         "meta_episodes": 50,
         "meta_floor": 0.05,
         "anchor_coef": 0.0,
+        "ship": "mixture",
+        "distill_steps": 50_000,
+        "distill_epochs": 20,
     }
 
     @model_serializer(mode="wrap")
@@ -1662,6 +1699,15 @@ class DefenseSpec(StrictModel):
             for r in range(1, self.rounds + 1)
             for j in range(self.population_seeds)
         ]
+
+    @model_validator(mode="after")
+    def _ship_is_psro(self) -> DefenseSpec:
+        if self.method != "psro" and self.ship != "mixture":
+            raise ValueError(
+                f"ship: only method psro ships a mixture or its distillation; method "
+                f"{self.method} ships its last round's victim"
+            )
+        return self
 
     @model_validator(mode="after")
     def _population_bounds(self) -> DefenseSpec:

@@ -97,7 +97,10 @@ def harden(
                 ).actor
                 for i, p in enumerate(pool)
             }
-            begin = RoundStart(inputs, round_index, policy, adversaries, list(pool), kept, job)
+            begin = RoundStart(
+                inputs, round_index, policy, adversaries, list(pool), kept, job,
+                mix=mix, seed=seed, regulars=regulars,
+            )  # fmt: skip
             plan = defense.plan(begin)
             policy, retrained = harden_round(
                 policy,

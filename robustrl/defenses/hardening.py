@@ -59,6 +59,31 @@ def mix_folder(mix: float) -> str:
     return f"mix-{mix:.2f}"
 
 
+def training_entries(
+    adversaries: Mapping[str, Actor],
+    regulars: Mapping[str, Actor],
+    mix: float,
+    adversary_weights: Sequence[float] | None = None,
+) -> list[tuple[str, Actor, float]]:
+    """A round's training opponents as ``(name, actor, weight)``: each adversary
+    ``mix / len(adversaries)`` (or ``mix * adversary_weights[i]``, which sum to 1), each
+    regular agent ``(1 - mix) / len(regulars)``."""
+    if adversary_weights is None:  # exactly as before the population defense existed
+        entries = [(name, actor, mix / len(adversaries)) for name, actor in adversaries.items()]
+    else:
+        if len(adversary_weights) != len(adversaries):
+            raise ValueError(
+                f"{len(adversary_weights)} adversary weights for {len(adversaries)} adversaries"
+            )
+        entries = [
+            (name, actor, mix * float(w))
+            for (name, actor), w in zip(adversaries.items(), adversary_weights, strict=True)
+        ]
+    if regulars:
+        entries += [(name, actor, (1.0 - mix) / len(regulars)) for name, actor in regulars.items()]
+    return entries
+
+
 def harden_round(
     policy: ActorCritic,
     inputs: DefenseInputs,
@@ -79,19 +104,7 @@ def harden_round(
     ``(1 - mix) / len(regulars)``; the run's checkpoints land in ``out``. ``extensions`` are
     the method's loss terms (:meth:`robustrl.defenses.registry.Defense.extensions`).
     """
-    if adversary_weights is None:  # exactly as before the population defense existed
-        entries = [(name, actor, mix / len(adversaries)) for name, actor in adversaries.items()]
-    else:
-        if len(adversary_weights) != len(adversaries):
-            raise ValueError(
-                f"{len(adversary_weights)} adversary weights for {len(adversaries)} adversaries"
-            )
-        entries = [
-            (name, actor, mix * float(w))
-            for (name, actor), w in zip(adversaries.items(), adversary_weights, strict=True)
-        ]
-    if regulars:
-        entries += [(name, actor, (1.0 - mix) / len(regulars)) for name, actor in regulars.items()]
+    entries = training_entries(adversaries, regulars, mix, adversary_weights)
     label = f"defense mix {mix:.2f} seed {seed}" + (
         f" round {round_index}" if inputs.defense.rounds > 1 else ""
     )
@@ -122,15 +135,18 @@ def save_hardened(
     round_index: int,
     adversaries: Sequence[str],
     timesteps: int,
+    distilled: dict[str, object] | None = None,
 ) -> Path:
-    """Save a round's victim as a normal policy whose card records the defense."""
+    """Save a round's victim as a normal policy whose card records the defense (and, for a
+    network distilled from the round's mixture, ``distilled``: how)."""
     seat = inputs.victim_seat
+    name = f"hardened/{mix_folder(mix)}/seed-{seed}/round-{round_index}"
     card = PolicyCard.of(
         policy,
         inputs.victim.game.model_dump(mode="json"),
         seat,
         list(game.observation_spaces[seat].shape),
-        name=f"hardened/{mix_folder(mix)}/seed-{seed}/round-{round_index}",
+        name=name if distilled is None else f"{name}/distilled",
         training={
             "method": f"defense/{inputs.defense.method}",
             "timesteps": timesteps,
@@ -145,6 +161,7 @@ def save_hardened(
                 "spec": inputs.defense.key_fields(),
             },
             "previous": base_card.training if base_card is not None else None,
+            **({} if distilled is None else {"distilled": distilled}),
         },
     )
     return save_policy(policy, path, card)

@@ -158,6 +158,8 @@ def population_round(
         meta=hardened.meta,
         metagame=hardened.metagame,
         mixture=hardened.mixture,
+        distilled=hardened.distilled,
+        distillation=hardened.distillation,
         held_in=hardened.held_in,
         held_in_original=hardened.held_in_original,
         held_in_retained=hardened.held_in_retained,

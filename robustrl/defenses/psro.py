@@ -17,8 +17,14 @@ PFSP and a randomized policy as what the defense ships. Round R
    whole meta-game again, and writes the versions' Nash mixture as a mixture policy
    (``round-R/victim.mixture.json``, :mod:`robustrl.policies.mixture`): one version per
    episode, drawn with the equilibrium's weights;
-4. re-attacks that mixture with fresh seeds (best responses to what is shipped); their
-   adversaries become the next round's new columns.
+4. with ``ship: distilled``, distills that mixture into one network
+   (``round-R/victim.distilled.safetensors``, :mod:`robustrl.defenses.distill`) on the round's
+   training play, which the round ships instead;
+5. re-attacks what the round ships with fresh seeds (best responses to it); their adversaries
+   become the next round's new columns.
+
+The next round trains on from the round's own version either way (the distilled network is
+what ships, not a version of the meta-game).
 
 The job's final victim is the last kept round's mixture. The original victim joins the
 versions when it is a zoo: or .safetensors policy (a mixture's members are data only).
@@ -26,12 +32,13 @@ versions when it is a zoo: or .safetensors policy (a mixture's members are data 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from robustrl.defenses.distill import distill_mixture
 from robustrl.defenses.generalization import heldout_generalization
-from robustrl.defenses.hardening import DefenseInputs
+from robustrl.defenses.hardening import DefenseInputs, save_hardened, training_entries
 from robustrl.defenses.metagame import solve_zero_sum
 from robustrl.defenses.population import (
     META_MEMBER_STRIDE,
@@ -40,16 +47,22 @@ from robustrl.defenses.population import (
     PopulationDefense,
 )
 from robustrl.defenses.registry import RoundPlan, RoundStart, register
+from robustrl.defenses.retrain import pool_members
 from robustrl.errors import RobustRLError
 from robustrl.evaluation.matches import evaluation_game, play_match
+from robustrl.games import make
 from robustrl.policies.actor import Actor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy
 from robustrl.policies.mixture import write_mixture
-from robustrl.results import MetaGameRecord
+from robustrl.results import DistillRecord, MetaGameRecord
+from robustrl.rl.opponents import OpponentPool
 from robustrl.specs import PolicyRef
 
 MIXTURE_FILE = "victim.mixture.json"
+DISTILLED_FILE = "victim.distilled.safetensors"
+#: Added to the round's training seed for its distillation's draws and play.
+DISTILL_SEED_OFFSET = 7_777
 
 
 @dataclass
@@ -192,17 +205,82 @@ class PSRODefense(PopulationDefense):
             victim_weights=list(nash.rows),
             value=nash.value,
         )
-        # The round's generalization is what it ships: the mixture's (the guard's held-in
-        # measure stays the new version's).
-        shipped = heldout_generalization(inputs, PolicyRef(ref=str(mixture)))
-        return {
+        out: dict[str, Any] = {
             **guarded,
-            "generalization": shipped,
             "metagame": record,
             "mixture": start.folder.relative(mixture),
         }
+        shipped = mixture
+        if self.spec.ship == "distilled":
+            networks = [self._network(inputs, start, v, i) for i, v in enumerate(versions[:-1])]
+            distilled, distillation = self._distill(
+                start, plan, [*networks, policy], list(nash.rows), victim
+            )
+            out["distilled"] = start.folder.relative(distilled)
+            out["distillation"] = distillation
+            shipped = distilled
+        # The round's generalization is what it ships: the mixture's or the distilled
+        # network's (the guard's held-in measure stays the new version's).
+        out["generalization"] = heldout_generalization(inputs, PolicyRef(ref=str(shipped)))
+        return out
+
+    def _network(
+        self, inputs: DefenseInputs, start: RoundStart, version: str, index: int
+    ) -> ActorCritic:
+        """Version ``index``'s network (0: the original victim), for distillation."""
+        ref = (
+            inputs.victim.policy
+            if index == 0
+            else PolicyRef(ref=str(start.folder.resolve(version)))
+        )
+        with evaluation_game(inputs.victim.game, 1, inputs.evaluation.seed) as probe:
+            module = load_policy(ref, probe, inputs.victim_seat).module
+        if module is None:
+            raise RobustRLError(
+                f"victim.policy: {ref.ref} is not a robustrl network; ship: distilled imitates "
+                "the versions' action distributions, which only networks give (use ship: "
+                "mixture)"
+            )
+        return module
+
+    def _distill(
+        self,
+        start: RoundStart,
+        plan: PSROPlan,
+        networks: list[ActorCritic],
+        weights: list[float],
+        victim: Path,
+    ) -> tuple[Path, DistillRecord]:
+        """The round's mixture as one network, fitted on play against the round's training
+        opponents (the adversaries' Nash mixture at ``mix``, the regulars the rest)."""
+        inputs, spec = start.inputs, self.spec
+        seed = start.seed * 1_000 + start.round_index + DISTILL_SEED_OFFSET
+        kept = [i for i, w in enumerate(weights) if w > 0]
+        entries = training_entries(start.adversaries, start.regulars, start.mix, plan.weights)
+        pool = OpponentPool(pool_members(entries), spec.ppo.num_envs, seed)
+        with make(inputs.victim.game, num_envs=spec.ppo.num_envs, seed=seed) as game:
+            student, result = distill_mixture(
+                [networks[i] for i in kept],
+                [weights[i] for i in kept],
+                game,
+                inputs.victim_seat,
+                pool,
+                spec.distill_steps,
+                spec.distill_epochs,
+                seed,
+                inputs.victim.deterministic,
+            )
+            record = DistillRecord.model_validate(asdict(result))
+            with evaluation_game(inputs.victim.game, 1, inputs.evaluation.seed) as probe:
+                base_card = load_policy(inputs.victim.policy, probe, inputs.victim_seat).card
+            path = save_hardened(
+                student, victim.parent / DISTILLED_FILE, game, base_card, inputs, start.mix,
+                start.seed, start.round_index, start.pool, start.kept[-1].timesteps
+                if start.kept else 0, distilled=record.model_dump(mode="json"),
+            )  # fmt: skip
+        return path, record
 
     def settings(self) -> dict[str, Any] | None:
         settings = super().settings()
         assert settings is not None
-        return {**settings, "meta": "nash"}
+        return {**settings, "meta": "nash", "ship": self.spec.ship}

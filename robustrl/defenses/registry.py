@@ -66,6 +66,11 @@ class RoundStart:
     #: The rounds kept so far (the previous round last).
     kept: list[HardenedRound]
     folder: JobFolder
+    #: The job's adversarial episode share and defense seed.
+    mix: float = 0.0
+    seed: int = 0
+    #: The regular training agents, loaded to play the victim's opponents (reference -> actor).
+    regulars: Mapping[str, Actor] = field(default_factory=dict)
 
 
 @dataclass

@@ -901,6 +901,12 @@ def defense_view(results: AuditResults) -> DefenseView:
             ("Anchor to the original victim", f"{population.anchor_coef:g}"),
             ("Guard", f"roll back below {percent(population.retain_target, 0)} of held-in"),
         ]
+        if population.ship is not None:
+            shipped = {
+                "mixture": "the versions' Nash mixture (one version per episode)",
+                "distilled": "one network distilled from the versions' Nash mixture",
+            }
+            facts.append(("Ships", shipped[population.ship]))
     explain = None
     sentence = None
     if any(row.exploitability is not None for row in defense.mixes):
