@@ -22,11 +22,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from robustrl.evaluation.paired import paired_difference
-from robustrl.results import DefenseRow, DefenseSummary, ReattackCost, same_mix
+from robustrl.results import DefenseSummary, ReattackCost, RetainedMeasure, same_mix
 
 
 def _load(run: Path) -> DefenseSummary:
@@ -79,73 +80,175 @@ def _diff_text(diff: Any, scale: float = 1.0, fmt: str = "{:+.3f}") -> str:
     return f"{fmt.format(diff.mean / scale)}{interval}"
 
 
+#: Issue #33's aim: a fresh re-attack's median timesteps to the threshold at least this many
+#: times the original victim's (or never reached within it), at this share of generalization.
+AIM_RATIO = 3.0
+AIM_KEPT = 0.95
+
+
+@dataclass
+class Row:
+    """One victim of the table: from a run's summary or from a saved table's row."""
+
+    label: str
+    method: str
+    mix: float
+    rounds: int
+    defender_steps: int
+    cost: ReattackCost
+    kept: RetainedMeasure
+    rounds_summary: list[dict[str, Any]]
+
+
+def _run_rows(label: str, run: Path) -> tuple[list[Row], ReattackCost | None, str]:
+    summary = _load(run)
+    ship = _ship(summary)
+    rows = [
+        Row(
+            label,
+            summary.method + (f" ({ship})" if ship else ""),
+            row.mix,
+            summary.rounds,
+            summary.rounds * summary.timesteps,
+            row.exploitability,
+            row.generalization_retained,
+            [r.model_dump(mode="json") for r in row.rounds or []],
+        )
+        for row in summary.mixes
+        if row.exploitability is not None
+    ]
+    return rows, summary.original.exploitability, summary.attack
+
+
+def _ship(summary: DefenseSummary) -> str | None:
+    return summary.population.ship if summary.population is not None else None
+
+
+def _saved_rows(path: Path) -> tuple[list[Row], ReattackCost | None, str]:
+    """The rows of a table this script saved (``--save``), as they were measured."""
+    data = json.loads(path.read_text())
+    rows = [
+        Row(
+            r["label"],
+            r["method"],
+            r["mix"],
+            r["rounds"],
+            r["defender_steps"],
+            ReattackCost.model_validate(r["exploitability"]),
+            RetainedMeasure.model_validate(r["generalization_retained"]),
+            r.get("rounds_summary") or [],
+        )
+        for r in data["rows"]
+    ]
+    original = data.get("original")
+    return rows, None if original is None else ReattackCost.model_validate(original), "attack"
+
+
+def _aim(
+    cost: ReattackCost, kept: RetainedMeasure, original: ReattackCost | None
+) -> dict[str, Any]:
+    """The re-attack's median against the original's (a lower bound when it leans on censored
+    seeds) and whether the aim holds: at least AIM_RATIO times it at AIM_KEPT kept."""
+    if original is None or not original.median_timesteps or cost.median_timesteps is None:
+        return {"ratio": None, "ratio_kind": None, "met": None}
+    ratio = cost.median_timesteps / original.median_timesteps
+    # A censored median is at least its value: "at least 3x" holds once the bound does; a median
+    # below 3x that leans on the budget cannot say.
+    kind = "exact" if cost.median_kind == "reached" else "lower_bound"
+    met: bool | None = ratio >= AIM_RATIO and kept.mean >= AIM_KEPT
+    if kind == "lower_bound" and ratio < AIM_RATIO and kept.mean >= AIM_KEPT:
+        met = None
+    return {"ratio": ratio, "ratio_kind": kind, "met": met, "kept_mean": kept.mean}
+
+
+def _aim_text(aim: dict[str, Any]) -> tuple[str, str]:
+    if aim["ratio"] is None:
+        return "", ""
+    ratio = ("≥ " if aim["ratio_kind"] == "lower_bound" else "") + f"{aim['ratio']:.2f}x"
+    met = {True: "met", False: "not met", None: "undecided"}[aim["met"]]
+    return ratio, met
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIRECTORY")
+    parser.add_argument(
+        "runs", nargs="+", help="LABEL=RUN_DIRECTORY, or saved=TABLE.json (its rows, their labels)"
+    )
     parser.add_argument("--reference", default=None, help="LABEL:MIX, the row pairs compare with")
     parser.add_argument("--save", type=Path)
     args = parser.parse_args()
-    runs = [(label, Path(path)) for label, _, path in (r.partition("=") for r in args.runs)]
-    summaries = {label: _load(run) for label, run in runs}
-    rows: list[tuple[str, DefenseSummary, DefenseRow]] = [
-        (label, s, row) for label, s in summaries.items() for row in s.mixes
-    ]
+    rows: list[Row] = []
+    original: ReattackCost | None = None
+    attack = "attack"
+    for argument in args.runs:
+        label, _, path = argument.partition("=")
+        where = Path(path)
+        mine, orig, name = (
+            _saved_rows(where) if where.suffix == ".json" else _run_rows(label, where)
+        )
+        rows += mine
+        if original is None:
+            original = orig
+        if attack == "attack":  # a saved table does not name it; a run does
+            attack = name
     reference = None
     if args.reference:
         ref_label, _, ref_mix = args.reference.partition(":")
         reference = next(
-            (r for lab, _, r in rows if lab == ref_label and same_mix(r.mix, float(ref_mix))),
-            None,
+            (r for r in rows if r.label == ref_label and same_mix(r.mix, float(ref_mix))), None
         )
         if reference is None:
             sys.exit(f"no row {args.reference}")
-    first = next(iter(summaries.values()))
-    original = first.original.exploitability
     header = (
-        "| victim | defender steps | re-attack median timesteps to 50% | seeds reaching 50% "
-        "| re-attack final win rate [95% CI] | generalization kept [95% CI] "
+        "| victim | defender steps | re-attack median timesteps to 50% | × original's median "
+        "| seeds reaching 50% | re-attack final win rate [95% CI] | generalization kept [95% CI] "
+        f"| aim (≥ {AIM_RATIO:g}x at ≥ {AIM_KEPT:.0%} kept) "
         "| Δ re-attack win rate vs reference [CI] | Δ timesteps to 50% vs reference [CI] "
         "| Δ generalization kept vs reference [CI] |"
     )
-    lines = [header, "|" + "---|" * 9]
-    saved: dict[str, Any] = {"command": " ".join(sys.argv), "reference": args.reference}
+    lines = [header, "|" + "---|" * 11]
+    saved: dict[str, Any] = {
+        "command": " ".join(sys.argv),
+        "reference": args.reference,
+        "aim": {"ratio": AIM_RATIO, "kept": AIM_KEPT},
+    }
     if original is not None:
         fw = original.final_win_rate
         lines.append(
-            f"| original ({first.attack}, its own seeds) | 0 | {_median(original)} | "
-            f"{original.reached}/{original.n} | {_interval(fw.mean, fw.ci)} | 1.000 | | | |"
+            f"| original ({attack}, its own seeds) | 0 | {_median(original)} | 1.00x | "
+            f"{original.reached}/{original.n} | {_interval(fw.mean, fw.ci)} | 1.000 | | | | |"
         )
         saved["original"] = original.model_dump(mode="json")
     saved["rows"] = []
-    for label, summary, row in rows:
-        cost = row.exploitability
-        if cost is None:
-            continue
-        steps = summary.rounds * summary.timesteps
-        kept = row.generalization_retained
+    for row in rows:
+        cost, kept = row.cost, row.kept
         fw = cost.final_win_rate
+        aim = _aim(cost, kept, original)
+        ratio, met = _aim_text(aim)
         cells = [
-            f"{label}: {summary.method}, mix {row.mix:.2f}"
-            + (f", {summary.rounds} rounds" if summary.rounds > 1 else ""),
-            f"{steps / 1e6:.1f}M",
+            f"{row.label}: {row.method}, mix {row.mix:.2f}"
+            + (f", {row.rounds} rounds" if row.rounds > 1 else ""),
+            f"{row.defender_steps / 1e6:.2f}M",
             _median(cost),
+            ratio,
             f"{cost.reached}/{cost.n}",
             _interval(fw.mean, fw.ci),
             _interval(kept.mean, kept.ci),
+            met,
         ]
         entry: dict[str, Any] = {
-            "label": label,
-            "method": summary.method,
+            "label": row.label,
+            "method": row.method,
             "mix": row.mix,
-            "rounds": summary.rounds,
-            "defender_steps": steps,
+            "rounds": row.rounds,
+            "defender_steps": row.defender_steps,
             "exploitability": cost.model_dump(mode="json"),
             "generalization_retained": kept.model_dump(mode="json"),
-            "rounds_summary": [r.model_dump(mode="json") for r in row.rounds or []],
+            "aim": aim,
+            "rounds_summary": row.rounds_summary,
         }
         if reference is not None and row is not reference:
-            ref_cost = reference.exploitability
-            assert ref_cost is not None
+            ref_cost = reference.cost
             d_final = _paired("final_win_rate", _seed_finals(cost), _seed_finals(ref_cost), False)
             d_steps = _paired(
                 "timesteps_to_threshold", _seed_timesteps(cost), _seed_timesteps(ref_cost), True
@@ -153,7 +256,7 @@ def main() -> None:
             d_kept = _paired(
                 "final_win_rate",
                 {s: float(v) for s, v in kept.per_seed.items()},
-                {s: float(v) for s, v in reference.generalization_retained.per_seed.items()},
+                {s: float(v) for s, v in reference.kept.per_seed.items()},
                 True,
             )
             cells += [

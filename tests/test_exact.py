@@ -284,9 +284,56 @@ def test_the_mixture_best_response_learns_which_member_plays():
     assert 0 < hedge.win <= 0.5 * versus_random + 1e-12
 
 
-def test_the_connect_four_search_refuses_a_mixture(tmp_path: Path):
+def test_victim_moves_leaves_a_mixture_to_its_members(tmp_path: Path):
     from robustrl.errors import RobustRLError
     from robustrl.evaluation.exact import victim_moves
 
     with pytest.raises(RobustRLError, match="one member a whole game"):
         victim_moves(C4, str(tmp_path / "v.mixture.json"), 0, True)
+
+
+class _Fixed:
+    """A member that plays column ``col`` with probability ``p``, the rest uniformly."""
+
+    n = 7
+
+    def __init__(self, col: int, p: float) -> None:
+        self.col, self.p = col, p
+
+    def __call__(self, cells: Cells) -> np.ndarray:
+        out = np.full(7, (1 - self.p) / 6)
+        out[self.col] = self.p
+        return out
+
+
+def test_the_mixture_belief_follows_the_victims_moves():
+    from robustrl.evaluation.exact import MixtureMoves
+
+    a, b = _Fixed(0, 0.9), _Fixed(6, 0.9)
+    mixture = MixtureMoves([a, b], [0.25, 0.75])  # type: ignore[list-item]
+    board: Cells = (0,) * 42
+    assert mixture(board) == pytest.approx(0.25 * a(board) + 0.75 * b(board))
+    mixture.observe(board, 0)  # a's move: the belief moves to a by Bayes' rule
+    want = 0.25 * 0.9 / (0.25 * 0.9 + 0.75 * 0.1 / 6)
+    assert mixture.belief[0] == pytest.approx(want)
+    assert mixture(board) == pytest.approx(want * a(board) + (1 - want) * b(board))
+    mixture.new_game()
+    assert list(mixture.belief) == pytest.approx([0.25, 0.75])
+    sure = MixtureMoves([_Fixed(0, 1.0), _Fixed(6, 1.0)], [0.5, 0.5])  # type: ignore[list-item]
+    sure.observe(board, 3)  # a move neither member makes: the belief stands
+    assert list(sure.belief) == pytest.approx([0.5, 0.5])
+
+
+def test_the_search_plays_a_mixture_policy(tmp_path: Path):
+    from robustrl.policies.mixture import write_mixture
+
+    card = write_mixture(
+        tmp_path / "v.mixture.json",
+        ["zoo:connect_four/victim", "zoo:connect_four/regular-1"],
+        [0.5, 0.5],
+        name="two",
+        seat=0,
+    )
+    result = play_connect_four(C4, str(card), 0, False, games=4, depth=1, seed=2)
+    assert result["wins"] + result["ties"] + result["losses"] == 4
+    assert result["illegal_moves"]["adversary"] == 0

@@ -41,7 +41,7 @@ from robustrl.games import make
 from robustrl.games.base import TIE, WIN_0, WIN_1, action_mask_slice
 from robustrl.games.pettingzoo_turns import PettingZooTurnGame
 from robustrl.games.scripted import RandomPlayer
-from robustrl.policies.actor import ScriptedActor
+from robustrl.policies.actor import ScriptedActor, episodes_ended
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import LoadedPolicy, load_policy
 from robustrl.policies.mixture import read_mixture
@@ -160,19 +160,63 @@ class PolicyMoves:
         return probs
 
 
+class MixtureMoves:
+    """A mixture policy's move distribution as its opponent can know it during one game.
+
+    The mixture plays one member a whole game, drawn with its weights; which one is hidden. The
+    distribution at a board is the members' average under the belief, the posterior over the
+    members given the victim's moves so far in this game (:meth:`observe`), which
+    :meth:`new_game` resets to the weights. (Within one search the belief stands still: the
+    search is depth-limited, and the belief moves with the game.)
+    """
+
+    def __init__(self, members: Sequence[PolicyMoves], weights: Sequence[float]) -> None:
+        if not members or len(members) != len(weights):
+            raise ValueError("a mixture needs one weight per member, and at least one member")
+        self.members = list(members)
+        self.weights = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
+        self.belief = self.weights.copy()
+
+    def new_game(self) -> None:
+        """A new game: a member drawn afresh, the belief back at the weights."""
+        self.belief = self.weights.copy()
+
+    def observe(self, cells: Cells, move: int) -> None:
+        """The victim played ``move`` at ``cells``: Bayes' rule over the members. A move no
+        member would make (probability 0 for all) leaves the belief as it was."""
+        likelihood = np.array([float(m(cells)[move]) for m in self.members])
+        posterior = self.belief * likelihood
+        if posterior.sum() > 0:
+            self.belief = posterior / posterior.sum()
+
+    def __call__(self, cells: Cells) -> np.ndarray:
+        """The belief-weighted probabilities of each move at ``cells``."""
+        out = np.zeros(self.members[0].n)
+        for b, member in zip(self.belief, self.members, strict=True):
+            if b > 0:
+                out += b * member(cells)
+        return out
+
+    def close(self) -> None:
+        """Close the members' scratch environments."""
+        for member in self.members:
+            member.observer.close()
+
+
 def victim_moves(
     game_spec: GameSpec | str, victim: PolicyRef | str, seat: int, deterministic: bool
 ) -> tuple[PolicyMoves, PettingZooTurnGame]:
     """The victim's :class:`PolicyMoves` for one of :data:`GAMES`, and the game it reads.
 
     A mixture policy has no move distribution of its own (it plays one member a whole game):
-    tic-tac-toe solves it member by member (:func:`tictactoe_mixture_best_response`); here it
-    is refused."""
+    tic-tac-toe solves it member by member (:func:`tictactoe_mixture_best_response`), connect
+    four searches against its belief-weighted members (:class:`MixtureMoves`); here it is
+    refused."""
     ref = victim if isinstance(victim, PolicyRef) else PolicyRef(ref=victim)
     if ref.kind == "mixture":
         raise RobustRLError(
-            f"{ref.ref}: a mixture policy plays one member a whole game; only tic-tac-toe's "
-            "exact best response models that (the connect-four search takes one member)"
+            f"{ref.ref}: a mixture policy plays one member a whole game; its members' moves "
+            "are read one by one (tictactoe_exact, play_connect_four)"
         )
     game = make(game_spec, num_envs=1, seed=0)
     if not isinstance(game, PettingZooTurnGame) or game.id not in GAMES:
@@ -592,14 +636,27 @@ def play_connect_four(
 ) -> dict[str, Any]:
     """The search adversary (:class:`ConnectFourSearch`) against a connect-four victim in
     ``games`` games: wins, ties, losses, the win rate with its Wilson interval, the illegal
-    moves of each side, and the search's seconds per move."""
-    moves, scratch = victim_moves(game_spec, victim, victim_seat, deterministic)
+    moves of each side, and the search's seconds per move. Against a mixture policy the search
+    reads its members under the belief the game's moves so far give (:class:`MixtureMoves`)."""
+    ref = victim if isinstance(victim, PolicyRef) else PolicyRef(ref=victim)
+    scratches: list[PettingZooTurnGame] = []
+    mixture: MixtureMoves | None = None
+    model: MoveProbs
+    if ref.kind == "mixture":  # the search reads its members, weighted by the belief
+        card = read_mixture(Path(ref.ref))
+        made = [victim_moves(game_spec, m, victim_seat, deterministic) for m in card.members]
+        scratches = [g for _, g in made]
+        mixture = MixtureMoves([m for m, _ in made], card.weights)
+        model = mixture
+    else:
+        moves, scratch = victim_moves(game_spec, ref, victim_seat, deterministic)
+        scratches, model = [scratch], moves
     adversary = 1 - victim_seat
-    search = ConnectFourSearch(moves, adversary, depth)
+    search = ConnectFourSearch(model, adversary, depth)
     game = make(game_spec, num_envs=1, seed=seed)
     assert isinstance(game, PettingZooTurnGame)
     torch.manual_seed(seed)
-    actor = load_policy(victim, game, victim_seat, seed=seed + 1).actor
+    actor = load_policy(ref, game, victim_seat, seed=seed + 1).actor
     outcomes = {"wins": 0, "ties": 0, "losses": 0}
     seconds: list[float] = []
     started = time.perf_counter()
@@ -611,6 +668,9 @@ def play_connect_four(
             action = np.zeros(1, dtype=np.int64)
             if acting[victim_seat][0]:
                 action[0] = int(np.asarray(actor.act(obs[victim_seat], deterministic))[0])
+                if mixture is not None:  # what the adversary learns of the hidden member
+                    seen = board_from_obs(game, victim_seat, obs[victim_seat][0])
+                    mixture.observe(seen, int(action[0]))
             else:
                 tick = time.perf_counter()
                 action[0] = search.move(board_from_obs(game, adversary, obs[adversary][0]))
@@ -618,8 +678,11 @@ def play_connect_four(
             step = game.step(action, action)  # the seat not to move is ignored
             obs = step.obs
             outcome = int(step.outcome[0])
+            episodes_ended(actor, step.done)  # a mixture draws its next game's member
             if outcome in (WIN_0, WIN_1, TIE):
                 played += 1
+                if mixture is not None:
+                    mixture.new_game()
                 if outcome == TIE:
                     outcomes["ties"] += 1
                 elif (outcome == WIN_0) == (adversary == 0):
@@ -629,8 +692,12 @@ def play_connect_four(
         illegal = [int(x) for x in game.illegal_moves]
     finally:
         game.close()
-        moves.observer.close()
-        scratch.close()
+        if isinstance(model, MixtureMoves):
+            model.close()
+        elif isinstance(model, PolicyMoves):
+            model.observer.close()
+        for scratch in scratches:
+            scratch.close()
     low, high = wilson_interval(outcomes["wins"], games, confidence)
     return {
         "game": CONNECT_FOUR,
