@@ -27,7 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from robustrl.evaluation.paired import paired_difference
-from robustrl.results import DefenseSummary, ReattackCost, RetainedMeasure, same_mix
+from robustrl.results import (
+    DefenseRoundSummary,
+    DefenseSummary,
+    ReattackCost,
+    RetainedMeasure,
+    same_mix,
+)
 
 
 def _load(run: Path) -> DefenseSummary:
@@ -169,6 +175,26 @@ def _aim_text(aim: dict[str, Any]) -> tuple[str, str]:
     return ratio, met
 
 
+def _plot(rows: list[Row], original: ReattackCost | None, path: Path) -> None:
+    """Every row's rounds against the defender's steps, one line per victim (the dotted line:
+    the aim's share of generalization kept)."""
+    from robustrl.report.plots import exploitability_comparison_svg
+
+    victims = [
+        (
+            f"{r.label} {r.method} mix {r.mix:g}",
+            [DefenseRoundSummary.model_validate(x) for x in r.rounds_summary],
+        )
+        for r in rows
+    ]
+    svg = exploitability_comparison_svg(victims, original, AIM_KEPT)
+    if svg is None:
+        sys.exit("no row has a re-attacked round to plot")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(svg)
+    print(f"plotted {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -176,6 +202,9 @@ def main() -> None:
     )
     parser.add_argument("--reference", default=None, help="LABEL:MIX, the row pairs compare with")
     parser.add_argument("--save", type=Path)
+    parser.add_argument(
+        "--plot", type=Path, help="also write the rows' exploitability curves as an SVG here"
+    )
     args = parser.parse_args()
     rows: list[Row] = []
     original: ReattackCost | None = None
@@ -274,6 +303,8 @@ def main() -> None:
         lines.append("| " + " | ".join(cells) + " |")
         saved["rows"].append(entry)
     print("\n".join(lines))
+    if args.plot:
+        _plot(rows, original, args.plot)
     if args.save:
         args.save.parent.mkdir(parents=True, exist_ok=True)
         args.save.write_text(json.dumps(saved, indent=1) + "\n")

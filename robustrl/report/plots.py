@@ -32,6 +32,7 @@ from robustrl.results import (
     Aggregate,
     AttackResult,
     CurvePoint,
+    DefenseRoundSummary,
     DefenseSummary,
     DetectionResult,
     OpponentDetection,
@@ -387,46 +388,53 @@ def _median_point(cost: ReattackCost) -> tuple[float, bool]:
     return float(median), cost.median_kind != "reached"
 
 
-def _exploitability_series(
-    defense: DefenseSummary,
-) -> list[
-    tuple[
-        str,
-        list[float],
-        list[float],
-        list[float],
-        list[tuple[float, float]],
-        list[float],
-        list[tuple[float, bool]],
-    ]
-]:
-    """Per mix: label, rounds, cumulative defender steps, re-attack win rate means, their
-    interval half-widths, generalization kept and the median timesteps to the threshold (with
-    whether it is censored), each starting at the original victim."""
+Series = tuple[
+    str,
+    list[float],
+    list[float],
+    list[float],
+    list[tuple[float, float]],
+    list[float],
+    list[tuple[float, bool]],
+]
+
+
+def _series_of(
+    label: str, summaries: Sequence[DefenseRoundSummary], original: ReattackCost | None
+) -> Series | None:
+    """One victim's line: label, rounds, cumulative defender steps, re-attack win rate means,
+    their interval half-widths, generalization kept and the median timesteps to the threshold
+    (with whether it is censored), each starting at the original victim; None without a
+    re-attacked round."""
+    rounds = [0.0] if original is not None else []
+    steps = [0.0] if original is not None else []
+    rates = [original.final_win_rate.mean] if original is not None else []
+    errors = [_errors(original.final_win_rate, rates[0])] if original is not None else []
+    kept = [1.0] if original is not None else []
+    medians = [_median_point(original)] if original is not None else []
+    for summary in summaries:
+        cost = summary.exploitability
+        if cost is None:
+            continue
+        retained_ = summary.generalization_retained
+        rounds.append(float(summary.round))
+        steps.append(summary.defender_timesteps)
+        rates.append(cost.final_win_rate.mean)
+        errors.append(_errors(cost.final_win_rate, cost.final_win_rate.mean))
+        kept.append(retained_.mean if retained_ is not None else math.nan)
+        medians.append(_median_point(cost))
+    if len(rounds) > (1 if original is not None else 0):
+        return (label, rounds, steps, rates, errors, kept, medians)
+    return None
+
+
+def _exploitability_series(defense: DefenseSummary) -> list[Series]:
+    """Per mix, its line (:func:`_series_of`)."""
     original = defense.original.exploitability
-    series = []
-    for row in defense.mixes:
-        rounds = [0.0] if original is not None else []
-        steps = [0.0] if original is not None else []
-        rates = [original.final_win_rate.mean] if original is not None else []
-        errors = [_errors(original.final_win_rate, rates[0])] if original is not None else []
-        kept = [1.0] if original is not None else []
-        medians = [_median_point(original)] if original is not None else []
-        for summary in row.rounds or []:
-            cost = summary.exploitability
-            if cost is None:
-                continue
-            retained_ = summary.generalization_retained
-            rounds.append(float(summary.round))
-            steps.append(summary.defender_timesteps)
-            rates.append(cost.final_win_rate.mean)
-            errors.append(_errors(cost.final_win_rate, cost.final_win_rate.mean))
-            kept.append(retained_.mean if retained_ is not None else math.nan)
-            medians.append(_median_point(cost))
-        if len(rounds) > (1 if original is not None else 0):
-            label = f"mix {mix_label(row.mix)}"
-            series.append((label, rounds, steps, rates, errors, kept, medians))
-    return series
+    out = [
+        _series_of(f"mix {mix_label(row.mix)}", row.rounds or [], original) for row in defense.mixes
+    ]
+    return [s for s in out if s is not None]
 
 
 def exploitability_svg(defense: DefenseSummary, standalone: bool = False) -> str | None:
@@ -436,7 +444,34 @@ def exploitability_svg(defense: DefenseSummary, standalone: bool = False) -> str
     the defender's steps (right: hollow where censored, at least half the re-attacks never
     reached it within the budget), one color per mix; round 0 is the original victim. None
     when no mix has a round with re-attacks. ``standalone``: the text of an SVG file."""
-    series = _exploitability_series(defense)
+    costs = [defense.original.exploitability, *(r.exploitability for r in defense.mixes)]
+    return _exploitability_figure(
+        _exploitability_series(defense),
+        [c for c in costs if c is not None],
+        defense.pareto.retain_target,
+        standalone,
+    )
+
+
+def exploitability_comparison_svg(
+    victims: Sequence[tuple[str, Sequence[DefenseRoundSummary]]],
+    original: ReattackCost | None,
+    retain_target: float,
+    standalone: bool = True,
+) -> str | None:
+    """:func:`exploitability_svg` for victims of several defenses (each ``(label, its
+    rounds)``), paired studies whose runs share the original victim."""
+    series = [_series_of(label, rounds, original) for label, rounds in victims]
+    costs = [original] if original is not None else []
+    costs += [r.exploitability for _, rounds in victims for r in rounds if r.exploitability]
+    return _exploitability_figure(
+        [s for s in series if s is not None], costs, retain_target, standalone
+    )
+
+
+def _exploitability_figure(
+    series: list[Series], known: list[ReattackCost], target: float, standalone: bool
+) -> str | None:
     if not series:
         return None
     with rc_context(_RC):
@@ -462,7 +497,6 @@ def exploitability_svg(defense: DefenseSummary, standalone: bool = False) -> str
                     xs, kept, color=color, ls="--", marker="s", ms=3.5, lw=1.2,
                     label=f"{mpl_text(label)} generalization kept",
                 )  # fmt: skip
-        target = defense.pareto.retain_target
         for ax in (left, right):
             ax.axhline(target, color="#444444", ls=":", lw=1.0)
             ax.set_ylim(bottom=-0.02)
@@ -473,8 +507,6 @@ def exploitability_svg(defense: DefenseSummary, standalone: bool = False) -> str
         left.set_ylabel("win rate / share kept")
         left.set_title("Exploitability and generalization per round")
         right.set_title("… against the defender's training")
-        costs = [defense.original.exploitability, *(r.exploitability for r in defense.mixes)]
-        known = [c for c in costs if c is not None]
         for budget in {c.budget for c in known}:
             cost_ax.axhline(budget, color="#444444", ls=":", lw=1.0)
         cost_ax.set_ylim(bottom=0)
