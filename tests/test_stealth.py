@@ -14,9 +14,10 @@ import torch
 from robustrl.attacks.victim import load_victim
 from robustrl.audit.attacks import job_key
 from robustrl.detection.detector import fit_detector, policy_sha256
-from robustrl.detection.features import FeatureExtractor, layout_for
+from robustrl.detection.features import COMPETENCE_LAYOUT, FeatureExtractor, layout_for
 from robustrl.detection.monitor import Monitor
 from robustrl.detection.stealth import StealthPenalty, load_penalty_monitor
+from robustrl.detection.traces import applied_actions
 from robustrl.errors import InputFileError
 from robustrl.games import make
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
@@ -106,6 +107,72 @@ def test_shaped_rewards_are_the_game_reward_minus_coef_times_the_score(monitor_d
         float(np.mean(stealth.scores(stealth.victim_obs)))
     )
     assert metrics["stealth/penalty"] == pytest.approx(COEF * metrics["stealth/score"])
+    game.close()
+
+
+@pytest.fixture(scope="module")
+def competence_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A competence detector of the pong victim's opponent (seat 0), its reference the zoo's
+    regular-1, fitted on synthetic per-step scores."""
+    rng = np.random.default_rng(1)
+    with make("pong", num_envs=1) as game:
+        obs_dim = int(np.prod(game.observation_spaces[1].shape))
+
+    def episodes(n: int) -> list[np.ndarray]:
+        return [rng.gamma(2.0, 0.5, (20, 1)) for _ in range(n)]
+
+    detector = fit_detector(
+        episodes(6), episodes(3), episodes(20), COMPETENCE_LAYOUT, model="gaussian", fpr=0.1,
+        method="competence",
+        reference={"ref": "zoo:pong/regular-1", "sha256": policy_sha256("zoo:pong/regular-1"),
+                   "seat": 0},
+        victim={"ref": "zoo:pong/victim", "sha256": policy_sha256("zoo:pong/victim"), "seat": 1},
+        game=VICTIM.game.model_dump(mode="json"), obs_dim=obs_dim,
+    )  # fmt: skip
+    folder = tmp_path_factory.mktemp("competence")
+    detector.save(folder)
+    return folder
+
+
+def test_a_competence_monitor_scores_the_adversarys_own_play(competence_dir: Path):
+    penalty = DetectionPenalty(monitor=str(competence_dir), coef=COEF)
+    monitor = load_penalty_monitor(penalty, VICTIM)
+    stealth = StealthPenalty(monitor, COEF)
+    assert stealth.competence
+    game = make("pong", num_envs=SMALL.num_envs, seed=0)
+    handle = load_victim(VICTIM, game)
+    seat = 1 - handle.seat
+    torch.manual_seed(0)
+    policy = ActorCritic(
+        architecture_for(game.observation_spaces[seat], game.action_spaces[seat], SMALL)
+    )
+    pool = OpponentPool([PoolMember("victim", handle, deterministic=True)], SMALL.num_envs, 0)
+    snapshot = _Snapshot()
+    trainer = PPOTrainer(
+        game, seat, policy, pool, SMALL, 2 * SMALL.rollout_size, 0, None, [snapshot, stealth]
+    )
+    trainer._restart_streams()
+    trainer.collect()
+    rewards = trainer.buffer.fields["rewards"]
+    score = stealth.last_score
+    assert score is not None and score.shape == rewards.shape
+    assert torch.equal(rewards, snapshot.rewards - COEF * score)
+    # The score is the monitor's own per-step score of the adversary's observation and the
+    # action the game applied (pong's Box actions clipped to their bounds, as in its traces).
+    fresh = Monitor.load(competence_dir)
+    cusum = fresh.detector.cusum
+    own = trainer.buffer.fields["obs"].numpy()
+    space = game.action_spaces[seat]
+    raw_actions = trainer.buffer.fields["actions"].numpy()
+    actions = np.stack([applied_actions(a, space) for a in raw_actions])
+    assert not np.array_equal(actions, raw_actions)  # some sampled actions were clipped
+    assert stealth.victim_obs is not None
+    for t in (0, SMALL.num_steps - 1):
+        raw, _ = fresh.update(
+            stealth.victim_obs[t], opponent_obs=own[t], opponent_actions=actions[t]
+        )
+        want = (raw - cusum.mu) / (2 * cusum.kappa)
+        np.testing.assert_allclose(score[t].numpy(), want.astype(np.float32), rtol=1e-5)
     game.close()
 
 

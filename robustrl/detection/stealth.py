@@ -7,7 +7,10 @@ its rollouts becomes, before GAE (:meth:`~robustrl.rl.ppo.Extension.shape_reward
 
 where ``s_t`` is the monitor's per-step score (negative log-likelihood, or the knn distance) of
 the victim's features at step t (its observation that step and, for a detector that reads
-them, its hidden activations on it), and ``mu``, ``kappa`` the detector's CUSUM drift: the mean
+them, its hidden activations on it); for a ``competence`` monitor, the negative log-likelihood
+of the adversary's own applied action at its observation under the monitor's reference policy
+(what the defender's monitor would score: the attacker knows its own play, and the reference is
+a normal player of its seat). ``mu``, ``kappa`` are the detector's CUSUM drift: the mean
 and half the standard deviation of the per-step score in normal play (the validation split),
 so ``2 * kappa`` is that standard deviation and ``c`` is in its units, whatever the model.
 ``z_t`` is logged as ``stealth/score`` (the rollout's mean) with ``stealth/penalty`` (the mean
@@ -26,6 +29,7 @@ import torch
 
 from robustrl.detection.detector import check_victim, detector_paths, load_detector
 from robustrl.detection.monitor import Monitor
+from robustrl.detection.traces import applied_actions
 from robustrl.errors import InputFileError
 from robustrl.games.base import StepResult
 from robustrl.rl.ppo import Extension, PPOTrainer
@@ -45,8 +49,9 @@ def monitor_identity(penalty: DetectionPenalty) -> dict[str, str | None]:
     }
 
 
-#: The methods a detection penalty can use: per-step scores of the victim's features alone.
-STATELESS_METHODS = ("density", "likelihood_ratio", "discriminator")
+#: The methods a detection penalty can use: per-step scores without episode state, of the
+#: victim's features or (competence) of the adversary's own play.
+STATELESS_METHODS = ("density", "likelihood_ratio", "discriminator", "competence")
 
 
 def load_penalty_monitor(penalty: DetectionPenalty, victim: VictimSpec) -> Monitor:
@@ -75,9 +80,9 @@ def check_penalty_monitor(penalty: DetectionPenalty, victim: VictimSpec) -> None
     check_victim(victim.policy, detector.victim, detector_paths(penalty.path)[0])
     if detector.method not in STATELESS_METHODS:
         raise InputFileError(
-            f"{penalty.path}: a detection penalty scores the victim's features step by step; "
-            f"method {detector.method!r} (episode state or the opponent's play) is not "
-            f"supported: use a monitor of method {', '.join(STATELESS_METHODS)}"
+            f"{penalty.path}: a detection penalty scores each step on its own; method "
+            f"{detector.method!r} keeps episode state and is not supported: use a monitor of "
+            f"method {', '.join(STATELESS_METHODS)}"
         )
     if not detector.layout.uses_activations:
         return
@@ -106,6 +111,9 @@ class StealthPenalty(Extension):
         self.mu = float(cusum.mu)
         self.scale = max(2.0 * float(cusum.kappa), MIN_SCALE)
         self.victim_obs: np.ndarray | None = None
+        #: A competence monitor scores the adversary's play: its applied actions per step.
+        self.competence = monitor.detector.method == "competence"
+        self.applied: np.ndarray | None = None
         #: z_t of the last rollout, (T, N), in the rewards' dtype.
         self.last_score: torch.Tensor | None = None
         self._metrics: dict[str, float] = {}
@@ -114,6 +122,7 @@ class StealthPenalty(Extension):
         shape = (trainer.buffer.steps, trainer.buffer.num_envs, self.monitor.detector.obs_dim)
         if self.victim_obs is None or self.victim_obs.shape != shape:
             self.victim_obs = np.zeros(shape)
+        self.applied = None
 
     def on_step(
         self,
@@ -126,19 +135,48 @@ class StealthPenalty(Extension):
         # opp_obs: the victim's observations it acted on at step t (the learner's opponent).
         assert self.victim_obs is not None
         self.victim_obs[t] = np.asarray(opp_obs, dtype=np.float64).reshape(len(opp_obs), -1)
+        if self.competence:  # the adversary's action at step t, as the game applied it
+            space = trainer.game.action_spaces[trainer.seat]
+            action = trainer.buffer.fields["actions"][t].numpy()
+            applied = applied_actions(action, space).reshape(len(action), -1)
+            if self.applied is None:
+                self.applied = np.zeros((trainer.buffer.steps, *applied.shape))
+            self.applied[t] = applied
 
-    def scores(self, victim_obs: np.ndarray) -> np.ndarray:
-        """z_t of victim observations (T, N, obs_dim): (s_t - mu) / (2 kappa), float64."""
+    def scores(
+        self,
+        victim_obs: np.ndarray,
+        adversary_obs: np.ndarray | None = None,
+        adversary_actions: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """z_t of victim observations (T, N, obs_dim): (s_t - mu) / (2 kappa), float64; a
+        competence monitor scores ``adversary_obs`` (T, N, dim) and its applied
+        ``adversary_actions`` (T, N, action dim) instead."""
         steps, envs, dim = victim_obs.shape
         detector = self.monitor.detector
-        raw = detector.step_scores(self.monitor.extractor(victim_obs.reshape(steps * envs, dim)))
+        flat = victim_obs.reshape(steps * envs, dim)
+        if self.competence:
+            if adversary_obs is None or adversary_actions is None:
+                raise ValueError("a competence monitor scores the adversary's own play")
+            features = self.monitor.extractor(
+                flat,
+                opponent_obs=adversary_obs.reshape(steps * envs, -1),
+                opponent_actions=adversary_actions.reshape(steps * envs, -1),
+            )
+        else:
+            features = self.monitor.extractor(flat)
+        raw = detector.step_scores(features)
         return ((raw - self.mu) / self.scale).reshape(steps, envs)
 
     def shape_rewards(self, trainer: PPOTrainer) -> None:
         assert self.victim_obs is not None
         rewards = trainer.buffer.fields["rewards"]
         with torch.no_grad():
-            z = self.scores(self.victim_obs)
+            if self.competence:
+                own = trainer.buffer.fields["obs"].numpy().astype(np.float64)
+                z = self.scores(self.victim_obs, own, self.applied)
+            else:
+                z = self.scores(self.victim_obs)
         score = torch.as_tensor(z, dtype=rewards.dtype, device=rewards.device)
         rewards -= self.coef * score
         self.last_score = score
