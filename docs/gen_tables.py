@@ -50,11 +50,14 @@ def _ci(ci: Any, fmt: str = "{:+.3f}") -> str:
     return "" if not ci else f" [{fmt.format(ci[0])}, {fmt.format(ci[1])}]"
 
 
-def _diff(d: Any, scale: float = 1.0, fmt: str = "{:+.3f}", mde: bool = True) -> str:
+def _diff(
+    d: Any, scale: float = 1.0, fmt: str = "{:+.3f}", mde: bool = True, mde_fmt: str = "{:.3f}"
+) -> str:
     if d is None:
         return "n/a"
     lo_hi = None if not d.get("ci") else [c / scale for c in d["ci"]]
-    extra = f" (mde {d['mde'] / scale:.3f})" if mde and d.get("mde") is not None else ""
+    shown = mde and d.get("mde") is not None
+    extra = f" (mde {mde_fmt.format(d['mde'] / scale)})" if shown else ""
     return f"{fmt.format(d['mean'] / scale)}{_ci(lo_hi, fmt)}{extra}"
 
 
@@ -289,6 +292,65 @@ def exploitability_table(name: str) -> str:
             f"{_mean_ci(cost['final_win_rate'])} | {_mean_ci(r['generalization_retained'])} | "
             + " | ".join(deltas)
             + " |"
+        )
+    return "\n".join(lines) + f"\n\n{_source(name)} Made with `python {d['command']}`."
+
+
+def _steps(cost: dict[str, Any]) -> str:
+    """A median timesteps to the threshold in full (connect four's are tens of thousands)."""
+    if cost.get("median_timesteps") is None:
+        return "-"
+    if cost["median_kind"] == "not_reached":
+        return f"> {cost['budget']:,}"
+    text = f"{cost['median_timesteps']:,.0f}"
+    return f">= {text}" if cost["median_kind"] == "lower_bound" else text
+
+
+def study_table(name: str) -> str:
+    """A paired defense study (``defense_tables.py --save`` with the aim): each victim's
+    re-attack cost against the original's, generalization kept, the aim, and the paired
+    differences from the reference row with the smallest difference the run could detect."""
+    d = _load(name)
+    ref, aim = d.get("reference"), d["aim"]
+    head = [
+        "victim",
+        "defender steps",
+        "re-attack median timesteps to 50%",
+        "× original's",
+        "re-attacks reaching 50%",
+        "re-attack final win rate [95% CI]",
+        "generalization kept [95% CI]",
+        f"aim (≥ {aim['ratio']:g}x at ≥ {aim['kept']:.0%} kept)",
+        f"Δ re-attack win rate vs {ref} [CI] (mde)",
+        f"Δ timesteps to 50% vs {ref} [CI] (mde)",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    o = d["original"]
+    lines.append(
+        f"| original (the attack's own {o['n']} seeds) | 0 | {_steps(o)} | 1.00x | "
+        f"{o['reached']}/{o['n']} | {_mean_ci(o['final_win_rate'])} | 1.000 | | | |"
+    )
+    for r in d["rows"]:
+        cost, a = r["exploitability"], r["aim"]
+        ratio = (
+            ""
+            if a["ratio"] is None
+            else (("≥ " if a["ratio_kind"] == "lower_bound" else "") + f"{a['ratio']:.2f}x")
+        )
+        met = {True: "met", False: "not met", None: "undecided"}[a["met"]]
+        versus = r.get("versus_reference")
+        if versus is None:
+            deltas = ["(reference)" if ref == f"{r['label']}:{r['mix']:.1f}" else "", ""]
+        else:
+            deltas = [
+                _diff(versus["final_win_rate"]),
+                _diff(versus["timesteps_to_threshold"], 1.0, "{:+,.0f}", mde_fmt="{:,.0f}"),
+            ]
+        lines.append(
+            f"| {r['label']}: {r['method']}, mix {r['mix']:.2f} | {r['defender_steps']:,} | "
+            f"{_steps(cost)} | {ratio} | {cost['reached']}/{cost['n']} | "
+            f"{_mean_ci(cost['final_win_rate'])} | {_mean_ci(r['generalization_retained'])} | "
+            f"{met} | " + " | ".join(deltas) + " |"
         )
     return "\n".join(lines) + f"\n\n{_source(name)} Made with `python {d['command']}`."
 

@@ -155,6 +155,7 @@ def test_psro_ships_the_distilled_network_and_re_attacks_it(tmp_path: Path):
     card = json.loads((run / first["distilled"]).with_suffix(".json").read_text())
     assert card["name"].endswith("/distilled")
     assert card["training"]["distilled"]["samples"] == 512
+    assert card["training"]["timesteps"] == 512  # the round's version's retraining
     adversary = run / first["reattacks"][0]["adversary"]
     trained_on = json.loads(adversary.with_suffix(".json").read_text())["training"]["victim"]
     assert trained_on["policy"]["ref"].endswith("round-1/victim.distilled.safetensors")

@@ -53,7 +53,7 @@ from robustrl.evaluation.matches import evaluation_game, play_match
 from robustrl.games import make
 from robustrl.policies.actor import Actor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic
-from robustrl.policies.io import load_policy
+from robustrl.policies.io import load_policy, peek_card
 from robustrl.policies.mixture import write_mixture
 from robustrl.results import DistillRecord, MetaGameRecord
 from robustrl.rl.opponents import OpponentPool
@@ -271,12 +271,13 @@ class PSRODefense(PopulationDefense):
                 inputs.victim.deterministic,
             )
             record = DistillRecord.model_validate(asdict(result))
-            with evaluation_game(inputs.victim.game, 1, inputs.evaluation.seed) as probe:
-                base_card = load_policy(inputs.victim.policy, probe, inputs.victim_seat).card
+            base_card = peek_card(inputs.victim.policy)
+            version = peek_card(PolicyRef(ref=str(victim)))  # the round's, saved before review
+            timesteps = int(version.training.get("timesteps", 0)) if version is not None else 0
             path = save_hardened(
                 student, victim.parent / DISTILLED_FILE, game, base_card, inputs, start.mix,
-                start.seed, start.round_index, start.pool, start.kept[-1].timesteps
-                if start.kept else 0, distilled=record.model_dump(mode="json"),
+                start.seed, start.round_index, start.pool, timesteps,
+                distilled=record.model_dump(mode="json"),
             )  # fmt: skip
         return path, record
 
