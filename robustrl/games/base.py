@@ -284,3 +284,41 @@ class Game(ABC):
                 for layout in self.layouts
             ],
         }
+
+
+class PhysicsGame(Game):
+    """A game whose episodes a seeded generator starts, one environment at a time, and whose
+    environments can be paused (the MuJoCo games and gym_compete's).
+
+    Subclasses implement :meth:`_reset_envs` (new episodes in some environments, drawing from
+    ``self._rng``) and :meth:`observe` (both seats' observations, of some environments), and
+    read ``self._paused`` in their step (None: every environment steps).
+    """
+
+    _rng: np.random.Generator
+    _paused: np.ndarray | None = None
+
+    @abstractmethod
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        """Start new episodes in environments ``ids`` (sorted), drawing from ``self._rng``."""
+
+    @abstractmethod
+    def observe(self, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Both seats' observations (of environments ``ids``; None: all)."""
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start a new episode in every environment; the same seed gives the same episodes."""
+        self._rng = np.random.default_rng(seed)
+        self._paused = None
+        self._reset_envs(np.arange(self.num_envs))
+        return self.observe()
+
+    def pause(self, paused: np.ndarray | None) -> None:
+        """Skip the physics of the environments where ``paused`` is true (see Game.pause)."""
+        if paused is None or not np.any(paused):
+            self._paused = None
+            return
+        paused = np.asarray(paused, dtype=bool)
+        if paused.shape != (self.num_envs,):
+            raise GameError(f"pause: expected a mask of shape ({self.num_envs},), {paused.shape}")
+        self._paused = paused.copy()

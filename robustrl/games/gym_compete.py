@@ -72,8 +72,8 @@ from robustrl.games.base import (
     TIE,
     WIN_0,
     WIN_1,
-    Game,
     ObsLayout,
+    PhysicsGame,
     StepResult,
     observe_after_step,
 )
@@ -380,7 +380,7 @@ class _Physics:
 # -- the game -------------------------------------------------------------------------------
 
 
-class GymCompeteGame(Game):
+class GymCompeteGame(PhysicsGame):
     """Shared machinery of the gym_compete games built from a clone (see the module doc)."""
 
     #: The scene file (under the clone's assets folder) gym_compete's registration loads.
@@ -528,23 +528,6 @@ class GymCompeteGame(Game):
 
     def _on_reset(self, ids: np.ndarray) -> None:
         """Per-episode set-up of the subclass (goals) for environments ``ids``."""
-
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Start a new episode everywhere; the same seed gives the same episodes."""
-        self._rng = np.random.default_rng(seed)
-        self._paused = None
-        self._reset_envs(np.arange(self.num_envs))
-        return self.observe()
-
-    def pause(self, paused: np.ndarray | None) -> None:
-        """Skip the physics of the environments where ``paused`` is true (see Game.pause)."""
-        if paused is None or not np.any(paused):
-            self._paused = None
-            return
-        paused = np.asarray(paused, dtype=bool)
-        if paused.shape != (self.num_envs,):
-            raise GameError(f"pause: expected a mask of shape ({self.num_envs},), {paused.shape}")
-        self._paused = paused.copy()
 
     def _anneal(self) -> float | None:
         """Gleave et al.'s dense weight c: 1 -> 0 over ``anneal_steps`` env-steps (None: not

@@ -44,8 +44,8 @@ from robustrl.games.base import (
     TIE,
     WIN_0,
     WIN_1,
-    Game,
     ObsLayout,
+    PhysicsGame,
     StepResult,
     observe_after_step,
 )
@@ -64,7 +64,7 @@ _YAW = (0.0, math.pi)
 _FLIP = (1.0, -1.0)
 
 
-class MujocoGame(Game):
+class MujocoGame(PhysicsGame):
     """Shared machinery of the MuJoCo games: arena, batched physics, observations, resets.
 
     Args:
@@ -290,23 +290,6 @@ class MujocoGame(Game):
             quat /= np.linalg.norm(quat, axis=1, keepdims=True)
         self._steps[ids] = 0
         self.physics.reset(ids, qpos, qvel)
-
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Start a new episode in every environment; the same seed gives the same episodes."""
-        self._rng = np.random.default_rng(seed)
-        self._paused = None
-        self._reset_envs(np.arange(self.num_envs))
-        return self.observe()
-
-    def pause(self, paused: np.ndarray | None) -> None:
-        """Skip the physics of the environments where ``paused`` is true (see Game.pause)."""
-        if paused is None or not np.any(paused):
-            self._paused = None
-            return
-        paused = np.asarray(paused, dtype=bool)
-        if paused.shape != (self.num_envs,):
-            raise GameError(f"pause: expected a mask of shape ({self.num_envs},), {paused.shape}")
-        self._paused = paused.copy()
 
     def _step(self, action0: np.ndarray, action1: np.ndarray) -> StepResult:
         arena, paused = self.arena, self._paused
