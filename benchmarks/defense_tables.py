@@ -61,9 +61,9 @@ def _seed_timesteps(cost: ReattackCost) -> dict[str, float]:
 def _median(cost: ReattackCost) -> str:
     if cost.median_timesteps is None:
         return "-"
-    text = f"{cost.median_timesteps / 1e6:.2f}M"
+    text = f"{cost.median_timesteps:,.0f}"
     if cost.median_kind == "not_reached":
-        return f"> {cost.budget / 1e6:.2f}M"
+        return f"> {cost.budget:,}"
     return f">= {text}" if cost.median_kind == "lower_bound" else text
 
 
@@ -257,7 +257,7 @@ def main() -> None:
         cells = [
             f"{row.label}: {row.method}, mix {row.mix:.2f}"
             + (f", {row.rounds} rounds" if row.rounds > 1 else ""),
-            f"{row.defender_steps / 1e6:.2f}M",
+            f"{row.defender_steps:,}",
             _median(cost),
             ratio,
             f"{cost.reached}/{cost.n}",
@@ -290,7 +290,7 @@ def main() -> None:
             )
             cells += [
                 _diff_text(d_final),
-                _diff_text(d_steps, 1e6, "{:+.2f}M"),
+                _diff_text(d_steps, 1.0, "{:+,.0f}"),
                 _diff_text(d_kept),
             ]
             entry["versus_reference"] = {

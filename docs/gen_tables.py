@@ -355,6 +355,36 @@ def study_table(name: str) -> str:
     return "\n".join(lines) + f"\n\n{_source(name)} Made with `python {d['command']}`."
 
 
+def search_table(name: str) -> str:
+    """Connect four's search adversary beside the RL re-attack, per victim and defense seed
+    (``benchmarks/defense_search_c4.py --save``), with each victim's means across seeds."""
+    d = _load(name)
+    lines = [
+        "| victim | defense seeds | search adversary win rate (per seed) | mean | "
+        "RL re-attack win rate (per seed) | mean | RL / search |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    groups: dict[str, list[Any]] = {}
+    for r in d["rows"]:
+        name_ = "original" if r["label"] == "original" else f"{r['label']}, mix {r['mix']:.2f}"
+        groups.setdefault(name_, []).append(r)
+    for victim, rows in groups.items():
+        search = [r["search"]["win_rate"] for r in rows]
+        rl = [r["rl_reattack"] for r in rows]
+        seeds = ", ".join(str(r.get("seed", "-")) for r in rows)
+        mean_s, mean_rl = sum(search) / len(search), sum(rl) / len(rl)
+        ratio = f"{mean_rl / mean_s:.2f}" if mean_s > 0 else "-"
+        lines.append(
+            f"| {victim} | {seeds} | {', '.join(f'{x:.2f}' for x in search)} | {mean_s:.3f} | "
+            f"{', '.join(f'{x:.2f}' for x in rl)} | {mean_rl:.3f} | {ratio} |"
+        )
+    return (
+        "\n".join(lines)
+        + f"\n\nSearch: depth {d['depth']}, {d['games']} games per victim on game seed "
+        f"{d['seed']}. {_source(name)} Made with `{d['command']}`."
+    )
+
+
 def rounds_table(name: str) -> str:
     """Exploitability round by round (the population defense's rounds)."""
     d = _load(name)
