@@ -155,7 +155,10 @@ def test_detect_refuses_a_foreign_directory(cli, tmp_path: Path):
     assert not (foreign / "detection").exists()
 
 
-def test_detect_in_an_audit_run_scores_its_attack_stage_adversaries(cli, repo, tmp_path: Path):
+@pytest.mark.parametrize("relative", [False, True], ids=["absolute", "relative"])
+def test_detect_in_an_audit_run_scores_its_attack_stage_adversaries(
+    cli, repo, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, relative: bool
+):
     import json
     import shutil
 
@@ -175,9 +178,11 @@ def test_detect_in_an_audit_run_scores_its_attack_stage_adversaries(cli, repo, t
     shutil.copy(weights.with_suffix(".json"), adversary.with_suffix(".json"))
     spec = tmp_path / "detect.yaml"
     spec.write_text(SPEC.replace("  adversaries: [random]\n", ""))
-    result = cli("detect", spec, "--out", out, "--json")
+    if relative:  # --out relative to the working directory, as a user types it
+        monkeypatch.chdir(tmp_path)
+    result = cli("detect", spec, "--out", Path("audit-run") if relative else out, "--json")
     assert result.code == 0, result.err
     rows = DetectionResult.model_validate(result.json()).opponents
     found = [r for r in rows if r.role == "adversary"]
     assert [r.label for r in found] == [f"{attack['label']} seed {attack['seeds'][0]}"]
-    assert found[0].opponent == str(adversary)
+    assert Path(found[0].opponent).resolve() == adversary.resolve()

@@ -187,7 +187,7 @@ def reattack_opponents(out: Path, attack: str | None) -> list[tuple[Opponent, st
     found: list[tuple[Opponent, str]] = []
     group = f"{attack} {REATTACK}"
     for path in sorted(out.glob("defense/*/result.json")):
-        job = read_result(path, DefenseJobResult, "a defense job result")
+        job = read_result(path, DefenseJobResult, "defense job result")
         for round_ in job.rounds:
             for record in round_.all_reattacks():
                 seed = job.seed if record.seed is None else record.seed

@@ -108,20 +108,23 @@ def scripted_players(game: object, seat: int) -> list[PolicyRef]:
 
 def read_result(path: Path, model: type[ModelT], what: str) -> ModelT:
     """A run's result file read and validated as ``model``; ArtifactError naming the file when
-    it is missing, unreadable or not a ``what``."""
+    it is missing, unreadable or not a valid ``what`` (a noun: "attack result")."""
     try:
         return model.model_validate(read_json(path, what))
     except ArtifactError:
         raise
     except Exception as exc:
-        raise ArtifactError(f"{path}: not {what} ({exc})") from exc
+        raise ArtifactError(f"{path}: not a valid {what} ({exc})") from exc
 
 
 def run_adversaries(out: Path) -> list[Opponent]:
     """Every adversary of an audit run's attack stage (``attacks/*/result.json``), in order."""
     found = []
     for result_path in sorted(out.glob("attacks/*/result.json")):
-        result = read_result(inside(out, result_path), AttackResult, "an attack result")
+        # The glob's paths start with ``out`` (relative where it is): inside() takes them
+        # relative to the run.
+        where = inside(out, result_path.relative_to(out))
+        result = read_result(where, AttackResult, "attack result")
         for seed in result.per_seed:
             path = inside(out, seed.adversary)  # a path from a file: never outside the run
             if not path.is_file():
