@@ -803,6 +803,9 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-mpe-audit": lambda: detection_table("detection/mpe-detection-audit.json"),
     "detection-mpe-ablations": lambda: saved_table("detection/mpe-ablations.json"),
     "detection-stealth": lambda: saved_table("detection/pong-stealth.json"),
+    "detection-stealth-competence": lambda: saved_table(
+        "detection/pong-stealth-competence.json"
+    ),
     # mujoco-campaign.md
     "campaign-seeds": campaign_progress_table,
     "campaign-paired": lambda: paired_summary_table(
