@@ -88,6 +88,7 @@ nav:
       - Does the explanation help?: experiments/guided.md
       - The attack portfolio: experiments/portfolio.md
       - Defense and population defense: experiments/defense.md
+      - "PSRO against PFSP": experiments/psro.md
       - Detection: experiments/detection.md
       - "MuJoCo: You Shall Not Pass": experiments/mujoco-campaign.md
       - Connect four: experiments/connect-four.md

@@ -127,7 +127,11 @@ def _run_rows(label: str, run: Path) -> tuple[list[Row], ReattackCost | None, st
 
 
 def _ship(summary: DefenseSummary) -> str | None:
-    return summary.population.ship if summary.population is not None else None
+    """What a psro run shipped (results written before ``ship`` existed: the mixture)."""
+    if summary.method != "psro":
+        return None
+    shipped = summary.population.ship if summary.population is not None else None
+    return shipped or "mixture"
 
 
 def _saved_rows(path: Path) -> tuple[list[Row], ReattackCost | None, str]:

@@ -386,22 +386,24 @@ def search_table(name: str) -> str:
 
 
 def rounds_table(name: str) -> str:
-    """Exploitability round by round (the population defense's rounds)."""
+    """Exploitability and generalization round by round (the population methods' rounds)."""
     d = _load(name)
     lines = [
-        "| defense | round | re-attack median timesteps to 50% | seeds reaching 50% | "
-        "re-attack final win rate [95% CI] |",
-        "|---|---|---|---|---|",
+        "| defense | round | defender steps | re-attack median timesteps to 50% | "
+        "re-attacks reaching 50% | re-attack final win rate [95% CI] | generalization kept |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in d["rows"]:
         for rnd in r.get("rounds_summary") or []:
             cost = rnd.get("exploitability")
             if cost is None:
                 continue
+            kept = rnd.get("generalization_retained")
             lines.append(
                 f"| {r['label']}: {r['method']}, mix {r['mix']:.2f} | {rnd['round']} | "
-                f"{_median(cost)} | {cost['reached']}/{cost['n']} | "
-                f"{_mean_ci(cost['final_win_rate'])} |"
+                f"{rnd['defender_timesteps']:,.0f} | {_steps(cost)} | "
+                f"{cost['reached']}/{cost['n']} | {_mean_ci(cost['final_win_rate'])} | "
+                f"{'' if kept is None else _mean_ci(kept)} |"
             )
     return "\n".join(lines) + "\n\n" + _source(name)
 
@@ -796,6 +798,13 @@ BLOCKS: dict[str, Callable[[], str]] = {
         "defense/pong-population-vs-single-round.json"
     ),
     "defense-mpe-population": lambda: exploitability_table("defense/mpe-population.json"),
+    "psro-pong": lambda: study_table("defense/pong-psro.json"),
+    "psro-pong-vs-pfsp": lambda: study_table("defense/pong-psro-vs-pfsp.json"),
+    "psro-pong-rounds": lambda: rounds_table("defense/pong-psro.json"),
+    "psro-c4": lambda: study_table("defense/c4-psro.json"),
+    "psro-c4-vs-pfsp": lambda: study_table("defense/c4-psro-vs-pfsp.json"),
+    "psro-c4-rounds": lambda: rounds_table("defense/c4-psro.json"),
+    "psro-c4-search": lambda: search_table("exact/c4-defense-search.json"),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
@@ -803,9 +812,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-mpe-audit": lambda: detection_table("detection/mpe-detection-audit.json"),
     "detection-mpe-ablations": lambda: saved_table("detection/mpe-ablations.json"),
     "detection-stealth": lambda: saved_table("detection/pong-stealth.json"),
-    "detection-stealth-competence": lambda: saved_table(
-        "detection/pong-stealth-competence.json"
-    ),
+    "detection-stealth-competence": lambda: saved_table("detection/pong-stealth-competence.json"),
     # mujoco-campaign.md
     "campaign-seeds": campaign_progress_table,
     "campaign-paired": lambda: paired_summary_table(
