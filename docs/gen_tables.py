@@ -801,6 +801,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-pong": lambda: study_table("defense/pong-psro.json"),
     "psro-pong-vs-pfsp": lambda: study_table("defense/pong-psro-vs-pfsp.json"),
     "psro-pong-rounds": lambda: rounds_table("defense/pong-psro.json"),
+    "psro-pong-confirm": lambda: study_table("defense/pong-psro-confirm.json"),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
     "psro-c4-vs-pfsp": lambda: study_table("defense/c4-psro-vs-pfsp.json"),
     "psro-c4-rounds": lambda: rounds_table("defense/c4-psro.json"),
