@@ -184,12 +184,13 @@ def _plot(rows: list[Row], original: ReattackCost | None, path: Path) -> None:
     the aim's share of generalization kept)."""
     from robustrl.report.plots import exploitability_comparison_svg
 
+    def name(r: Row) -> str:
+        method = r.method.split(" ")[0]
+        who = r.method if r.label == method else f"{r.label} ({method})"
+        return f"{who} mix {r.mix:g}"
+
     victims = [
-        (
-            f"{r.label} {r.method} mix {r.mix:g}",
-            [DefenseRoundSummary.model_validate(x) for x in r.rounds_summary],
-        )
-        for r in rows
+        (name(r), [DefenseRoundSummary.model_validate(x) for x in r.rounds_summary]) for r in rows
     ]
     svg = exploitability_comparison_svg(victims, original, AIM_KEPT)
     if svg is None:
