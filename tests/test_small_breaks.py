@@ -248,6 +248,10 @@ def test_sigint_inside_an_external_envs_step_is_an_interrupt_not_a_game_fault(tm
     no_traceback(err)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_while_the_command_line_is_still_importing_is_exit_130_without_traceback(tmp_path):
     """``-X importtime`` prints a line as each import ends: once ``robustrl`` itself is in,
     the next line means ``robustrl.__main__`` is importing the command line; Ctrl-C then."""
@@ -259,6 +263,9 @@ def test_sigint_while_the_command_line_is_still_importing_is_exit_130_without_tr
         text=True,
         env=env_with(),
         start_new_session=True,
+        # As a terminal starts it: a test run launched in the background (`cmd &`, nohup) has
+        # SIGINT ignored, and a child inherits that, so Python would never raise on Ctrl-C.
+        preexec_fn=_default_sigint,
     )
     assert process.stderr is not None
     seen_package = False
