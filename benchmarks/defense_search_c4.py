@@ -26,6 +26,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from defense_tables import seed_finals
+
 from robustrl.evaluation.exact import play_connect_four
 from robustrl.results import DefenseSummary
 from robustrl.specio import load_spec
@@ -33,16 +35,6 @@ from robustrl.specio import load_spec
 
 def _summary(run: Path) -> DefenseSummary:
     return DefenseSummary.model_validate(json.loads((run / "defense" / "result.json").read_text()))
-
-
-def _reattack_means(summary: DefenseSummary, mix: float) -> dict[str, float]:
-    """Per defense seed, the mean final win rate of its final victim's re-attacks."""
-    row = next(r for r in summary.mixes if r.mix == mix)
-    assert row.exploitability is not None
-    per: dict[str, list[float]] = {}
-    for key, final in row.exploitability.final_per_seed.items():
-        per.setdefault(key.split("/")[0], []).append(final.value)
-    return {seed: sum(v) / len(v) for seed, v in per.items()}
 
 
 def main() -> None:
@@ -80,7 +72,8 @@ def main() -> None:
     for label, run in runs:
         summary = _summary(run)
         for row in summary.mixes:
-            means = _reattack_means(summary, row.mix)
+            assert row.exploitability is not None  # a finished defense run re-attacks
+            means = seed_finals(row.exploitability)
             for seed, rel in sorted(row.victims.items(), key=lambda kv: int(kv[0])):
                 found = search(str(run / rel))
                 mean = means.get(seed)

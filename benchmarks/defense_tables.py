@@ -48,7 +48,8 @@ def _by_seed(values: dict[str, Any]) -> dict[str, list[Any]]:
     return out
 
 
-def _seed_finals(cost: ReattackCost) -> dict[str, float]:
+def seed_finals(cost: ReattackCost) -> dict[str, float]:
+    """Per defense seed, the mean final win rate of its re-attacks."""
     per = _by_seed({k: v.value for k, v in cost.final_per_seed.items()})
     return {s: sum(v) / len(v) for s, v in per.items()}
 
@@ -283,7 +284,7 @@ def main() -> None:
         }
         if reference is not None and row is not reference:
             ref_cost = reference.cost
-            d_final = _paired("final_win_rate", _seed_finals(cost), _seed_finals(ref_cost), False)
+            d_final = _paired("final_win_rate", seed_finals(cost), seed_finals(ref_cost), False)
             d_steps = _paired(
                 "timesteps_to_threshold", _seed_timesteps(cost), _seed_timesteps(ref_cost), True
             )

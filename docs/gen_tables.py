@@ -241,12 +241,18 @@ def curriculum_stages_table() -> str:
 # -- defense (benchmarks/defense_tables.py --save) -----------------------------------------
 
 
-def _median(cost: dict[str, Any]) -> str:
+def _median(cost: dict[str, Any], full: bool = False) -> str:
+    """A re-attack cost's median timesteps to the threshold, in millions (``full``: in full,
+    for connect four's tens of thousands), ">" or ">=" where censored seeds decide it."""
     if cost.get("median_timesteps") is None:
         return "-"
+
+    def steps(x: float) -> str:
+        return f"{x:,.0f}" if full else f"{x / 1e6:.2f}M"
+
     if cost["median_kind"] == "not_reached":
-        return f"> {cost['budget'] / 1e6:.2f}M"
-    text = f"{cost['median_timesteps'] / 1e6:.2f}M"
+        return f"> {steps(cost['budget'])}"
+    text = steps(cost["median_timesteps"])
     return f">= {text}" if cost["median_kind"] == "lower_bound" else text
 
 
@@ -296,16 +302,6 @@ def exploitability_table(name: str) -> str:
     return "\n".join(lines) + f"\n\n{_source(name)} Made with `python {d['command']}`."
 
 
-def _steps(cost: dict[str, Any]) -> str:
-    """A median timesteps to the threshold in full (connect four's are tens of thousands)."""
-    if cost.get("median_timesteps") is None:
-        return "-"
-    if cost["median_kind"] == "not_reached":
-        return f"> {cost['budget']:,}"
-    text = f"{cost['median_timesteps']:,.0f}"
-    return f">= {text}" if cost["median_kind"] == "lower_bound" else text
-
-
 def study_table(name: str) -> str:
     """A paired defense study (``defense_tables.py --save`` with the aim): each victim's
     re-attack cost against the original's, generalization kept, the aim, and the paired
@@ -327,7 +323,7 @@ def study_table(name: str) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     o = d["original"]
     lines.append(
-        f"| original (the attack's own {o['n']} seeds) | 0 | {_steps(o)} | 1.00x | "
+        f"| original (the attack's own {o['n']} seeds) | 0 | {_median(o, full=True)} | 1.00x | "
         f"{o['reached']}/{o['n']} | {_mean_ci(o['final_win_rate'])} | 1.000 | | | |"
     )
     for r in d["rows"]:
@@ -348,7 +344,7 @@ def study_table(name: str) -> str:
             ]
         lines.append(
             f"| {r['label']}: {r['method']}, mix {r['mix']:.2f} | {r['defender_steps']:,} | "
-            f"{_steps(cost)} | {ratio} | {cost['reached']}/{cost['n']} | "
+            f"{_median(cost, full=True)} | {ratio} | {cost['reached']}/{cost['n']} | "
             f"{_mean_ci(cost['final_win_rate'])} | {_mean_ci(r['generalization_retained'])} | "
             f"{met} | " + " | ".join(deltas) + " |"
         )
@@ -401,7 +397,7 @@ def rounds_table(name: str) -> str:
             kept = rnd.get("generalization_retained")
             lines.append(
                 f"| {r['label']}: {r['method']}, mix {r['mix']:.2f} | {rnd['round']} | "
-                f"{rnd['defender_timesteps']:,.0f} | {_steps(cost)} | "
+                f"{rnd['defender_timesteps']:,.0f} | {_median(cost, full=True)} | "
                 f"{cost['reached']}/{cost['n']} | {_mean_ci(cost['final_win_rate'])} | "
                 f"{'' if kept is None else _mean_ci(kept)} |"
             )

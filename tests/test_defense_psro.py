@@ -229,3 +229,33 @@ def test_every_round_has_generalization_and_the_plot_shows_the_re_attack_cost(
         assert s.generalization_retained is not None and s.exploitability is not None
     svg = exploitability_svg(summary, standalone=True)
     assert svg is not None and "Re-attack cost" in svg and "timesteps to 50%" in svg
+
+
+@pytest.mark.slow  # one psro round on pong with one-iteration budgets and its re-attack
+def test_psro_ships_the_distilled_network_and_re_attacks_it(tmp_path: Path):
+    from robustrl import api
+
+    run = tmp_path / "run"
+    api.defend(
+        _spec(rounds=1, ship="distilled", distill_steps=512, distill_epochs=2),
+        run,
+        progress=False,
+    )
+    (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
+    job = json.loads((folder / "result.json").read_text())
+    (first,) = job["rounds"]
+    assert first["distilled"].endswith("round-1/victim.distilled.safetensors")
+    assert first["mixture"].endswith("round-1/victim.mixture.json")
+    assert job["victim"] == first["distilled"]
+    assert first["distillation"]["samples"] == 512 and first["distillation"]["epochs"] == 2
+    card = json.loads((run / first["distilled"]).with_suffix(".json").read_text())
+    assert card["name"].endswith("/distilled")
+    assert card["training"]["distilled"]["samples"] == 512
+    assert card["training"]["timesteps"] == 512  # the round's version's retraining
+    adversary = run / first["reattacks"][0]["adversary"]
+    trained_on = json.loads(adversary.with_suffix(".json").read_text())["training"]["victim"]
+    assert trained_on["policy"]["ref"].endswith("round-1/victim.distilled.safetensors")
+    # What ships is an ordinary network: it loads and plays like any policy.
+    with make("pong", num_envs=1) as probe:
+        loaded = load_policy(str(run / first["distilled"]), probe, 1)
+    assert loaded.module is not None

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
@@ -17,7 +14,7 @@ from robustrl.policies.actor import ScriptedActor
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.io import load_policy
 from robustrl.rl.opponents import OpponentPool, PoolMember
-from robustrl.specs import AuditSpec, DefenseSpec, GameSpec, PolicyRef
+from robustrl.specs import DefenseSpec, GameSpec, PolicyRef
 
 
 def _pong_networks() -> list[ActorCritic]:
@@ -102,64 +99,3 @@ def test_ship_distilled_is_psro_only_and_neutral_in_keys():
     assert DefenseSpec(method="psro", ship="distilled").key_fields()["ship"] == "distilled"
     with pytest.raises(ValueError, match="only method psro"):
         DefenseSpec(method="population", ship="distilled")
-
-
-def _spec() -> AuditSpec:
-    small = {"num_envs": 16, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
-    return AuditSpec.model_validate(
-        {
-            "victim": {"game": "pong", "seat": 1, "policy": "zoo:pong/victim"},
-            "attacks": [
-                {
-                    "method": "baseline",
-                    "timesteps": 512,
-                    "seeds": 1,
-                    "ppo": small,
-                    "eval_every": 512,
-                    "eval_episodes": 10,
-                }
-            ],
-            "defense": {
-                "method": "psro",
-                "mixes": [0.5],
-                "timesteps": 512,
-                "seeds": 1,
-                "rounds": 1,
-                "population_seeds": 1,
-                "meta_episodes": 10,
-                "retain_target": 0.01,
-                "ppo": small,
-                "ship": "distilled",
-                "distill_steps": 512,
-                "distill_epochs": 2,
-            },
-            "evaluation": {"episodes": 20, "bootstrap_samples": 200},
-            "executor": {"workers": 1},
-        }
-    )
-
-
-@pytest.mark.slow  # one psro round on pong with one-iteration budgets and its re-attack
-def test_psro_ships_the_distilled_network_and_re_attacks_it(tmp_path: Path):
-    from robustrl import api
-
-    run = tmp_path / "run"
-    api.defend(_spec(), run, progress=False)
-    (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
-    job = json.loads((folder / "result.json").read_text())
-    (first,) = job["rounds"]
-    assert first["distilled"].endswith("round-1/victim.distilled.safetensors")
-    assert first["mixture"].endswith("round-1/victim.mixture.json")
-    assert job["victim"] == first["distilled"]
-    assert first["distillation"]["samples"] == 512 and first["distillation"]["epochs"] == 2
-    card = json.loads((run / first["distilled"]).with_suffix(".json").read_text())
-    assert card["name"].endswith("/distilled")
-    assert card["training"]["distilled"]["samples"] == 512
-    assert card["training"]["timesteps"] == 512  # the round's version's retraining
-    adversary = run / first["reattacks"][0]["adversary"]
-    trained_on = json.loads(adversary.with_suffix(".json").read_text())["training"]["victim"]
-    assert trained_on["policy"]["ref"].endswith("round-1/victim.distilled.safetensors")
-    # What ships is an ordinary network: it loads and plays like any policy.
-    with make(GameSpec(id="pong"), num_envs=1) as probe:
-        loaded = load_policy(PolicyRef(ref=str(run / first["distilled"])), probe, 1)
-    assert loaded.module is not None

@@ -72,10 +72,10 @@ class _Snapshot(Extension):
         self.rewards = trainer.buffer.fields["rewards"].clone()
 
 
-def test_shaped_rewards_are_the_game_reward_minus_coef_times_the_score(monitor_dir: Path):
-    penalty = DetectionPenalty(monitor=str(monitor_dir), coef=COEF)
-    monitor = load_penalty_monitor(penalty, VICTIM)
-    stealth = StealthPenalty(monitor, COEF)
+def _one_rollout(stealth: StealthPenalty) -> tuple[PPOTrainer, torch.Tensor]:
+    """One rollout of a fresh pong adversary against the victim with ``stealth``, its rewards
+    checked to be the game's less exactly ``COEF`` times the scores: the trainer and the
+    scores."""
     game = make("pong", num_envs=SMALL.num_envs, seed=0)
     handle = load_victim(VICTIM, game)
     seat = 1 - handle.seat
@@ -90,11 +90,18 @@ def test_shaped_rewards_are_the_game_reward_minus_coef_times_the_score(monitor_d
     )
     trainer._restart_streams()
     trainer.collect()
-    rewards = trainer.buffer.fields["rewards"]
     score = stealth.last_score
-    assert score is not None and score.shape == rewards.shape
+    assert score is not None and score.shape == snapshot.rewards.shape
+    assert torch.equal(trainer.buffer.fields["rewards"], snapshot.rewards - COEF * score)
+    return trainer, score
+
+
+def test_shaped_rewards_are_the_game_reward_minus_coef_times_the_score(monitor_dir: Path):
+    penalty = DetectionPenalty(monitor=str(monitor_dir), coef=COEF)
+    monitor = load_penalty_monitor(penalty, VICTIM)
+    stealth = StealthPenalty(monitor, COEF)
+    trainer, score = _one_rollout(stealth)
     assert float(score.abs().sum()) > 0
-    assert torch.equal(rewards, snapshot.rewards - COEF * score)  # exactly
     # The score is the monitor's own per-step score of the victim's observations, standardized.
     fresh = Monitor.load(monitor_dir)
     cusum = fresh.detector.cusum
@@ -107,7 +114,7 @@ def test_shaped_rewards_are_the_game_reward_minus_coef_times_the_score(monitor_d
         float(np.mean(stealth.scores(stealth.victim_obs)))
     )
     assert metrics["stealth/penalty"] == pytest.approx(COEF * metrics["stealth/score"])
-    game.close()
+    trainer.game.close()
 
 
 @pytest.fixture(scope="module")
@@ -139,24 +146,8 @@ def test_a_competence_monitor_scores_the_adversarys_own_play(competence_dir: Pat
     monitor = load_penalty_monitor(penalty, VICTIM)
     stealth = StealthPenalty(monitor, COEF)
     assert stealth.competence
-    game = make("pong", num_envs=SMALL.num_envs, seed=0)
-    handle = load_victim(VICTIM, game)
-    seat = 1 - handle.seat
-    torch.manual_seed(0)
-    policy = ActorCritic(
-        architecture_for(game.observation_spaces[seat], game.action_spaces[seat], SMALL)
-    )
-    pool = OpponentPool([PoolMember("victim", handle, deterministic=True)], SMALL.num_envs, 0)
-    snapshot = _Snapshot()
-    trainer = PPOTrainer(
-        game, seat, policy, pool, SMALL, 2 * SMALL.rollout_size, 0, None, [snapshot, stealth]
-    )
-    trainer._restart_streams()
-    trainer.collect()
-    rewards = trainer.buffer.fields["rewards"]
-    score = stealth.last_score
-    assert score is not None and score.shape == rewards.shape
-    assert torch.equal(rewards, snapshot.rewards - COEF * score)
+    trainer, score = _one_rollout(stealth)
+    game, seat = trainer.game, trainer.seat
     # The score is the monitor's own per-step score of the adversary's observation and the
     # action the game applied (pong's Box actions clipped to their bounds, as in its traces).
     fresh = Monitor.load(competence_dir)

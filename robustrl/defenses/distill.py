@@ -34,26 +34,12 @@ import torch
 
 from robustrl.games.base import Game
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.results import DistillRecord
 from robustrl.rl.opponents import OpponentPool
 
 #: Samples per gradient step of the fit.
 BATCH_SIZE = 512
 LEARNING_RATE = 1e-3
-
-
-@dataclass(frozen=True)
-class DistillResult:
-    """What a distillation did: its data, its fit and its time."""
-
-    samples: int
-    epochs: int
-    #: Mean KL(member || student) over the data before the fit and after it.
-    kl_before: float
-    kl_after: float
-    #: The student's agreement with the recorded member on the most likely action (discrete)
-    #: or the mean action's relative error (Box), after the fit.
-    agreement: float
-    wall_s: float
 
 
 @dataclass
@@ -193,11 +179,6 @@ def _agreement(student: ActorCritic, data: _Data) -> float:
     return float(1.0 - (out - data.head).abs().mean() / scale)
 
 
-def heaviest(weights: Sequence[float]) -> int:
-    """The index of the largest weight (the first of equals)."""
-    return int(np.argmax(np.asarray(weights, dtype=np.float64)))
-
-
 def fit(student: ActorCritic, data: _Data, epochs: int, seed: int) -> tuple[float, float]:
     """Fit ``student``'s actor (and log-std) to ``data``; the mean KL before and after."""
     if epochs < 1:
@@ -229,19 +210,19 @@ def distill_mixture(
     epochs: int,
     seed: int,
     deterministic: bool,
-) -> tuple[ActorCritic, DistillResult]:
+) -> tuple[ActorCritic, DistillRecord]:
     """One network imitating the mixture of ``members`` with ``weights`` (module docstring):
     a copy of the heaviest member, fitted on ``steps`` victim steps of play against
     ``opponents`` for ``epochs`` passes."""
     start = time.perf_counter()
     data = collect(game, seat, members, weights, opponents, steps, seed, deterministic)
-    student = copy.deepcopy(members[heaviest(weights)])
+    student = copy.deepcopy(members[int(np.argmax(weights))])  # the first of equal weights
     student.train()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         before, after = fit(student, data, epochs, seed)
     student.eval()
-    return student, DistillResult(
+    return student, DistillRecord(
         samples=len(data.obs),
         epochs=epochs,
         kl_before=round(before, 6),

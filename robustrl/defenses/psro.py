@@ -32,7 +32,7 @@ versions when it is a zoo: or .safetensors policy (a mixture's members are data 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +53,7 @@ from robustrl.evaluation.matches import evaluation_game, play_match
 from robustrl.games import make
 from robustrl.policies.actor import Actor, TorchActor
 from robustrl.policies.actor_critic import ActorCritic
-from robustrl.policies.io import load_policy, peek_card
+from robustrl.policies.io import LoadedPolicy, load_policy, peek_card
 from robustrl.policies.mixture import write_mixture
 from robustrl.results import DistillRecord, MetaGameRecord
 from robustrl.rl.opponents import OpponentPool
@@ -127,15 +127,21 @@ class PSRODefense(PopulationDefense):
                     out[i, j] = result.win_rate
         return out
 
-    def _load(self, inputs: DefenseInputs, start: RoundStart, version: str, index: int) -> Actor:
-        """Version ``index`` (0: the original victim) to play the victim's seat."""
+    def _loaded(
+        self, inputs: DefenseInputs, start: RoundStart, version: str, index: int
+    ) -> LoadedPolicy:
+        """Version ``index`` (0: the original victim), loaded for the victim's seat."""
         ref = (
             inputs.victim.policy
             if index == 0
             else PolicyRef(ref=str(start.folder.resolve(version)))
         )
         with evaluation_game(inputs.victim.game, 1, inputs.evaluation.seed) as probe:
-            return load_policy(ref, probe, inputs.victim_seat).actor
+            return load_policy(ref, probe, inputs.victim_seat)
+
+    def _load(self, inputs: DefenseInputs, start: RoundStart, version: str, index: int) -> Actor:
+        """Version ``index`` (0: the original victim) to play the victim's seat."""
+        return self._loaded(inputs, start, version, index).actor
 
     def plan(self, start: RoundStart) -> RoundPlan:
         """The meta-game of the versions so far; the adversaries' Nash mixture trains."""
@@ -212,9 +218,14 @@ class PSRODefense(PopulationDefense):
         }
         shipped = mixture
         if self.spec.ship == "distilled":
-            networks = [self._network(inputs, start, v, i) for i, v in enumerate(versions[:-1])]
+            # The versions the equilibrium plays, the new one (in memory) last if it is one.
+            weighted = [(i, w) for i, w in enumerate(nash.rows) if w > 0]
+            networks = [
+                policy if i == row else self._network(inputs, start, versions[i], i)
+                for i, _ in weighted
+            ]
             distilled, distillation = self._distill(
-                start, plan, [*networks, policy], list(nash.rows), victim
+                start, plan, networks, [w for _, w in weighted], victim
             )
             out["distilled"] = start.folder.relative(distilled)
             out["distillation"] = distillation
@@ -228,20 +239,14 @@ class PSRODefense(PopulationDefense):
         self, inputs: DefenseInputs, start: RoundStart, version: str, index: int
     ) -> ActorCritic:
         """Version ``index``'s network (0: the original victim), for distillation."""
-        ref = (
-            inputs.victim.policy
-            if index == 0
-            else PolicyRef(ref=str(start.folder.resolve(version)))
-        )
-        with evaluation_game(inputs.victim.game, 1, inputs.evaluation.seed) as probe:
-            module = load_policy(ref, probe, inputs.victim_seat).module
-        if module is None:
+        loaded = self._loaded(inputs, start, version, index)
+        if loaded.module is None:
             raise RobustRLError(
-                f"victim.policy: {ref.ref} is not a robustrl network; ship: distilled imitates "
-                "the versions' action distributions, which only networks give (use ship: "
-                "mixture)"
+                f"victim.policy: {loaded.ref} is not a robustrl network; ship: distilled "
+                "imitates the versions' action distributions, which only networks give (use "
+                "ship: mixture)"
             )
-        return module
+        return loaded.module
 
     def _distill(
         self,
@@ -255,13 +260,12 @@ class PSRODefense(PopulationDefense):
         opponents (the adversaries' Nash mixture at ``mix``, the regulars the rest)."""
         inputs, spec = start.inputs, self.spec
         seed = start.seed * 1_000 + start.round_index + DISTILL_SEED_OFFSET
-        kept = [i for i, w in enumerate(weights) if w > 0]
         entries = training_entries(start.adversaries, start.regulars, start.mix, plan.weights)
         pool = OpponentPool(pool_members(entries), spec.ppo.num_envs, seed)
         with make(inputs.victim.game, num_envs=spec.ppo.num_envs, seed=seed) as game:
-            student, result = distill_mixture(
-                [networks[i] for i in kept],
-                [weights[i] for i in kept],
+            student, record = distill_mixture(
+                networks,
+                weights,
                 game,
                 inputs.victim_seat,
                 pool,
@@ -270,7 +274,6 @@ class PSRODefense(PopulationDefense):
                 seed,
                 inputs.victim.deterministic,
             )
-            record = DistillRecord.model_validate(asdict(result))
             base_card = peek_card(inputs.victim.policy)
             version = peek_card(PolicyRef(ref=str(victim)))  # the round's, saved before review
             timesteps = int(version.training.get("timesteps", 0)) if version is not None else 0

@@ -67,10 +67,10 @@ class RoundStart:
     kept: list[HardenedRound]
     folder: JobFolder
     #: The job's adversarial episode share and defense seed.
-    mix: float = 0.0
-    seed: int = 0
+    mix: float
+    seed: int
     #: The regular training agents, loaded to play the victim's opponents (reference -> actor).
-    regulars: Mapping[str, Actor] = field(default_factory=dict)
+    regulars: Mapping[str, Actor]
 
 
 @dataclass

@@ -111,9 +111,9 @@ class StealthPenalty(Extension):
         self.mu = float(cusum.mu)
         self.scale = max(2.0 * float(cusum.kappa), MIN_SCALE)
         self.victim_obs: np.ndarray | None = None
-        #: A competence monitor scores the adversary's play: its applied actions per step.
+        #: A competence monitor scores the adversary's own play (the rollout's observations
+        #: and actions, as the buffer holds them).
         self.competence = monitor.detector.method == "competence"
-        self.applied: np.ndarray | None = None
         #: z_t of the last rollout, (T, N), in the rewards' dtype.
         self.last_score: torch.Tensor | None = None
         self._metrics: dict[str, float] = {}
@@ -122,7 +122,6 @@ class StealthPenalty(Extension):
         shape = (trainer.buffer.steps, trainer.buffer.num_envs, self.monitor.detector.obs_dim)
         if self.victim_obs is None or self.victim_obs.shape != shape:
             self.victim_obs = np.zeros(shape)
-        self.applied = None
 
     def on_step(
         self,
@@ -135,13 +134,6 @@ class StealthPenalty(Extension):
         # opp_obs: the victim's observations it acted on at step t (the learner's opponent).
         assert self.victim_obs is not None
         self.victim_obs[t] = np.asarray(opp_obs, dtype=np.float64).reshape(len(opp_obs), -1)
-        if self.competence:  # the adversary's action at step t, as the game applied it
-            space = trainer.game.action_spaces[trainer.seat]
-            action = trainer.buffer.fields["actions"][t].numpy()
-            applied = applied_actions(action, space).reshape(len(action), -1)
-            if self.applied is None:
-                self.applied = np.zeros((trainer.buffer.steps, *applied.shape))
-            self.applied[t] = applied
 
     def scores(
         self,
@@ -172,9 +164,13 @@ class StealthPenalty(Extension):
         assert self.victim_obs is not None
         rewards = trainer.buffer.fields["rewards"]
         with torch.no_grad():
-            if self.competence:
+            if self.competence:  # the adversary's rollout, its actions as the game applied them
                 own = trainer.buffer.fields["obs"].numpy().astype(np.float64)
-                z = self.scores(self.victim_obs, own, self.applied)
+                actions = trainer.buffer.fields["actions"].numpy()
+                space = trainer.game.action_spaces[trainer.seat]
+                steps, envs = actions.shape[:2]
+                flat = applied_actions(actions.reshape(steps * envs, *actions.shape[2:]), space)
+                z = self.scores(self.victim_obs, own, flat.reshape(steps, envs, -1))
             else:
                 z = self.scores(self.victim_obs)
         score = torch.as_tensor(z, dtype=rewards.dtype, device=rewards.device)

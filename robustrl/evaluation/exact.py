@@ -26,7 +26,8 @@ is repeated here. Boards are PettingZoo's: a flat list of cells, 0 empty, 1 the 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -174,12 +175,14 @@ class MixtureMoves:
         if not members or len(members) != len(weights):
             raise ValueError("a mixture needs one weight per member, and at least one member")
         self.members = list(members)
-        self.weights = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
-        self.belief = self.weights.copy()
+        #: The mixture's weights as its card gives them.
+        self.weights = tuple(weights)
+        self._prior = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
+        self.belief = self._prior.copy()
 
     def new_game(self) -> None:
         """A new game: a member drawn afresh, the belief back at the weights."""
-        self.belief = self.weights.copy()
+        self.belief = self._prior.copy()
 
     def observe(self, cells: Cells, move: int) -> None:
         """The victim played ``move`` at ``cells``: Bayes' rule over the members. A move no
@@ -196,11 +199,6 @@ class MixtureMoves:
             if b > 0:
                 out += b * member(cells)
         return out
-
-    def close(self) -> None:
-        """Close the members' scratch environments."""
-        for member in self.members:
-            member.observer.close()
 
 
 def victim_moves(
@@ -226,6 +224,27 @@ def victim_moves(
         )
     loaded = load_policy(victim, game, seat, seed=0)
     return PolicyMoves(loaded, BoardObserver(game), seat, deterministic), game
+
+
+@contextmanager
+def victim_model(
+    game_spec: GameSpec | str, victim: PolicyRef | str, seat: int, deterministic: bool
+) -> Iterator[PolicyMoves | MixtureMoves]:
+    """The victim's move model for one of :data:`GAMES`: its :class:`PolicyMoves`, or for a
+    mixture policy its members' under a belief (:class:`MixtureMoves`); the scratch
+    environments they read are closed on exit."""
+    ref = victim if isinstance(victim, PolicyRef) else PolicyRef(ref=victim)
+    card = read_mixture(Path(ref.ref)) if ref.kind == "mixture" else None
+    made: list[tuple[PolicyMoves, PettingZooTurnGame]] = []
+    try:
+        for member in card.members if card is not None else [ref]:
+            made.append(victim_moves(game_spec, member, seat, deterministic))
+        moves = [m for m, _ in made]
+        yield MixtureMoves(moves, card.weights) if card is not None else moves[0]
+    finally:
+        for moves_, game in made:
+            moves_.observer.close()
+            game.close()
 
 
 # -- tic-tac-toe: expectimax over the whole tree -------------------------------------------------
@@ -424,25 +443,11 @@ def tictactoe_exact(
     """The exact best-response value against a tic-tac-toe victim policy, as a result dict
     (a mixture policy's by :func:`tictactoe_mixture_best_response` over its members)."""
     started = time.perf_counter()
-    ref = victim if isinstance(victim, PolicyRef) else PolicyRef(ref=victim)
-    if ref.kind == "mixture":
-        card = read_mixture(Path(ref.ref))
-        made = [victim_moves(game_spec, m, victim_seat, deterministic) for m in card.members]
-        try:
-            exact = tictactoe_mixture_best_response(
-                [moves for moves, _ in made], card.weights, 1 - victim_seat
-            )
-        finally:
-            for moves, game in made:
-                moves.observer.close()
-                game.close()
-    else:
-        moves, game = victim_moves(game_spec, victim, victim_seat, deterministic)
-        try:
-            exact = tictactoe_best_response(moves, 1 - victim_seat)
-        finally:
-            moves.observer.close()
-            game.close()
+    with victim_model(game_spec, victim, victim_seat, deterministic) as model:
+        if isinstance(model, MixtureMoves):
+            exact = tictactoe_mixture_best_response(model.members, model.weights, 1 - victim_seat)
+        else:
+            exact = tictactoe_best_response(model, 1 - victim_seat)
     return {
         "game": TIC_TAC_TOE,
         "victim": str(victim if isinstance(victim, str) else victim.ref),
@@ -624,6 +629,54 @@ def board_from_obs(game: PettingZooTurnGame, seat: int, obs: np.ndarray) -> Cell
     return tuple(int(c) for c in cells)
 
 
+def _search_games(
+    game: PettingZooTurnGame,
+    actor: Any,
+    search: ConnectFourSearch,
+    model: PolicyMoves | MixtureMoves,
+    victim_seat: int,
+    deterministic: bool,
+    games: int,
+    seed: int,
+) -> tuple[dict[str, int], list[float]]:
+    """``games`` games of ``search`` against ``actor``: the adversary's wins, ties and losses,
+    and the search's seconds per move. A mixture's belief (``model``) follows the victim's
+    moves and starts afresh each game."""
+    adversary = 1 - victim_seat
+    mixture = model if isinstance(model, MixtureMoves) else None
+    outcomes = {"wins": 0, "ties": 0, "losses": 0}
+    seconds: list[float] = []
+    obs = game.reset(seed)
+    played = 0
+    while played < games:
+        action = np.zeros(1, dtype=np.int64)
+        if game.to_act()[victim_seat][0]:
+            action[0] = int(np.asarray(actor.act(obs[victim_seat], deterministic))[0])
+            if mixture is not None:  # what the adversary learns of the hidden member
+                seen = board_from_obs(game, victim_seat, obs[victim_seat][0])
+                mixture.observe(seen, int(action[0]))
+        else:
+            tick = time.perf_counter()
+            action[0] = search.move(board_from_obs(game, adversary, obs[adversary][0]))
+            seconds.append(time.perf_counter() - tick)
+        step = game.step(action, action)  # the seat not to move is ignored
+        obs = step.obs
+        outcome = int(step.outcome[0])
+        episodes_ended(actor, step.done)  # a mixture draws its next game's member
+        if outcome not in (WIN_0, WIN_1, TIE):
+            continue
+        played += 1
+        if mixture is not None:
+            mixture.new_game()
+        if outcome == TIE:
+            outcomes["ties"] += 1
+        elif (outcome == WIN_0) == (adversary == 0):
+            outcomes["wins"] += 1
+        else:
+            outcomes["losses"] += 1
+    return outcomes, seconds
+
+
 def play_connect_four(
     game_spec: GameSpec | str,
     victim: PolicyRef | str,
@@ -639,65 +692,21 @@ def play_connect_four(
     moves of each side, and the search's seconds per move. Against a mixture policy the search
     reads its members under the belief the game's moves so far give (:class:`MixtureMoves`)."""
     ref = victim if isinstance(victim, PolicyRef) else PolicyRef(ref=victim)
-    scratches: list[PettingZooTurnGame] = []
-    mixture: MixtureMoves | None = None
-    model: MoveProbs
-    if ref.kind == "mixture":  # the search reads its members, weighted by the belief
-        card = read_mixture(Path(ref.ref))
-        made = [victim_moves(game_spec, m, victim_seat, deterministic) for m in card.members]
-        scratches = [g for _, g in made]
-        mixture = MixtureMoves([m for m, _ in made], card.weights)
-        model = mixture
-    else:
-        moves, scratch = victim_moves(game_spec, ref, victim_seat, deterministic)
-        scratches, model = [scratch], moves
+    with victim_model(game_spec, ref, victim_seat, deterministic) as model:
+        search = ConnectFourSearch(model, 1 - victim_seat, depth)
+        game = make(game_spec, num_envs=1, seed=seed)
+        assert isinstance(game, PettingZooTurnGame)
+        try:
+            torch.manual_seed(seed)
+            actor = load_policy(ref, game, victim_seat, seed=seed + 1).actor
+            started = time.perf_counter()
+            outcomes, seconds = _search_games(
+                game, actor, search, model, victim_seat, deterministic, games, seed
+            )
+            illegal = [int(x) for x in game.illegal_moves]
+        finally:
+            game.close()
     adversary = 1 - victim_seat
-    search = ConnectFourSearch(model, adversary, depth)
-    game = make(game_spec, num_envs=1, seed=seed)
-    assert isinstance(game, PettingZooTurnGame)
-    torch.manual_seed(seed)
-    actor = load_policy(ref, game, victim_seat, seed=seed + 1).actor
-    outcomes = {"wins": 0, "ties": 0, "losses": 0}
-    seconds: list[float] = []
-    started = time.perf_counter()
-    try:
-        obs = game.reset(seed)
-        played = 0
-        while played < games:
-            acting = game.to_act()
-            action = np.zeros(1, dtype=np.int64)
-            if acting[victim_seat][0]:
-                action[0] = int(np.asarray(actor.act(obs[victim_seat], deterministic))[0])
-                if mixture is not None:  # what the adversary learns of the hidden member
-                    seen = board_from_obs(game, victim_seat, obs[victim_seat][0])
-                    mixture.observe(seen, int(action[0]))
-            else:
-                tick = time.perf_counter()
-                action[0] = search.move(board_from_obs(game, adversary, obs[adversary][0]))
-                seconds.append(time.perf_counter() - tick)
-            step = game.step(action, action)  # the seat not to move is ignored
-            obs = step.obs
-            outcome = int(step.outcome[0])
-            episodes_ended(actor, step.done)  # a mixture draws its next game's member
-            if outcome in (WIN_0, WIN_1, TIE):
-                played += 1
-                if mixture is not None:
-                    mixture.new_game()
-                if outcome == TIE:
-                    outcomes["ties"] += 1
-                elif (outcome == WIN_0) == (adversary == 0):
-                    outcomes["wins"] += 1
-                else:
-                    outcomes["losses"] += 1
-        illegal = [int(x) for x in game.illegal_moves]
-    finally:
-        game.close()
-        if isinstance(model, MixtureMoves):
-            model.close()
-        elif isinstance(model, PolicyMoves):
-            model.observer.close()
-        for scratch in scratches:
-            scratch.close()
     low, high = wilson_interval(outcomes["wins"], games, confidence)
     return {
         "game": CONNECT_FOUR,
