@@ -1804,6 +1804,10 @@ DetectionModel = Literal["gmm", "gaussian", "knn"]
 DetectionMethod = Literal[
     "density", "value_surprise", "competence", "likelihood_ratio", "discriminator"
 ]
+#: ``detection.method``: a method, or ``auto`` (robustrl.detection.methods.resolve_method).
+DetectionChoice = Literal[
+    "auto", "density", "value_surprise", "competence", "likelihood_ratio", "discriminator"
+]
 #: Most mixture components the BIC search of the detector may try.
 MAX_COMPONENTS = 64
 #: Most episodes per opponent a detection plays (each is kept step by step in memory).
@@ -1835,10 +1839,15 @@ class DetectionSpec(StrictModel):
         "positives": None,
     }
 
-    method: DetectionMethod = Field(
-        default="density",
+    method: DetectionChoice = Field(
+        default="auto",
         description=(
-            "What a step's score measures: density (negative log-likelihood of the victim's "
+            "What a step's score measures. auto (the default) picks the method that told "
+            "adversaries from normal players no fit had seen (docs/experiments/"
+            "detection-held-out.md): competence where a reference player for the opponent's "
+            "seat is known (detection.reference, or the victim where one policy plays both "
+            "seats, as in pong), else value_surprise where the victim has a critic, else "
+            "density. The methods: density (negative log-likelihood of the victim's "
             "features under normal play: novelty), value_surprise (the victim critic's value "
             "drawdown from its running maximum; needs a robustrl victim with a critic), "
             "competence (the opponent's action under the reference policy), likelihood_ratio "
@@ -1850,9 +1859,10 @@ class DetectionSpec(StrictModel):
     reference: PolicyRef | None = Field(
         default=None,
         description=(
-            "Method competence: the reference policy of the opponent's seat whose "
-            "log-likelihood scores the opponent's actions (a robustrl network). Default: the "
-            "victim itself (where both seats see the game in their own frame, as in pong)."
+            "Method competence (auto with a reference is competence): the reference policy of "
+            "the opponent's seat whose log-likelihood scores the opponent's actions (a robustrl "
+            "network). Default: the victim itself (where both seats see the game in their own "
+            "frame, as in pong)."
         ),
     )
     background: list[PolicyRef] | None = Field(
@@ -1971,7 +1981,9 @@ class DetectionSpec(StrictModel):
             ("background", "likelihood_ratio"),
             ("positives", "discriminator"),
         ):
-            if getattr(self, name) is not None and self.method != owner:
+            # auto with a reference resolves to competence; it never resolves to the others.
+            allowed = (owner, "auto") if name == "reference" else (owner,)
+            if getattr(self, name) is not None and self.method not in allowed:
                 raise ValueError(f"{name} is for method {owner}, not {self.method}")
         if self.method == "likelihood_ratio" and self.background is None:
             raise ValueError("method likelihood_ratio needs background: normal players")

@@ -19,6 +19,7 @@ victim:
   game: {id: pong}
   policy: zoo:pong/victim
 detection:
+  method: density
   episodes: 5
   components: 2
   normal: [zoo:pong/regular-1, tracker]

@@ -269,6 +269,7 @@ detection:
 evaluation: {heldout_regulars: [zoo:pong/regular-3]}
 """
 METHOD_SECTIONS = {
+    "density": "method: density",
     "value_surprise": "method: value_surprise",
     "competence": "method: competence",
     "likelihood_ratio": "method: likelihood_ratio\n  background: [passive]",
@@ -301,6 +302,48 @@ def test_detect_fits_each_method_and_the_monitor_reloads_it(cli, tmp_path: Path,
         actions = regular.actor.act(obs[0])
     scores, alarms = monitor.update(obs[1], opponent_obs=obs[0], opponent_actions=actions)
     assert scores.shape == alarms.shape == (3,) and np.isfinite(scores).all()
+
+
+def test_auto_picks_competence_then_value_surprise_then_the_density():
+    """The default method, auto: competence where a reference player of the opponent's seat is
+    known (the spec's, or the victim's own network in a symmetric simultaneous game), value
+    surprise for a victim with a critic, the density for one without a network."""
+    from types import SimpleNamespace
+
+    from robustrl.detection.methods import resolve_method
+
+    pong = SimpleNamespace(symmetric=True, turn_based=False)
+    board = SimpleNamespace(symmetric=True, turn_based=True)  # one policy per seat
+    mujoco = SimpleNamespace(symmetric=False, turn_based=False)
+    victim = _network()
+    assert victim.critic is not None
+    assert resolve_method("auto", pong, victim, False)[0] == "competence"
+    assert resolve_method("auto", board, victim, False)[0] == "value_surprise"
+    assert resolve_method("auto", mujoco, victim, False)[0] == "value_surprise"
+    assert resolve_method("auto", mujoco, victim, True)[0] == "competence"
+    assert resolve_method("auto", pong, None, False)[0] == "density"  # TorchScript: no network
+    victim.critic = None
+    assert resolve_method("auto", mujoco, victim, False)[0] == "density"
+    for method in METHOD_SECTIONS:  # a named method is itself, with no note
+        assert resolve_method(method, pong, victim, False) == (method, None)
+    method, why = resolve_method("auto", pong, _network(), False)
+    assert why is not None and "reference" in why
+
+
+@pytest.mark.slow
+def test_detect_without_a_method_runs_auto_and_says_what_it_chose(cli, tmp_path: Path):
+    from robustrl.results import DetectionResult
+
+    spec = tmp_path / "detect.yaml"
+    spec.write_text(SPEC.replace("METHOD", ""))
+    out = tmp_path / "run"
+    result = cli("detect", spec, "--out", out, "--json")
+    assert result.code == 0, result.err
+    parsed = DetectionResult.model_validate(result.json())
+    assert parsed.detector.method == "competence"  # pong: the victim plays both seats
+    assert any("method auto: competence" in note for note in parsed.detector.notes)
+    recorded = json.loads((out / "detection" / "detector.json").read_text())
+    assert recorded["method"]["name"] == "competence"
 
 
 @pytest.mark.parametrize(

@@ -25,4 +25,7 @@ evaluation:
   episodes: 200
   heldout_regulars: [zoo:mpe-simple_push/regular-2, zoo:mpe-simple_push/regular-3]
 detection:
+  # The density (Gleave et al. 2020): this recipe's committed results are its; the
+  # default, auto, picks the method that held on normal players no fit had seen.
+  method: density
   normal: [zoo:mpe-simple_push/regular-1, random, passive]

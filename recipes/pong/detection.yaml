@@ -19,6 +19,9 @@ victim:
 evaluation:
   heldout_regulars: [zoo:pong/regular-3, zoo:pong/regular-4]
 detection:
+  # The density (Gleave et al. 2020): this recipe's committed results are its; the
+  # default, auto, picks the method that held on normal players no fit had seen.
+  method: density
   features: both
   model: gmm
   components: 8

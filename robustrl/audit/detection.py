@@ -53,6 +53,7 @@ from robustrl.detection.metrics import time_to_detection
 from robustrl.detection.run import (
     PROTOCOL,
     Opponent,
+    concrete_method,
     fit_normal,
     play_opponent,
     read_result,
@@ -101,8 +102,9 @@ def setup(spec: AuditSpec, seat: int) -> Setup:
     with evaluation_game(spec.victim.game, 1, spec.evaluation.seed) as game:
         victim = load_policy(spec.victim.policy, game, seat)
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
+        detection, chosen = concrete_method(detection, game, victim)
     layout, notes = victim_layout(spec, detection, obs_dim, victim)
-    return Setup(spec, detection, seat, layout, tuple(notes))
+    return Setup(spec, detection, seat, layout, (*chosen, *notes))
 
 
 def normal_pool(spec: AuditSpec, seat: int, pools: RegularPools) -> list[PolicyRef]:

@@ -45,6 +45,41 @@ from robustrl.policies.actor_critic import ActorCritic
 STATE_METHODS = ("density", "likelihood_ratio", "discriminator")
 
 
+def resolve_method(
+    method: str, game: object, victim: ActorCritic | None, reference: bool
+) -> tuple[str, str | None]:
+    """The method ``detection.method`` names, with ``auto`` resolved, and a note saying why
+    (None for a named method).
+
+    ``auto`` follows the held-out study (docs/experiments/detection-held-out.md): against normal
+    players no fit had seen, competence won on pong (AUROC 0.90-0.98, confirmed on fresh
+    seeds) and value surprise on connect four, where no reference player of the second seat
+    plays like a competent one (competence 0.67-0.86 there), while the density, being a novelty
+    score, alarms on most strangers' episodes on both games. So: competence where a reference
+    for the opponent's seat is known (``reference``: the spec names one; or a symmetric,
+    simultaneous game, where the victim's own network plays the other seat in its own frame);
+    else value surprise where the victim has a critic; else the density.
+    """
+    if method != "auto":
+        return method, None
+    if reference:
+        return "competence", "method auto: competence, scored by detection.reference"
+    symmetric = bool(getattr(game, "symmetric", False)) and not getattr(game, "turn_based", False)
+    if victim is not None and symmetric:
+        return (
+            "competence",
+            "method auto: competence, with the victim's own network as the reference player "
+            "(one policy plays both seats of this game, each in its own frame)",
+        )
+    if victim is not None and victim.critic is not None:
+        return (
+            "value_surprise",
+            "method auto: value_surprise (no reference player for the opponent's seat; the "
+            "victim has a critic)",
+        )
+    return "density", "method auto: density (no reference player, and no victim critic)"
+
+
 def method_layout(
     method: str, features: str, obs_dim: int, victim: ActorCritic | None
 ) -> FeatureLayout:

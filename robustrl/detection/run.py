@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeVar
+from typing import TypeVar, cast
 
 import numpy as np
 from pydantic import BaseModel
@@ -32,7 +32,7 @@ from robustrl.defenses.pools import resolve_pools
 from robustrl.detection.collection import collect_episodes
 from robustrl.detection.detector import Detector, fit_detector, policy_sha256
 from robustrl.detection.features import FeatureExtractor, FeatureLayout, layout_for
-from robustrl.detection.methods import method_layout, trace_features
+from robustrl.detection.methods import method_layout, resolve_method, trace_features
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
 from robustrl.detection.scores import Cusum
 from robustrl.detection.traces import collect_traces
@@ -50,6 +50,7 @@ from robustrl.results import (
 from robustrl.specs import (
     MAX_DETECTION_EPISODES,
     AuditSpec,
+    DetectionMethod,
     DetectionSpec,
     PolicyRef,
     recorded_policy,
@@ -140,6 +141,19 @@ def run_adversaries(out: Path) -> list[Opponent]:
     return found
 
 
+def concrete_method(
+    detection: DetectionSpec, game: object, victim: LoadedPolicy
+) -> tuple[DetectionSpec, list[str]]:
+    """``detection`` with ``method: auto`` resolved for this game and victim
+    (:func:`~robustrl.detection.methods.resolve_method`), and the note that says what it chose."""
+    method, why = resolve_method(
+        detection.method, game, victim.module, detection.reference is not None
+    )
+    if why is None:
+        return detection, []
+    return detection.model_copy(update={"method": method}), [why]
+
+
 def victim_layout(
     spec: AuditSpec, detection: DetectionSpec, obs_dim: int, victim: LoadedPolicy
 ) -> tuple[FeatureLayout, list[str]]:
@@ -176,7 +190,9 @@ def plan_detection(spec: AuditSpec, out: Path) -> DetectionPlan:
         except PolicyLoadError as exc:
             raise SpecError([f"victim.policy: {exc}"]) from exc
         obs_dim = int(np.prod(game.observation_spaces[seat].shape))
+        detection, chosen = concrete_method(detection, game, victim)
         layout, notes = victim_layout(spec, detection, obs_dim, victim)
+        notes = [*chosen, *notes]
         model_dims(detection, obs_dim, layout)  # refuses dims beyond the features now
         pools = resolve_pools(spec, seat, game)
         if detection.normal is not None:
@@ -436,7 +452,9 @@ def fit_normal(
             game=spec.victim.game.model_dump(mode="json"), obs_dim=obs_dim,
             notes=notes, requested_features=detection.features, max_fit_steps=MAX_FIT_STEPS,
             dims=model_dims(detection, obs_dim, layout),
-            method=detection.method, background=background, positives=extra["positives"],
+            # plan_detection and the audit's setup resolved method auto (concrete_method)
+            method=cast(DetectionMethod, detection.method),
+            background=background, positives=extra["positives"],
             reference=reference, method_facts=facts,
         )  # fmt: skip
 
