@@ -13,6 +13,11 @@ its adversaries against the normal pool and against the held-out regulars, with 
 the detector's threshold. Seeds are paired across attacks (same seeds), so the last columns give
 the paired difference in win rate and AUROC from the baseline, with its bootstrap interval
 (percentile, over seeds).
+
+``--two-sided`` adds what a two-sided test would make of the same episodes: the AUROC of each
+episode's distance from the normal pool's mean score, ``|s - mean|``, against the held-out
+regulars' distances (an adversary that scores far below normal, "too normal", is then as
+suspect as one far above it).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from typing import Any
 import numpy as np
 from _saved import save
 
+from robustrl.detection.metrics import auroc
 from robustrl.evaluation.stats import bootstrap_interval
 
 
@@ -32,9 +38,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run", type=Path, help="The stealth attack run, scored by detect.")
     parser.add_argument("--save", type=Path, help="Write the rows and table as JSON here.")
+    parser.add_argument(
+        "--two-sided", action="store_true", help="Add the AUROC of a two-sided score."
+    )
     args = parser.parse_args()
     detection = json.loads((args.run / "detection" / "result.json").read_text())
-    by_label = {r["label"]: r for r in detection["opponents"] if r["role"] == "adversary"}
+    opponents = detection["opponents"]
+    by_label = {r["label"]: r for r in opponents if r["role"] == "adversary"}
+    pool = np.concatenate([r["episode_scores"] for r in opponents if r["role"] == "normal"])
+    held = [r["episode_scores"] for r in opponents if r["role"] == "heldout_regular"]
+    center = float(pool.mean())
+    distance = np.abs(np.concatenate(held) - center) if held else None
     rows: list[dict[str, Any]] = []
     for path in sorted(args.run.glob("attacks/*/result.json")):
         result = json.loads(path.read_text())
@@ -51,6 +65,10 @@ def main() -> None:
                 "tpr": [f["alarm_rate"] for f in found],
             }
         )
+        if args.two_sided and distance is not None:
+            rows[-1]["auroc_heldout_two_sided"] = [
+                auroc(np.abs(np.array(f["episode_scores"]) - center), distance) for f in found
+            ]
     rows.sort(key=lambda r: (r["attack"] != "baseline", r["attack"]))
     reference = rows[0]
     lines = [
@@ -58,6 +76,10 @@ def main() -> None:
         "held-out regulars | TPR | win rate - baseline [CI] | AUROC - baseline [CI] |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    two_sided = all("auroc_heldout_two_sided" in row for row in rows) and bool(rows)
+    if two_sided:
+        lines[0] += " two-sided AUROC vs held-out regulars (per seed) |"
+        lines[1] += "---|"
     for row in rows:
         cells = [
             row["attack"],
@@ -77,6 +99,9 @@ def main() -> None:
                 mean = float(np.mean(diffs))
                 row[f"{key}_vs_baseline"] = {"mean": mean, "ci": [low, high], "n": len(diffs)}
                 cells.append(f"{mean:+.3f} [{low:+.3f}, {high:+.3f}]")
+        if two_sided:
+            values = row["auroc_heldout_two_sided"]
+            cells.append(f"{np.mean(values):.3f} ({', '.join(f'{v:.2f}' for v in values)})")
         lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines)
     print(text)
