@@ -1109,10 +1109,15 @@ class PopulationSettings(ResultModel):
         description="Method psro: what each round ships (its Nash mixture, or one network "
         "distilled from it).",
     )
+    guard_regulars: list[str] | None = Field(
+        default=None,
+        description="The players the guard reads (defense.guard_regulars); absent: the "
+        "training regulars.",
+    )
 
     @model_serializer(mode="wrap")
     def _omit_absent(self, handler: Any) -> Any:
-        return _omit_none(handler(self), ("ship",))
+        return _omit_none(handler(self), ("ship", "guard_regulars"))
 
 
 class DefensePools(ResultModel):

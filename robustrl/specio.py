@@ -480,6 +480,8 @@ def iter_policy_refs(spec: AuditSpec) -> Iterator[tuple[Loc, PolicyRef]]:
     if spec.defense is not None:
         for i, ref in enumerate(spec.defense.regulars or []):
             yield ("defense", "regulars", i), ref
+        for i, ref in enumerate(spec.defense.guard_regulars or []):
+            yield ("defense", "guard_regulars", i), ref
     for i, ref in enumerate(spec.evaluation.heldout_regulars or []):
         yield ("evaluation", "heldout_regulars", i), ref
     if spec.detection is not None:

@@ -1538,6 +1538,18 @@ class DefenseSpec(StrictModel):
             "victim's game that are not held out for evaluation."
         ),
     )
+    guard_regulars: list[PolicyRef] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=MAX_POLICIES,
+        description=(
+            "Methods population and psro: the regular agents the guard plays instead of the "
+            "training regulars (at most 64): validation players that no round trains against "
+            "and that are not evaluation.heldout_regulars, so the guard reads generalization "
+            "(retraining raises the win rate against the training regulars while it can lower "
+            "it against everyone else) and the held-out measure stays untouched."
+        ),
+    )
     value_warmup_steps: StrictInt = Field(
         default=20_000,
         ge=0,
@@ -1565,10 +1577,10 @@ class DefenseSpec(StrictModel):
         le=1,
         description=(
             "Share of the original generalization a recommended mix must keep; among those "
-            "the most robust against the re-attack is recommended. With method population, "
-            "also the guard: a round whose held-in generalization (win rate against the "
-            "training regulars) falls below retain_target times the original victim's is "
-            "rolled back and ends the rounds."
+            "the most robust against the re-attack is recommended. With methods population "
+            "and psro, also the guard: a round whose held-in generalization (win rate against "
+            "the training regulars, or guard_regulars) falls below retain_target times the "
+            "original victim's is rolled back and ends the rounds."
         ),
     )
     population_seeds: StrictInt = Field(
@@ -1660,6 +1672,7 @@ class DefenseSpec(StrictModel):
         "ship": "mixture",
         "distill_steps": 50_000,
         "distill_epochs": 20,
+        "guard_regulars": None,
     }
 
     @model_serializer(mode="wrap")
@@ -1699,6 +1712,15 @@ class DefenseSpec(StrictModel):
             for r in range(1, self.rounds + 1)
             for j in range(self.population_seeds)
         ]
+
+    @model_validator(mode="after")
+    def _guard_is_population(self) -> DefenseSpec:
+        if self.guard_regulars is not None and self.method not in POPULATION_METHODS:
+            raise ValueError(
+                f"guard_regulars: only methods {' and '.join(POPULATION_METHODS)} have a guard; "
+                f"method {self.method} has none"
+            )
+        return self
 
     @model_validator(mode="after")
     def _ship_is_psro(self) -> DefenseSpec:

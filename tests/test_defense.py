@@ -92,6 +92,8 @@ def test_default_pools_split_the_zoo_regulars():
     )
     pools = resolve_pools(named, victim_seat=1)
     assert "zoo:pong/regular-1" not in [r.ref for r in pools.training]
+    # The zoo's strangers are normal players kept out of every default pool.
+    assert "zoo:pong/stranger-1" not in [r.ref for r in [*pools.training, *pools.heldout]]
 
 
 def test_a_runner_is_refused_as_a_blocker():

@@ -3,6 +3,7 @@ exploitability in the results and the report, and the job keys of the older meth
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -501,3 +502,78 @@ def test_the_paper_profile_runs_the_population_defense_and_quick_leaves_it_alone
     assert quick is not None and quick.method == "ppo" and quick.rounds == 1
     own = parse_spec({**minimal, "defense": {"method": "guided"}}, profile="paper").defense
     assert own is not None and own.method == "guided"  # a file's own method wins
+
+
+# --- the guard's own players (defense.guard_regulars) ----------------------------------------
+
+
+def test_guard_regulars_belong_to_the_population_methods_and_to_their_keys(tmp_path: Path):
+    from robustrl.specs import PolicyRef
+
+    stranger = [PolicyRef(ref="zoo:pong/stranger-1")]
+    with pytest.raises(ValueError, match="guard_regulars: only methods population and psro"):
+        DefenseSpec(guard_regulars=stranger)
+    DefenseSpec(method="psro", guard_regulars=stranger)
+    population = _key(tmp_path, method="population")
+    assert _key(tmp_path, method="population", guard_regulars=stranger) != population
+    assert "guard_regulars" not in DefenseSpec(method="population").key_fields()  # neutral
+
+
+@pytest.mark.parametrize(
+    ("guard", "clash"),
+    [("zoo:pong/regular-1", "defense.regulars"), ("zoo:pong/regular-3", "heldout_regulars")],
+)
+def test_a_guard_regular_that_trains_or_is_held_out_is_refused(guard: str, clash: str):
+    from robustrl.defenses.pools import check_pools
+    from robustrl.errors import SpecError
+
+    spec = _spec(guard_regulars=[guard], mixes=[0.5])
+    with pytest.raises(SpecError, match=rf"defense.guard_regulars\[0\]: {guard} is also in .*"):
+        check_pools(spec, 1)
+    with pytest.raises(SpecError, match=clash):
+        check_pools(spec, 1)
+
+
+def test_the_guard_plays_its_own_players_instead_of_the_training_regulars(
+    monkeypatch: pytest.MonkeyPatch,
+):
+    from robustrl.defenses import generalization as stage
+    from robustrl.defenses.hardening import DefenseInputs
+    from robustrl.specs import BaselineAttackSpec, EvalSpec, PolicyRef, VictimSpec
+
+    played: list[tuple[str, ...]] = []
+
+    def opponents(refs: Any, game: Any, seat: int, seed: int) -> dict[str, Any]:
+        played.append(tuple(refs))
+        return {}
+
+    monkeypatch.setattr(stage, "load_opponents", opponents)
+    monkeypatch.setattr(stage, "generalization", lambda *args: {})
+    monkeypatch.setattr(stage, "headline", lambda measured: {"value": 1.0})
+    inputs = DefenseInputs(
+        victim=VictimSpec(game={"id": "pong"}, policy=PolicyRef(ref="zoo:pong/victim"), seat=1),
+        victim_seat=1,
+        attack=BaselineAttackSpec(timesteps=8192, seeds=1),
+        adversaries=(),
+        regulars=("zoo:pong/regular-1",),
+        heldout=("zoo:pong/regular-3",),
+        defense=DefenseSpec(method="population"),
+        evaluation=EvalSpec(episodes=20),
+    )
+    stage.held_in_generalization(None, inputs, None)
+    guarded = dataclasses.replace(inputs, guard_regulars=("zoo:pong/stranger-1",))
+    stage.held_in_generalization(None, guarded, None)
+    assert played == [("zoo:pong/regular-1",), ("zoo:pong/stranger-1",)]
+
+
+@pytest.mark.slow  # one round at the tiny budget: about 10 s on a quiet core
+def test_a_guarded_run_measures_the_original_against_the_guard_players(tmp_path: Path):
+    from robustrl import api
+
+    spec = _spec(mixes=[0.5], rounds=1, population_seeds=1, guard_regulars=["zoo:pong/stranger-1"])
+    summary = api.defend(spec, tmp_path / "run", progress=False)
+    (folder,) = (tmp_path / "run" / "defense").glob("mix-0.50-seed-0-*")
+    (first,) = json.loads((folder / "result.json").read_text())["rounds"]
+    assert first["held_in"] is not None and first["held_in_original"] is not None
+    assert summary.population is not None
+    assert summary.population.guard_regulars == ["zoo:pong/stranger-1"]

@@ -73,6 +73,12 @@ def defense_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str
             "adversaries": [sha256_file(inside(root, p)) for p in inputs.adversaries],
             "regulars": [policy_identity(r) for r in inputs.regulars],
             "heldout": [policy_identity(r) for r in inputs.heldout],
+            # by the bytes of their files, like the pools; absent without them (earlier keys)
+            **(
+                {"guard": [policy_identity(r) for r in inputs.guard_regulars]}
+                if inputs.guard_regulars
+                else {}
+            ),
             "defense": defense,
             "evaluation": inputs.evaluation.digest(),
             "mix": mix,
@@ -206,9 +212,14 @@ def run_defense(
         heldout=tuple(r.ref for r in pools.heldout),
         defense=defense,
         evaluation=spec.evaluation,
+        # The baseline measured the original against the training regulars; the guard's own
+        # players (guard_regulars) are measured by the job.
         held_in_original=(
-            None if baseline.regulars.training is None else baseline.regulars.training.value
+            None
+            if baseline.regulars.training is None or defense.guard_regulars is not None
+            else baseline.regulars.training.value
         ),
+        guard_regulars=tuple(r.ref for r in defense.guard_regulars or []),
         original_reattacks=tuple(
             ReattackRecord(
                 adversary=r.adversary,

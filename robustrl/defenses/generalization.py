@@ -14,12 +14,14 @@ from robustrl.specs import PolicyRef
 
 
 def held_in_generalization(victim: Any, inputs: DefenseInputs, game: Any) -> dict[str, Any] | None:
-    """The victim's pooled win rate against the training regulars (the guard's measure, the
-    same matches as the baseline's ``regulars.training``); None without training regulars."""
-    if not inputs.regulars:
+    """The guard's measure: the victim's pooled win rate against ``defense.guard_regulars``
+    where the spec names them, else against the training regulars (the same matches as the
+    baseline's ``regulars.training``); None without either."""
+    players = inputs.guard_regulars or inputs.regulars
+    if not players:
         return None
     seat, evaluation = inputs.victim_seat, inputs.evaluation
-    regulars = load_opponents(inputs.regulars, game, 1 - seat, seed=evaluation.seed)
+    regulars = load_opponents(players, game, 1 - seat, seed=evaluation.seed)
     return headline(
         generalization(victim, seat, regulars, evaluation, game, inputs.victim.deterministic)
     )

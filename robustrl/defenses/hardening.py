@@ -48,6 +48,9 @@ class DefenseInputs:
     #: regulars (the baseline's); None: measured by the job. Not part of any key: it follows
     #: from the victim, the regulars and the evaluation, which are.
     held_in_original: float | None = None
+    #: Methods population and psro: ``defense.guard_regulars``, the players the guard reads
+    #: instead of the training regulars (empty: the training regulars).
+    guard_regulars: tuple[str, ...] = ()
     #: Method population: the defended attack's seeds against the original victim (each a
     #: re-attack record with its seed), the final victim's re-attacks when round 1 is rolled
     #: back. Not part of any key (they follow from the adversaries, which are).

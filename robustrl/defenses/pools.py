@@ -214,4 +214,23 @@ def check_pools(spec: AuditSpec, victim_seat: int, game: Game | None = None) -> 
         named = spec.evaluation.heldout_regulars
         where = f"evaluation.heldout_regulars[{i}]" if named else "evaluation.heldout_regulars"
         load_regular(ref, game, spec.victim.game, seat, where)
+    check_guard_regulars(spec, pools, game, seat)
     return pools
+
+
+def check_guard_regulars(spec: AuditSpec, pools: RegularPools, game: Game, seat: int) -> None:
+    """SpecError naming the field for a ``defense.guard_regulars`` agent that does not load,
+    or that is also a training or a held-out regular (the guard would then read the play it
+    trains on, or spend the held-out measure); ``seat`` is the opponents'."""
+    defense = spec.defense
+    if defense is None or defense.guard_regulars is None:
+        return
+    roles = {
+        **{r.ref: "evaluation.heldout_regulars" for r in pools.heldout},
+        **{r.ref: "defense.regulars (the training pool)" for r in pools.training},
+    }
+    for i, ref in enumerate(defense.guard_regulars):
+        where = f"defense.guard_regulars[{i}]"
+        if ref.ref in roles:
+            raise SpecError([f"{where}: {ref.ref} is also in {roles[ref.ref]}"])
+        load_regular(ref, game, spec.victim.game, seat, where)

@@ -11,8 +11,9 @@
    episodes and a beaten one keeps a little (``floor``); ``uniform`` is the plain average;
 2. retrains the victim on that mixture (:func:`robustrl.defenses.hardening.harden_round`),
    optionally with :class:`AnchorTerm`, a penalty toward the original victim's actions;
-3. is guarded: its held-in generalization (win rate against the training regulars) must keep
-   ``retain_target`` of the original victim's, or the round is rolled back and the rounds end;
+3. is guarded: its held-in generalization (win rate against the training regulars, or against
+   ``guard_regulars``, validation players no round trains on) must keep ``retain_target`` of
+   the original victim's, or the round is rolled back and the rounds end;
 4. is re-attacked with fresh seeds; their adversaries join the population.
 
 :class:`PopulationDefense` is the method's :class:`~robustrl.defenses.registry.Defense`; the
@@ -291,4 +292,9 @@ class PopulationDefense(Defense):
             "anchor_coef": spec.anchor_coef,
             "retain_target": spec.retain_target,
             "seed_rule": "defense seed * 1000 + round * 100 + j, j < population_seeds",
+            **(
+                {"guard_regulars": [r.ref for r in spec.guard_regulars]}
+                if spec.guard_regulars
+                else {}
+            ),
         }

@@ -899,7 +899,15 @@ def defense_view(results: AuditResults) -> DefenseView:
                 f"{count(population.meta_episodes)} episodes per member)",
             ),
             ("Anchor to the original victim", f"{population.anchor_coef:g}"),
-            ("Guard", f"roll back below {percent(population.retain_target, 0)} of held-in"),
+            (
+                "Guard",
+                f"roll back below {percent(population.retain_target, 0)} of held-in "
+                + (
+                    f"(against {', '.join(population.guard_regulars)})"
+                    if population.guard_regulars
+                    else "(against the training regulars)"
+                ),
+            ),
         ]
         if population.ship is not None:
             shipped = {
