@@ -798,6 +798,9 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-pong-vs-pfsp": lambda: study_table("defense/pong-psro-vs-pfsp.json"),
     "psro-pong-rounds": lambda: rounds_table("defense/pong-psro.json"),
     "psro-pong-confirm": lambda: study_table("defense/pong-psro-confirm.json"),
+    "psro-pong-confirm-vs-control": lambda: study_table(
+        "defense/pong-psro-confirm-vs-control.json"
+    ),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
     "psro-c4-vs-pfsp": lambda: study_table("defense/c4-psro-vs-pfsp.json"),
     "psro-c4-rounds": lambda: rounds_table("defense/c4-psro.json"),
