@@ -68,6 +68,7 @@ def test_the_docs_table_is_the_result_files():
         "c4-heldout-strong.json",
         "c4-heldout-random-strong.json",
         "mpe-heldout.json",
+        "pong-heldout-seeds.json",
     ):
         result = json.loads((root / "benchmarks/results/detection" / name).read_text())
         assert markdown_table(result) in page
