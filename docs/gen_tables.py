@@ -801,7 +801,11 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-pong-confirm-vs-control": lambda: study_table(
         "defense/pong-psro-confirm-vs-control.json"
     ),
+    "psro-pong-guarded": lambda: study_table("defense/pong-psro-guarded.json"),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
+    "psro-c4-confirm": lambda: study_table("defense/c4-psro-confirm.json"),
+    "psro-c4-confirm-vs-pfsp": lambda: study_table("defense/c4-psro-confirm-vs-pfsp.json"),
+    "psro-c4-confirm-search": lambda: search_table("exact/c4-defense-search-confirm.json"),
     "psro-c4-vs-pfsp": lambda: study_table("defense/c4-psro-vs-pfsp.json"),
     "psro-c4-rounds": lambda: rounds_table("defense/c4-psro.json"),
     "psro-c4-search": lambda: search_table("exact/c4-defense-search.json"),
