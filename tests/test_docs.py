@@ -82,6 +82,20 @@ def _nav_pages(entries: Any) -> list[str]:
     raise AssertionError(f"unexpected nav entry {entries!r}")
 
 
+def test_every_recipe_and_result_file_the_docs_name_exists() -> None:
+    """A reproduction command is only true if the recipe it runs and the result file it cites
+    are in the repository (a recipe committed on a study branch only once made this false)."""
+    named = re.compile(r"(?<![\w./-])((?:recipes|benchmarks/results)/[\w./-]+\.(?:yaml|json))")
+    pages = [REPO / "README.md", *sorted(DOCS.rglob("*.md"))]
+    missing = {
+        f"{page.relative_to(REPO)}: {path}"
+        for page in pages
+        for path in named.findall(page.read_text())
+        if "*" not in path and not (REPO / path).is_file()
+    }
+    assert not missing, sorted(missing)
+
+
 def test_every_page_is_in_the_nav_once() -> None:
     """A page missing from the nav builds but is found by nobody: every page under docs/ is
     listed (a page another branch adds fails here until its commented nav line is restored)."""
