@@ -802,6 +802,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
         "defense/pong-psro-confirm-vs-control.json"
     ),
     "psro-pong-guarded": lambda: study_table("defense/pong-psro-guarded.json"),
+    "psro-pong-guarded-confirm": lambda: study_table("defense/pong-psro-guarded-confirm.json"),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
     "psro-c4-confirm": lambda: study_table("defense/c4-psro-confirm.json"),
     "psro-c4-confirm-vs-pfsp": lambda: study_table("defense/c4-psro-confirm-vs-pfsp.json"),
