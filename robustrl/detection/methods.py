@@ -52,10 +52,11 @@ def resolve_method(
     (None for a named method).
 
     ``auto`` follows the held-out study (docs/experiments/detection-held-out.md): against normal
-    players no fit had seen, competence won on pong (AUROC 0.90-0.98, confirmed on fresh
-    seeds) and value surprise on connect four, where no reference player of the second seat
-    plays like a competent one (competence 0.67-0.86 there), while the density, being a novelty
-    score, alarms on most strangers' episodes on both games. So: competence where a reference
+    players no fit had seen, competence won on pong (AUROC 0.90-0.99 on three sets of seeds)
+    and value surprise on connect four, where no reference player of the second seat plays like
+    a competent one (competence 0.67-0.86 there), while the density, being a novelty score,
+    alarmed on 14-94% of pong's strangers' episodes and 99-100% of connect four's random
+    player's (on MPE no method carried). So: competence where a reference
     for the opponent's seat is known (``reference``: the spec names one; or a symmetric,
     simultaneous game, where the victim's own network plays the other seat in its own frame);
     else value surprise where the victim has a critic; else the density.
