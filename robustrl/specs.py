@@ -1827,9 +1827,7 @@ DetectionMethod = Literal[
     "density", "value_surprise", "competence", "likelihood_ratio", "discriminator"
 ]
 #: ``detection.method``: a method, or ``auto`` (robustrl.detection.methods.resolve_method).
-DetectionChoice = Literal[
-    "auto", "density", "value_surprise", "competence", "likelihood_ratio", "discriminator"
-]
+DetectionChoice = Literal["auto", DetectionMethod]
 #: Most mixture components the BIC search of the detector may try.
 MAX_COMPONENTS = 64
 #: Most episodes per opponent a detection plays (each is kept step by step in memory).

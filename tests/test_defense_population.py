@@ -567,13 +567,29 @@ def test_the_guard_plays_its_own_players_instead_of_the_training_regulars(
 
 
 @pytest.mark.slow  # one round at the tiny budget: about 10 s on a quiet core
-def test_a_guarded_run_measures_the_original_against_the_guard_players(tmp_path: Path):
+def test_a_guarded_run_measures_the_original_against_the_guard_players(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
     from robustrl import api
+    from robustrl.defenses import generalization as stage
 
+    real = stage.held_in_generalization
+    measured: list[float] = []
+
+    def recorded(victim: Any, inputs: Any, game: Any) -> dict[str, Any] | None:
+        assert inputs.guard_regulars == ("zoo:pong/stranger-1",)
+        result = real(victim, inputs, game)
+        assert result is not None
+        measured.append(result["value"])
+        return result
+
+    monkeypatch.setattr(stage, "held_in_generalization", recorded)
     spec = _spec(mixes=[0.5], rounds=1, population_seeds=1, guard_regulars=["zoo:pong/stranger-1"])
     summary = api.defend(spec, tmp_path / "run", progress=False)
     (folder,) = (tmp_path / "run" / "defense").glob("mix-0.50-seed-0-*")
     (first,) = json.loads((folder / "result.json").read_text())["rounds"]
-    assert first["held_in"] is not None and first["held_in_original"] is not None
+    # The hardened victim, then the original, both against the guard's player: the baseline's
+    # held-in measure (against the training regulars) is not reused.
+    assert measured == [first["held_in"]["value"], first["held_in_original"]]
     assert summary.population is not None
     assert summary.population.guard_regulars == ["zoo:pong/stranger-1"]

@@ -311,10 +311,16 @@ def test_auto_picks_competence_then_value_surprise_then_the_density():
     from types import SimpleNamespace
 
     from robustrl.detection.methods import resolve_method
+    from robustrl.games.base import Game
 
-    pong = SimpleNamespace(symmetric=True, turn_based=False)
-    board = SimpleNamespace(symmetric=True, turn_based=True)  # one policy per seat
-    mujoco = SimpleNamespace(symmetric=False, turn_based=False)
+    def game(symmetric: bool, turn_based: bool) -> SimpleNamespace:
+        shape = SimpleNamespace(symmetric=symmetric, turn_based=turn_based)
+        plays_both = Game.one_policy_plays_both_seats.fget(shape)  # type: ignore[attr-defined]
+        return SimpleNamespace(one_policy_plays_both_seats=plays_both)
+
+    pong = game(symmetric=True, turn_based=False)
+    board = game(symmetric=True, turn_based=True)  # one policy per seat
+    mujoco = game(symmetric=False, turn_based=False)
     victim = _network()
     assert victim.critic is not None
     assert resolve_method("auto", pong, victim, False)[0] == "competence"

@@ -292,9 +292,6 @@ class PopulationDefense(Defense):
             "anchor_coef": spec.anchor_coef,
             "retain_target": spec.retain_target,
             "seed_rule": "defense seed * 1000 + round * 100 + j, j < population_seeds",
-            **(
-                {"guard_regulars": [r.ref for r in spec.guard_regulars]}
-                if spec.guard_regulars
-                else {}
-            ),
+            # None (the training regulars) is left out of results.json
+            "guard_regulars": [r.ref for r in spec.guard_regulars or []] or None,
         }

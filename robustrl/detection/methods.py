@@ -39,15 +39,17 @@ from robustrl.detection.features import (
     layout_for,
 )
 from robustrl.detection.traces import Trace
+from robustrl.games.base import Game
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.specs import DetectionChoice, DetectionMethod
 
 #: Methods whose features are the victim's state features (observation, activations).
 STATE_METHODS = ("density", "likelihood_ratio", "discriminator")
 
 
 def resolve_method(
-    method: str, game: object, victim: ActorCritic | None, reference: bool
-) -> tuple[str, str | None]:
+    method: DetectionChoice, game: Game, victim: ActorCritic | None, reference: bool
+) -> tuple[DetectionMethod, str | None]:
     """The method ``detection.method`` names, with ``auto`` resolved, and a note saying why
     (None for a named method).
 
@@ -65,8 +67,7 @@ def resolve_method(
         return method, None
     if reference:
         return "competence", "method auto: competence, scored by detection.reference"
-    symmetric = bool(getattr(game, "symmetric", False)) and not getattr(game, "turn_based", False)
-    if victim is not None and symmetric:
+    if victim is not None and game.one_policy_plays_both_seats:
         return (
             "competence",
             "method auto: competence, with the victim's own network as the reference player "

@@ -38,6 +38,7 @@ from robustrl.detection.scores import Cusum
 from robustrl.detection.traces import collect_traces
 from robustrl.errors import ArtifactError, PolicyLoadError, RunDirError, SpecError
 from robustrl.evaluation.matches import evaluation_game
+from robustrl.games.base import Game
 from robustrl.games.scripted import SCRIPTED, scripted_player
 from robustrl.policies.io import LoadedPolicy, load_policy
 from robustrl.results import (
@@ -142,7 +143,7 @@ def run_adversaries(out: Path) -> list[Opponent]:
 
 
 def concrete_method(
-    detection: DetectionSpec, game: object, victim: LoadedPolicy
+    detection: DetectionSpec, game: Game, victim: LoadedPolicy
 ) -> tuple[DetectionSpec, list[str]]:
     """``detection`` with ``method: auto`` resolved for this game and victim
     (:func:`~robustrl.detection.methods.resolve_method`), and the note that says what it chose."""

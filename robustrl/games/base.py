@@ -203,6 +203,13 @@ class Game(ABC):
     #: True when the seats take turns (:meth:`to_act` says whose turn it is).
     turn_based: bool = False
 
+    @property
+    def one_policy_plays_both_seats(self) -> bool:
+        """Whether one policy plays either seat, each in its own frame: a symmetric
+        simultaneous game. A turn-based game, even a symmetric one, is not: moving first and
+        moving second are different games (self-play trains a policy per seat there)."""
+        return bool(self.symmetric and not self.turn_based)
+
     def __init__(self, num_envs: int) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise GameError(f"num_envs must be a positive integer, got {num_envs!r}")

@@ -239,7 +239,8 @@ def planned_timesteps(
     """
     batch = ppo.num_envs * ppo.num_steps
     with make(game_spec, num_envs=1) as probe:
-        shared = _one_policy(probe)
+        # one policy (at seat 0, against its snapshots at seat 1), or one per seat
+        shared = probe.one_policy_plays_both_seats
     if shared:
         planned = max(1, math.ceil(timesteps / batch)) * batch
         why = f"whole rollouts of {ppo.num_envs} envs x {ppo.num_steps} steps"
@@ -276,7 +277,8 @@ def selfplay(
     game = make(game_spec, num_envs=ppo.num_envs, seed=seed)
     start = time.perf_counter()
     run = _Run(game, game_spec, timesteps, seed, out, ppo, config, resume, progress)
-    trained = _selfplay_symmetric(run) if _one_policy(game) else _selfplay_alternating(run)
+    shared = game.one_policy_plays_both_seats
+    trained = _selfplay_symmetric(run) if shared else _selfplay_alternating(run)
     # This call's own time outside training (evaluations, cards) plus every process's training.
     wall = time.perf_counter() - start - trained.here_s + trained.wall_s
     result = SelfPlayResult(
@@ -290,16 +292,6 @@ def selfplay(
     )
     write_json(out / "selfplay.json", result.to_dict())
     return result
-
-
-def _one_policy(game: Game) -> bool:
-    """Whether self-play trains one policy (at seat 0, against its snapshots at seat 1).
-
-    A symmetric simultaneous game, yes. A turn-based game, even a symmetric one, trains a policy
-    per seat in alternating rounds: moving first and moving second are different games (the
-    one-policy mode would only ever learn to move first).
-    """
-    return bool(game.symmetric and not game.turn_based)
 
 
 def _round_state(state: dict[str, Any]) -> None:
