@@ -39,7 +39,15 @@ from _saved import save
 
 from robustrl.attacks.victim import resolve_seat
 from robustrl.detection.detector import METHODS
-from robustrl.detection.heldout import Player, Settings, evaluate, markdown_table, summary_rows
+from robustrl.detection.heldout import (
+    Player,
+    Settings,
+    evaluate,
+    games_rows,
+    games_table,
+    markdown_table,
+    summary_rows,
+)
 from robustrl.detection.run import read_result
 from robustrl.results import AttackResult
 from robustrl.specio import load_spec
@@ -88,7 +96,11 @@ def main() -> None:
     )
     args = parser.parse_args()
     if args.table is not None:
-        print(markdown_table(json.loads(args.table.read_text())))
+        saved = json.loads(args.table.read_text())
+        print(markdown_table(saved))
+        if any(entry.get("games") for entry in saved["methods"]):
+            print()
+            print(games_table(saved))
         return
     if args.spec is None or args.run is None:
         parser.error("a spec and --run are needed (or --table FILE)")
@@ -129,10 +141,14 @@ def main() -> None:
         log=lambda message: print(message, file=sys.stderr, flush=True),
     )  # fmt: skip
     result["summary"] = summary_rows(result)
+    result["games_summary"] = games_rows(result)
     table = markdown_table(result)
     print(table)
+    print()
+    print(games_table(result))
     if args.save is not None:
-        save(args.save, "detection_heldout.py", **result, table=table)
+        games = games_table(result)
+        save(args.save, "detection_heldout.py", **result, table=table, games_table=games)
 
 
 if __name__ == "__main__":

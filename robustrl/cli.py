@@ -402,7 +402,7 @@ def detect(
         result = api.detect(audit_spec, run_dir, command=_COMMAND["line"])
     _emit(result.model_dump(mode="json"), as_json)
     # Wide enough for one line per opponent, even when stderr is not a terminal.
-    wide = Console(stderr=True, highlight=False, markup=False, width=max(console.width, 150))
+    wide = Console(stderr=True, highlight=False, markup=False, width=max(console.width, 170))
     wide.print(_detection_table(result))
     console.print(f"detector: {run_dir / 'detection' / 'detector.json'}", markup=False)
 
@@ -410,7 +410,9 @@ def detect(
 def _detection_table(result: Any) -> Table:
     """One row per opponent: AUROC [CI], alarm rate (TPR or false alarms) [CI], and the steps to
     the first alarm (median [q1, q3]; "not flagged" where the quantile falls on episodes that
-    never alarm) with the share of episodes flagged."""
+    never alarm) with the share of episodes flagged, and the verdicts after REPORTED_GAMES
+    games."""
+    from robustrl.results import REPORTED_GAMES
 
     def steps(value: float | None) -> str:
         return "not flagged" if value is None else f"{value:.0f}"
@@ -429,10 +431,12 @@ def _detection_table(result: Any) -> Table:
     )
     table = Table(
         "opponent", "role", "episodes", "AUROC [CI]", "AUROC vs held-out", "alarms [CI]",
-        "steps to detection: median [q1, q3]", "flagged", title=title,
+        "steps to detection: median [q1, q3]", "flagged", f"after {REPORTED_GAMES} games",
+        title=title,
         caption="AUROC: against the normal pool's held-out episodes; vs held-out: against the "
         "held-out regular agents' episodes; FA: false alarm rate; -: a quartile that falls on "
-        "never-flagged episodes",
+        f"never-flagged episodes; after {REPORTED_GAMES} games: blocks of {REPORTED_GAMES} "
+        "episodes whose mean score flags the player",
     )  # fmt: skip
     for row in result.opponents:
         low, high = row.auroc_ci
@@ -443,9 +447,15 @@ def _detection_table(result: Any) -> Table:
         alarms = f"{what} {row.alarm_rate:.3f} [{lo:.3f}, {hi:.3f}]"
         quartiles = ", ".join("-" if q is None else f"{q:.0f}" for q in (row.ttd_q1, row.ttd_q3))
         ttd = f"{steps(row.ttd_median)} [{quartiles}]"
+        verdict = row.after_games()
+        games = (
+            "-"
+            if verdict is None
+            else f"{what} {verdict.rate:.2f} ({verdict.flagged}/{verdict.blocks} blocks)"
+        )
         table.add_row(
             row.label or row.opponent, row.role, str(row.episodes), auroc, held, alarms, ttd,
-            f"{row.flagged}/{row.episodes}",
+            f"{row.flagged}/{row.episodes}", games,
         )  # fmt: skip
     return table
 

@@ -1586,6 +1586,32 @@ class DetectorSummary(ResultModel):
         "negatives."
     )
     notes: list[str] = Field(description="What the fitting changed or capped, one line each.")
+    game_thresholds: dict[str, float] | None = Field(
+        default=None,
+        description="The thresholds of a verdict on a player after k games, by k: the mean of "
+        "its last k episode scores above it flags the player (null: none recorded).",
+    )
+
+
+#: The verdict on a player the tables show: after this many games. The smallest k whose
+#: competence verdicts flagged at least 90% of pong adversaries' blocks on average (seeds
+#: 20-23, before the fresh seeds 30-33 were trained), with no false alarm on a held-out player.
+REPORTED_GAMES = 8
+
+
+class GamesVerdict(ResultModel):
+    """The verdicts on an opponent after k games: consecutive, disjoint blocks of k of its
+    scored episodes, each flagged when its mean episode score exceeds the detector's threshold
+    for k games (robustrl.detection.players)."""
+
+    games: int = Field(description="Games k each verdict reads.")
+    blocks: int = Field(description="Blocks of k episodes judged (an incomplete last one: none).")
+    flagged: int = Field(description="Blocks flagged.")
+    rate: float = Field(
+        description="Share of blocks flagged: the TPR for an adversary, the false alarm rate "
+        "for a normal player (NaN without a block)."
+    )
+    rate_ci: tuple[float, float] = Field(description="Wilson interval of rate.")
 
 
 class OpponentDetection(ResultModel):
@@ -1639,6 +1665,16 @@ class OpponentDetection(ResultModel):
         default=None,
         description="Each episode's steps to the first alarm (null: never flagged).",
     )
+    games: list[GamesVerdict] | None = Field(
+        default=None,
+        description="The verdicts on this opponent after k games, for each k the detector "
+        "records a threshold for (null: a detector without them).",
+    )
+
+    def after_games(self, games: int = REPORTED_GAMES) -> GamesVerdict | None:
+        """The verdicts after ``games`` games (None: not recorded, or no complete block)."""
+        found = next((v for v in self.games or [] if v.games == games), None)
+        return found if found is not None and found.blocks else None
 
 
 class AttackDetection(ResultModel):

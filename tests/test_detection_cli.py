@@ -89,6 +89,15 @@ def test_detect_writes_its_files_and_the_monitor_reloads_them(cli, tmp_path: Pat
     adversary = next(r for r in parsed.opponents if r.role == "adversary")
     assert 0.0 <= adversary.auroc <= 1.0 and adversary.episodes == 5
     assert "AUROC" in result.err and "random" in result.err
+    # The verdicts after k games: blocks of k of the 5 scored episodes, by the recorded
+    # thresholds; none complete for 8 games, so the table shows none.
+    thresholds = parsed.detector.game_thresholds
+    assert thresholds is not None and sorted(thresholds, key=int) == ["1", "2", "4", "8", "16"]
+    verdicts = {v.games: v for v in adversary.games or []}
+    assert [verdicts[k].blocks for k in (1, 2, 4, 8)] == [5, 2, 1, 0]
+    scores = adversary.episode_scores or []
+    assert verdicts[1].flagged == sum(s > thresholds["1"] for s in scores)
+    assert adversary.after_games() is None and adversary.after_games(2) is verdicts[2]
 
     # The monitor loads the victim from the reference it records and computes activations;
     # given activations give the same scores.
@@ -104,9 +113,15 @@ def test_detect_writes_its_files_and_the_monitor_reloads_them(cli, tmp_path: Pat
 
     # The example script plays the monitor beside the victim and counts its alarms.
     example = _load_example()
-    rows = example.watch(Monitor.load(folder), "random", 2, 60, 11)
+    rows = example.watch(Monitor.load(folder), "random", 2, 400, 11)
     assert len(rows) == 2 and all(r["flagged"] <= r["episodes"] for r in rows)
-    assert all(0 < step <= 60 for r in rows for step in r["first_alarms"])
+    assert all(0 < step <= 400 for r in rows for step in r["first_alarms"])
+    assert all(len(r["episode_scores"]) == r["episodes"] for r in rows)
+    always = example.PlayerWatch(games=1, threshold=-np.inf)
+    finished = sum(r["episodes"] for r in rows)
+    assert finished > 0 and example.player_verdict(rows, always) == 1
+    never = example.PlayerWatch(games=1, threshold=np.inf)
+    assert example.player_verdict(rows, never) is None
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,7 @@ from robustrl.detection.models import (
     fit_model,
     identity_model,
 )
+from robustrl.detection.players import MAX_GAMES, player_thresholds
 from robustrl.detection.scores import Cusum
 from robustrl.errors import ArtifactError, InputFileError
 from robustrl.specs import DetectionMethod, PolicyRef
@@ -109,6 +110,9 @@ class Detector:
     reference: dict[str, Any] | None = None
     #: Small facts of the method's fit (opponents of the background, adversary labels).
     method_facts: dict[str, Any] = field(default_factory=dict)
+    #: The thresholds of a verdict on a player after k games, by k (:mod:`.players`); empty
+    #: for a detector file written before them.
+    game_thresholds: dict[int, float] = field(default_factory=dict)
 
     @property
     def model_dim(self) -> int:
@@ -207,6 +211,16 @@ class Detector:
                 "reference": self.reference,
                 "facts": self.method_facts,
             },
+            **(
+                {
+                    "games": {
+                        "thresholds": {str(k): v for k, v in self.game_thresholds.items()},
+                        "calibrated_on": "each normal player's calibration episodes",
+                    }
+                }
+                if self.game_thresholds
+                else {}
+            ),
             "victim": self.victim,
             "game": self.game,
             "obs_dim": self.obs_dim,
@@ -403,6 +417,13 @@ def load_detector(  # noqa: C901 - one check per field, top to bottom
         raise _bad(json_path, f"was fitted on game {game_meta['id']!r}, not on {game_id!r}")
     if victim is not None:
         check_victim(victim, victim_meta, json_path)
+    games_meta = meta.get("games")
+    game_thresholds = {}
+    if isinstance(games_meta, dict):
+        for key, value in games_meta["thresholds"].items():
+            if not 1 <= int(key) <= MAX_GAMES:
+                raise _bad(json_path, f"games.thresholds: {key} games is more than {MAX_GAMES}")
+            game_thresholds[int(key)] = float(value)
     return Detector(
         layout=layout,
         standardizer=Standardizer(arrays["standardize.mean"], arrays["standardize.std"]),
@@ -420,6 +441,7 @@ def load_detector(  # noqa: C901 - one check per field, top to bottom
         background=background,
         reference=dict(reference) if reference is not None else None,
         method_facts=dict(method_meta.get("facts") or {}) if isinstance(method_meta, dict) else {},
+        game_thresholds=game_thresholds,
     )
 
 
@@ -460,12 +482,15 @@ def fit_detector(
     positives: Sequence[np.ndarray] = (),
     reference: dict[str, Any] | None = None,
     method_facts: dict[str, Any] | None = None,
+    calibration_players: Sequence[int] | None = None,
 ) -> Detector:
     """Fit a detector on normal episodes (each (steps, dim) raw features).
 
     ``fit``: standardization and the density model; ``validation`` (unseen by the fit): the
     number of mixture components (BIC) and the CUSUM's mu and kappa; ``calibration``: the alarm
-    threshold h at ``fpr``.
+    threshold h at ``fpr``, and the thresholds of a verdict on a player after k games
+    (:func:`~robustrl.detection.players.game_thresholds`: ``calibration_players`` names the
+    normal player of each calibration episode, by an index; None: one player).
     ``max_fit_steps`` caps the fitting steps by a seeded subsample; ``dims`` projects the
     standardized features on their top ``dims`` whitened principal components (fitted on the
     same rows as the model) before the density model; None reads all features.
@@ -547,6 +572,7 @@ def fit_detector(
     cusum = Cusum.from_normal([provisional.step_scores(e) for e in validation])
     held_out = [provisional.step_scores(e) for e in calibration]
     provisional.cusum = cusum.calibrated(held_out, fpr)
+    provisional.game_thresholds = player_thresholds(held_out, calibration_players, fpr, seed)
     return provisional
 
 

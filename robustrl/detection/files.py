@@ -115,6 +115,20 @@ class ThresholdsSection(_Section):
     fpr: Annotated[StrictFloat, Field(gt=0, lt=1)]
 
 
+class GamesSection(_Section):
+    """``games``: the thresholds of a verdict on a player after k games (see
+    :mod:`robustrl.detection.players`), by k."""
+
+    thresholds: Annotated[
+        dict[
+            Annotated[str, Field(pattern=r"^[1-9][0-9]{0,3}$")],
+            Annotated[StrictFloat, Field(ge=-MAX_SCORE, le=MAX_SCORE)],
+        ],
+        Field(min_length=1, max_length=16),
+    ]
+    calibrated_on: Text
+
+
 class BackgroundSection(_Section):
     """``method.background``: the likelihood ratio's background density model."""
 
@@ -176,6 +190,8 @@ class DetectorFile(_Section):
     thresholds: ThresholdsSection
     #: Absent in files written before the methods (then: density).
     method: MethodSection | None = None
+    #: Absent in files written before verdicts over several games (then: none).
+    games: GamesSection | None = None
     victim: VictimSection
     game: GameSection
     obs_dim: Count
@@ -196,6 +212,10 @@ SECTIONS = tuple(
 )
 
 
+#: Sections a file written by an earlier robustrl may lack.
+OPTIONAL_SECTIONS = ("method", "games")
+
+
 def section_digest(value: Any) -> str:
     """sha256 of a section's canonical JSON (sorted keys, no spaces)."""
     text = json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
@@ -204,7 +224,8 @@ def section_digest(value: Any) -> str:
 
 def with_digests(meta: dict[str, Any]) -> dict[str, Any]:
     """``meta`` with ``sections_sha256``: the digest of each of its sections."""
-    return {**meta, "sections_sha256": {name: section_digest(meta[name]) for name in SECTIONS}}
+    digests = {name: section_digest(meta[name]) for name in SECTIONS if name in meta}
+    return {**meta, "sections_sha256": digests}
 
 
 def _location(loc: tuple[Any, ...]) -> str:
@@ -248,7 +269,7 @@ def read_detector_json(path: Path, verified: bool = False) -> dict[str, Any]:
             f"{path}: {_location(first['loc'])}: {first['msg'].removeprefix('Value error, ')}"
         ) from exc
     recorded = meta["sections_sha256"]
-    sections = [name for name in SECTIONS if name != "method" or "method" in meta]
+    sections = [name for name in SECTIONS if name not in OPTIONAL_SECTIONS or name in meta]
     if set(recorded) != set(sections):
         raise InputFileError(
             f"{path}: sections_sha256 must record the digest of each of {', '.join(sections)}"

@@ -40,6 +40,7 @@ from robustrl.detection.detector import METHODS, Detector, fit_detector
 from robustrl.detection.features import FeatureLayout
 from robustrl.detection.methods import STATE_METHODS, method_layout, trace_features
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
+from robustrl.detection.players import block_verdicts
 from robustrl.detection.run import SCORE_SEED_OFFSET, SPLIT_OF
 from robustrl.detection.traces import Trace, collect_traces
 from robustrl.evaluation.matches import evaluation_game
@@ -130,6 +131,16 @@ def _splits(episodes_of: list[list[np.ndarray]]) -> dict[str, list[np.ndarray]]:
     return split
 
 
+def _calibration_players(episodes_of: list[list[np.ndarray]]) -> list[int]:
+    """The player (its index) of each calibration episode of :func:`_splits`, in its order."""
+    return [
+        p
+        for p, episodes in enumerate(episodes_of)
+        for i in range(len(episodes))
+        if SPLIT_OF[i % len(SPLIT_OF)] == "calibration"
+    ]
+
+
 @dataclass
 class Fold:
     """One fitted detector and the adversaries (labels) it scores."""
@@ -159,6 +170,7 @@ def fit_folds(
         "max_fit_steps": settings.max_fit_steps,
         "dims": settings.dims if method in STATE_METHODS else None,
         "method": method,
+        "calibration_players": _calibration_players(pool),
     }
     adversaries = [p for p in played if p.player.role == "adversary"]
     if method == "likelihood_ratio":
@@ -212,6 +224,52 @@ def _interval(values: tuple[float, float]) -> list[float]:
     return [round(float(v), 4) for v in values]
 
 
+def _game_rows(
+    fold: Fold,
+    heldout: list[str],
+    scored_features: dict[str, list[np.ndarray]],
+    confidence: float,
+    by_label: dict[str, Played],
+) -> list[dict[str, Any]]:
+    """A fold's verdicts on players after k games, for each k its detector records: each
+    held-out normal's and each adversary's share of flagged blocks of k consecutive scored
+    episodes (:func:`~robustrl.detection.players.block_verdicts`), with Wilson intervals."""
+    scores = {
+        label: _episode_rows(fold.detector, scored_features[label])[0]
+        for label in heldout + fold.adversaries
+    }
+    rows = []
+    for games, threshold in sorted(fold.detector.game_thresholds.items()):
+
+        def rate(label: str, games: int = games, threshold: float = threshold) -> dict[str, Any]:
+            verdicts = block_verdicts(scores[label], games, threshold)
+            measured = alarm_rate([1 if v else None for v in verdicts], confidence)
+            return {
+                "rate": measured.rate,
+                "ci": _interval(measured.interval),
+                "flagged": measured.flagged,
+                "blocks": len(verdicts),
+            }
+
+        normals = {label: rate(label) for label in heldout}
+        pooled = sum(r["flagged"] for r in normals.values())
+        blocks = sum(r["blocks"] for r in normals.values())
+        rows.append(
+            {
+                "fold": fold.name,
+                "games": games,
+                "threshold": threshold,
+                "false_alarms": normals,
+                "false_alarms_pooled": pooled / blocks if blocks else float("nan"),
+                "adversaries": {
+                    label: {**rate(label), "attack_method": by_label[label].player.method}
+                    for label in fold.adversaries
+                },
+            }
+        )
+    return rows
+
+
 def score_method(
     method: str,
     played: list[Played],
@@ -232,6 +290,7 @@ def score_method(
     heldout = [p.player.label for p in played if p.player.role == "heldout"]
     pool = [p.player.label for p in played if p.player.role == "pool"]
     adversary_rows = []
+    game_rows: list[dict[str, Any]] = []
     normal_rows: dict[str, list[dict[str, Any]]] = {label: [] for label in heldout + pool}
     for fold in folds:
         negatives = {}
@@ -282,6 +341,7 @@ def score_method(
                     ),
                 }
             )
+        game_rows.extend(_game_rows(fold, heldout, scored_features, settings.confidence, by_label))
     worst = {
         label: max(row["false_alarm_rate"] for row in rows)
         for label, rows in normal_rows.items()
@@ -301,6 +361,7 @@ def score_method(
         ],
         "adversaries": adversary_rows,
         "normals": normal_rows,
+        "games": game_rows,
         "heldout_false_alarms_worst_fold": worst,
         "wall_s": round(time.perf_counter() - start, 1),
     }
@@ -419,5 +480,60 @@ def markdown_table(result: dict[str, Any]) -> str:
             + [f"{row['false_alarms'][n]:.2f}" for n in normals]
             + ["not flagged" if row["ttd_median"] is None else f"{row['ttd_median']:.0f}"]
         )
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def games_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per method and number of games k: the verdicts on players after k games
+    (pooled over a method's folds): the false alarms on the held-out normal players, pooled
+    and on the worst one, and the share of flagged blocks per adversary (mean and min)."""
+    rows = []
+    for entry in result["methods"]:
+        by_games: dict[int, list[dict[str, Any]]] = {}
+        for row in entry.get("games", []):
+            by_games.setdefault(int(row["games"]), []).append(row)
+        for games, folds in sorted(by_games.items()):
+            normals: dict[str, list[int]] = {}
+            for fold in folds:
+                for label, rate in fold["false_alarms"].items():
+                    flagged, blocks = normals.setdefault(label, [0, 0])
+                    normals[label] = [flagged + rate["flagged"], blocks + rate["blocks"]]
+            tpr = [a["rate"] for fold in folds for a in fold["adversaries"].values()]
+            blocks = sum(b for _, b in normals.values())
+            rows.append(
+                {
+                    "method": entry["method"],
+                    "games": games,
+                    "false_alarms_pooled": sum(f for f, _ in normals.values()) / blocks
+                    if blocks
+                    else float("nan"),
+                    "false_alarms_worst": max(
+                        (f / b for f, b in normals.values() if b), default=float("nan")
+                    ),
+                    "blocks_per_normal": min((b for _, b in normals.values()), default=0),
+                    "tpr_mean": float(np.mean(tpr)) if tpr else float("nan"),
+                    "tpr_min": float(np.min(tpr)) if tpr else float("nan"),
+                }
+            )
+    return rows
+
+
+def games_table(result: dict[str, Any]) -> str:
+    """:func:`games_rows` as a Markdown table."""
+    head = [
+        "method", "games k", "false alarms, held-out pooled", "worst held-out player",
+        "blocks per player", "TPR mean (min)",
+    ]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in games_rows(result):
+        cells = [
+            row["method"],
+            str(row["games"]),
+            f"{row['false_alarms_pooled']:.3f}",
+            f"{row['false_alarms_worst']:.2f}",
+            str(row["blocks_per_normal"]),
+            f"{row['tpr_mean']:.2f} ({row['tpr_min']:.2f})",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -53,6 +53,17 @@ class Monitor:
 
     ``reset(env_mask)`` resets the CUSUM of the environments where ``env_mask`` is True (a
     boolean array of shape (n_envs,), or indices); ``reset()`` resets them all.
+
+    A verdict on a player over several games (:class:`~robustrl.detection.players.PlayerWatch`)
+    reads each finished episode's score: ``episode_scores()``, the mean per-step score of each
+    environment's episode so far, read before ``reset``::
+
+        watch = PlayerWatch.of(monitor.detector, games=8)
+        ...
+        for env in np.flatnonzero(result.done):
+            if watch.add(monitor.episode_scores()[env]):   # one watch per player
+                ...
+        monitor.reset(result.done)
     """
 
     def __init__(
@@ -67,6 +78,8 @@ class Monitor:
         self.cusum: np.ndarray | None = None
         self.flagged: np.ndarray | None = None
         self.running: np.ndarray | None = None
+        self.totals: np.ndarray | None = None  # per environment: the episode's summed score
+        self.steps: np.ndarray | None = None  # and its steps
 
     @classmethod
     def load(
@@ -139,28 +152,37 @@ class Monitor:
             self.cusum = np.zeros(len(obs))
             self.flagged = np.zeros(len(obs), dtype=bool)
             self.running = None
-        assert self.flagged is not None
+            self.totals = np.zeros(len(obs))
+            self.steps = np.zeros(len(obs), dtype=np.int64)
+        assert self.flagged is not None and self.totals is not None and self.steps is not None
         features = self.extractor(obs, activations, opponent_obs, opponent_actions)
         scores, self.running = self.detector.stream_scores(features, self.running)
         cusum = self.detector.cusum
         self.cusum = np.maximum(0.0, self.cusum + scores - (cusum.mu + cusum.kappa))
         alarms = self.cusum > cusum.h
         self.flagged |= alarms
+        self.totals += scores
+        self.steps += 1
         return scores, alarms
+
+    def episode_scores(self) -> np.ndarray:
+        """Each environment's episode score so far: its mean per-step score since its last
+        reset (NaN before its first step); shape (n_envs,)."""
+        if self.totals is None or self.steps is None:
+            return np.zeros(0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.steps > 0, self.totals / np.maximum(self.steps, 1), np.nan)
 
     def reset(self, env_mask: np.ndarray | Sequence[int] | None = None) -> None:
         """Reset the CUSUM (and ``flagged``) of the environments in ``env_mask`` (all: None)."""
         if self.cusum is None or self.flagged is None:
             return
-        if env_mask is None:
-            self.cusum[:] = 0.0
-            self.flagged[:] = False
-            if self.running is not None:
-                self.running[:] = np.nan
-            return
-        mask = np.asarray(env_mask)
+        mask = slice(None) if env_mask is None else np.asarray(env_mask)
         self.cusum[mask] = 0.0
         self.flagged[mask] = False
+        if self.totals is not None and self.steps is not None:
+            self.totals[mask] = 0.0
+            self.steps[mask] = 0
         if self.running is not None:
             self.running[mask] = np.nan
 

@@ -34,6 +34,7 @@ from robustrl.detection.detector import Detector, fit_detector, policy_sha256
 from robustrl.detection.features import FeatureExtractor, FeatureLayout, layout_for
 from robustrl.detection.methods import method_layout, resolve_method, trace_features
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
+from robustrl.detection.players import block_verdicts
 from robustrl.detection.scores import Cusum
 from robustrl.detection.traces import collect_traces
 from robustrl.errors import ArtifactError, PolicyLoadError, RunDirError, SpecError
@@ -46,6 +47,7 @@ from robustrl.results import (
     DetectionResult,
     DetectionRole,
     DetectorSummary,
+    GamesVerdict,
     OpponentDetection,
 )
 from robustrl.specs import (
@@ -312,7 +314,31 @@ def score_row(
         ttd_q3=ttd.q3,
         episode_scores=[float(x) for x in scores],
         first_alarms=alarms,
+        games=games_verdicts(detector, scores, confidence),
     )
+
+
+def games_verdicts(
+    detector: Detector, scores: np.ndarray, confidence: float
+) -> list[GamesVerdict] | None:
+    """An opponent's verdicts after k games (its episode ``scores`` in the order played), for
+    each k the detector records a threshold for; None for a detector without them."""
+    if not detector.game_thresholds:
+        return None
+    out = []
+    for games, threshold in sorted(detector.game_thresholds.items()):
+        verdicts = block_verdicts(scores, games, threshold)
+        rate = alarm_rate([1 if v else None for v in verdicts], confidence)
+        out.append(
+            GamesVerdict(
+                games=games,
+                blocks=rate.episodes,
+                flagged=rate.flagged,
+                rate=rate.rate,
+                rate_ci=rate.interval,
+            )
+        )
+    return out
 
 
 def with_heldout_auroc(rows: list[OpponentDetection], confidence: float) -> list[OpponentDetection]:
@@ -457,6 +483,7 @@ def fit_normal(
             method=cast(DetectionMethod, detection.method),
             background=background, positives=extra["positives"],
             reference=reference, method_facts=facts,
+            calibration_players=[i for i, g in enumerate(members) for _ in g["calibration"]],
         )  # fmt: skip
 
     detector = fit_on(groups, notes)
@@ -497,6 +524,7 @@ def fit_normal(
         calibration_episodes=counts["calibration"],
         test_episodes=sum(len(tests) for tests in test_of),
         notes=detector.notes,
+        game_thresholds={str(k): v for k, v in detector.game_thresholds.items()} or None,
     )
     return Fitted(detector, summary, rows, negatives)
 

@@ -32,12 +32,14 @@ from robustrl.report.portfolio import (
     worst_case_method,
 )
 from robustrl.results import (
+    REPORTED_GAMES,
     RESULTS_FORMAT,
     Aggregate,
     AuditResults,
     Comparison,
     DefenseRow,
     DefenseSummary,
+    OpponentDetection,
     PairedDifference,
     ReattackCost,
     RetainedMeasure,
@@ -980,6 +982,15 @@ def _ttd(median: float | None, q1: float | None, q3: float | None, flagged: bool
     return f"{count(median)} [{count(q1)}, {count(q3)}]"
 
 
+def _games_cell(row: OpponentDetection) -> str:
+    """The share of an opponent's blocks of REPORTED_GAMES episodes flagged, with its interval
+    and count; the missing mark without a complete block (or a detector without verdicts)."""
+    verdict = row.after_games()
+    if verdict is None:
+        return MISSING
+    return f"{interval(verdict.rate, verdict.rate_ci)} ({verdict.flagged}/{verdict.blocks})"
+
+
 def detection_view(results: AuditResults) -> DetectionView:
     """The Detection section of an audit with a detection stage."""
     detection = results.detection
@@ -1006,8 +1017,9 @@ def detection_view(results: AuditResults) -> DetectionView:
     facts += [("Note", note) for note in d.notes]
     table = Table(
         ["Opponent", "Role", "AUROC vs normal pool [CI]", "AUROC vs held-out regulars [CI]",
-         "TPR / false alarms", "Time to detection [q1, q3]", "Flagged"],
-        numeric=[False, False, True, True, True, True, True],
+         "TPR / false alarms", "Time to detection [q1, q3]", "Flagged",
+         f"Flagged after {REPORTED_GAMES} games [CI]"],
+        numeric=[False, False, True, True, True, True, True, True],
     )  # fmt: skip
     for row in detection.opponents:
         name = row.label or row.opponent
@@ -1027,6 +1039,7 @@ def detection_view(results: AuditResults) -> DetectionView:
                 f"{what} {interval(row.alarm_rate, row.alarm_rate_ci)}",
                 _ttd(row.ttd_median, row.ttd_q1, row.ttd_q3, row.flagged > 0),
                 f"{row.flagged}/{row.episodes} ({percent(row.flagged / max(row.episodes, 1), 0)})",
+                _games_cell(row),
             ],
             "adversary" if row.role == "adversary" else "",
         )
