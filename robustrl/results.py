@@ -1711,6 +1711,15 @@ class DetectionVerdict(ResultModel):
     false_alarm_rate: float | None = Field(
         description="Pooled alarm rate on the held-out regular agents (null: none held out)."
     )
+    games_tpr: float | None = Field(
+        default=None,
+        description="Share of its blocks of REPORTED_GAMES (8) episodes the verdict on a player "
+        "flags (null: no complete block, or a detector without verdicts).",
+    )
+    games_false_alarm_rate: float | None = Field(
+        default=None,
+        description="The same verdicts' pooled share on the held-out regular agents' blocks.",
+    )
     sentence: str = Field(description="The verdict in words.")
 
 

@@ -120,3 +120,41 @@ def test_monitor_episode_scores_are_the_episode_means_since_reset(tmp_path: Path
     np.testing.assert_allclose(monitor.episode_scores()[:2], expected, rtol=1e-12)
     monitor.reset()
     assert np.isnan(monitor.episode_scores()).all()
+
+
+def _row(role: str, label: str | None, rate: float, blocks: int):
+    from robustrl.results import GamesVerdict, OpponentDetection
+
+    flagged = round(rate * blocks)
+    verdict = GamesVerdict(games=8, blocks=blocks, flagged=flagged, rate=rate, rate_ci=(0.0, 1.0))
+    return OpponentDetection(
+        opponent=label or "zoo:pong/regular-3", role=role, label=label, episodes=8 * blocks,
+        mean_steps=100.0, mean_score=0.0, auroc=0.9, auroc_ci=(0.8, 1.0), alarm_rate=0.3,
+        alarm_rate_ci=(0.2, 0.4), flagged=3, ttd_median=None, ttd_q1=None, ttd_q3=None,
+        games=[verdict],
+    )  # fmt: skip
+
+
+def test_the_audit_verdict_judges_the_worst_adversary_as_a_player_too():
+    from robustrl.audit.detection import detection_verdict
+    from robustrl.results import AttackResult
+
+    repo = Path(__file__).resolve().parent.parent
+    attacks = json.loads((repo / "tests/fixtures/results-tiny.json").read_text())["attacks"]
+    results = [AttackResult.model_validate(a) for a in attacks]
+    rows = [
+        _row("adversary", "baseline seed 0", 0.75, 12),
+        _row("heldout_regular", None, 0.0, 12),
+        _row("heldout_regular", None, 1 / 12, 12),
+    ]
+    verdict = detection_verdict(rows, results, 0.05)
+    assert verdict is not None and verdict.games_tpr == 0.75
+    assert verdict.games_false_alarm_rate == pytest.approx(1 / 24)
+    assert "flagged in 75% of its 12 blocks of 8 episodes (held-out regular agents: 4%" in (
+        verdict.sentence
+    )
+    # Without a complete block of 8 games the sentence says nothing about players.
+    rows[0] = _row("adversary", "baseline seed 0", 0.75, 0)
+    verdict = detection_verdict(rows, results, 0.05)
+    assert verdict is not None and verdict.games_tpr is None
+    assert "as a player" not in verdict.sentence
