@@ -429,6 +429,12 @@ def saved_table(name: str) -> str:
     return d["table"].strip() + f"\n\n{_source(name)} Made with `{d['command']}`."
 
 
+def games_table(name: str) -> str:
+    """The verdicts after k games a held-out study saved (``detection_heldout.py``)."""
+    d = _load(name)
+    return d["games_table"].strip() + f"\n\n{_source(name)} Made with `{d['command']}`."
+
+
 def _ttd(o: dict[str, Any]) -> str:
     def one(v: Any) -> str:
         return "never" if v is None else f"{v:.0f}"
@@ -818,6 +824,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-mpe-ablations": lambda: saved_table("detection/mpe-ablations.json"),
     "detection-stealth": lambda: saved_table("detection/pong-stealth.json"),
     "detection-stealth-competence": lambda: saved_table("detection/pong-stealth-competence.json"),
+    "detection-pong-games-set3": lambda: games_table("detection/pong-heldout-seeds.json"),
+    "detection-mpe-games": lambda: games_table("detection/mpe-heldout.json"),
     # mujoco-campaign.md
     "campaign-seeds": campaign_progress_table,
     "campaign-paired": lambda: paired_summary_table(
