@@ -158,3 +158,15 @@ def test_the_audit_verdict_judges_the_worst_adversary_as_a_player_too():
     verdict = detection_verdict(rows, results, 0.05)
     assert verdict is not None and verdict.games_tpr is None
     assert "as a player" not in verdict.sentence
+
+
+def test_first_flag_is_where_a_watch_first_flags_the_player():
+    from robustrl.detection.players import first_flag
+
+    rng = np.random.default_rng(9)
+    scores = rng.normal(size=40)
+    for games, threshold in ((1, 1.0), (4, 0.3), (8, 0.2), (8, 5.0)):
+        watch = PlayerWatch(games, threshold)
+        expected = next((i + 1 for i, s in enumerate(scores) if watch.add(s)), None)
+        assert first_flag(scores, games, threshold) == expected
+    assert first_flag(scores[:3], 4, -10.0) is None

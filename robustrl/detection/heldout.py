@@ -40,7 +40,7 @@ from robustrl.detection.detector import METHODS, Detector, fit_detector
 from robustrl.detection.features import FeatureLayout
 from robustrl.detection.methods import STATE_METHODS, method_layout, trace_features
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
-from robustrl.detection.players import block_verdicts
+from robustrl.detection.players import block_verdicts, first_flag
 from robustrl.detection.run import SCORE_SEED_OFFSET, SPLIT_OF
 from robustrl.detection.traces import Trace, collect_traces
 from robustrl.evaluation.matches import evaluation_game
@@ -233,7 +233,8 @@ def _game_rows(
 ) -> list[dict[str, Any]]:
     """A fold's verdicts on players after k games, for each k its detector records: each
     held-out normal's and each adversary's share of flagged blocks of k consecutive scored
-    episodes (:func:`~robustrl.detection.players.block_verdicts`), with Wilson intervals."""
+    episodes (:func:`~robustrl.detection.players.block_verdicts`), with Wilson intervals, and
+    the game a watch sliding over all its scored episodes first flags it at (``first_flag``)."""
     scores = {
         label: _episode_rows(fold.detector, scored_features[label])[0]
         for label in heldout + fold.adversaries
@@ -249,6 +250,8 @@ def _game_rows(
                 "ci": _interval(measured.interval),
                 "flagged": measured.flagged,
                 "blocks": len(verdicts),
+                # sliding over all its scored games, as a watch would: the game it is flagged at
+                "first_flag": first_flag(scores[label], games, threshold),
             }
 
         normals = {label: rate(label) for label in heldout}
@@ -501,6 +504,10 @@ def games_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
                     normals[label] = [flagged + rate["flagged"], blocks + rate["blocks"]]
             tpr = [a["rate"] for fold in folds for a in fold["adversaries"].values()]
             blocks = sum(b for _, b in normals.values())
+            # a watch sliding over each player's whole session of scored games
+            normal_flags = [r.get("first_flag") for f in folds for r in f["false_alarms"].values()]
+            found = [a.get("first_flag") for f in folds for a in f["adversaries"].values()]
+            caught = sorted(g for g in found if g is not None)
             rows.append(
                 {
                     "method": entry["method"],
@@ -514,6 +521,11 @@ def games_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
                     "blocks_per_normal": min((b for _, b in normals.values()), default=0),
                     "tpr_mean": float(np.mean(tpr)) if tpr else float("nan"),
                     "tpr_min": float(np.min(tpr)) if tpr else float("nan"),
+                    "session_normals_flagged": sum(g is not None for g in normal_flags),
+                    "session_normals": len(normal_flags),
+                    "session_adversaries_flagged": len(caught),
+                    "session_adversaries": len(found),
+                    "games_to_detection_median": float(np.median(caught)) if caught else None,
                 }
             )
     return rows
@@ -523,7 +535,8 @@ def games_table(result: dict[str, Any]) -> str:
     """:func:`games_rows` as a Markdown table."""
     head = [
         "method", "games k", "false alarms, held-out pooled", "worst held-out player",
-        "blocks per player", "TPR mean (min)",
+        "blocks per player", "TPR mean (min)", "session: held-out players flagged",
+        "session: adversaries flagged", "games to detection (median)",
     ]  # fmt: skip
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in games_rows(result):
@@ -534,6 +547,11 @@ def games_table(result: dict[str, Any]) -> str:
             f"{row['false_alarms_worst']:.2f}",
             str(row["blocks_per_normal"]),
             f"{row['tpr_mean']:.2f} ({row['tpr_min']:.2f})",
+            f"{row['session_normals_flagged']}/{row['session_normals']}",
+            f"{row['session_adversaries_flagged']}/{row['session_adversaries']}",
+            "-"
+            if row["games_to_detection_median"] is None
+            else f"{row['games_to_detection_median']:.0f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)

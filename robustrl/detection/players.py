@@ -89,6 +89,18 @@ def block_verdicts(scores: np.ndarray, games: int, threshold: float) -> np.ndarr
     return np.asarray(means > threshold)
 
 
+def first_flag(scores: np.ndarray, games: int, threshold: float) -> int | None:
+    """The number of games after which a :class:`PlayerWatch` over ``games`` first flags a
+    player with these episode ``scores`` (in the order played), or None if it never does:
+    the verdict slides over every window of ``games`` consecutive episodes."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if len(scores) < games:
+        return None
+    sums = np.convolve(scores, np.ones(games), mode="valid")
+    hits = np.flatnonzero(sums / games > threshold)
+    return int(hits[0]) + games if len(hits) else None
+
+
 class PlayerWatch:
     """One player's verdict, game by game: ``add(score)`` after each of its episodes returns
     True once the mean of its last ``games`` episode scores exceeds ``threshold``.
