@@ -826,6 +826,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-stealth-competence": lambda: saved_table("detection/pong-stealth-competence.json"),
     "detection-pong-games-set3": lambda: games_table("detection/pong-heldout-seeds.json"),
     "detection-mpe-games": lambda: games_table("detection/mpe-heldout.json"),
+    "detection-pong-set4": lambda: saved_table("detection/pong-heldout-games.json"),
+    "detection-pong-games-set4": lambda: games_table("detection/pong-heldout-games.json"),
     # mujoco-campaign.md
     "campaign-seeds": campaign_progress_table,
     "campaign-paired": lambda: paired_summary_table(
