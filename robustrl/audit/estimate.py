@@ -20,7 +20,7 @@ import numpy as np
 
 from robustrl.games.base import Game
 from robustrl.policies.actor import Actor
-from robustrl.specs import AuditSpec
+from robustrl.specs import POPULATION_METHODS, AuditSpec
 
 #: Training steps/s = rollout steps/s / this (PPO's update epochs, the learning-curve and final
 #: evaluations, a guided attack's gradients). Calibrated on the connect-four quick audit on 2
@@ -92,10 +92,14 @@ def timesteps(spec: AuditSpec) -> tuple[int, int]:
     chosen = next((a for a in spec.attacks if a.label == defense.attack), spec.attacks[0])
     per = (
         defense.rounds * (defense.timesteps + defense.population_seeds * chosen.timesteps)
-        if defense.method == "population"
+        if defense.method in POPULATION_METHODS
         else defense.rounds * (defense.timesteps + chosen.timesteps)
     )
     return attacks, per * len(defense.mixes) * defense.seeds
+
+
+#: Measured rollout rates of this process, by game, victim, seat, batch and duration.
+_RATES: dict[tuple[str, str, int, int, float], float] = {}
 
 
 def rollout_rate(game: Game, seat: int, victim: Actor, seconds: float = 1.0) -> float:
@@ -121,8 +125,13 @@ def estimate(spec: AuditSpec, seat: int, victim: Actor, seconds: float = 1.0) ->
 
     attacks, defense = timesteps(spec)
     envs = spec.attacks[0].ppo.num_envs if spec.attacks else 16
-    with make(spec.victim.game, num_envs=envs) as game:
-        rate = rollout_rate(game, seat, victim, seconds) / TRAINING_OVERHEAD
+    # Measured once per game, victim, seat and batch in a process: validating many specs of
+    # one game (robustrl validate recipes/*.yaml) times its rollouts once.
+    key = (spec.victim.game.model_dump_json(), spec.victim.policy.ref, seat, envs, seconds)
+    if key not in _RATES:
+        with make(spec.victim.game, num_envs=envs) as game:
+            _RATES[key] = rollout_rate(game, seat, victim, seconds)
+    rate = _RATES[key] / TRAINING_OVERHEAD
     cores = os.cpu_count() or 1
     workers = spec.executor.workers or cores
     limit = max(1, min(workers, cores))
