@@ -7,7 +7,16 @@ import math
 import pytest
 
 from robustrl.detection.detector import METHODS
-from robustrl.detection.heldout import Player, Settings, evaluate, markdown_table, summary_rows
+from robustrl.detection.heldout import (
+    Player,
+    Settings,
+    evaluate,
+    games_rows,
+    games_table,
+    markdown_table,
+    summary_rows,
+)
+from robustrl.detection.players import GAMES
 from robustrl.specs import GameSpec
 
 
@@ -50,6 +59,16 @@ def test_every_method_is_scored_on_unseen_players_and_folds_leave_their_method_o
     assert all(not math.isnan(r["auroc_heldout_min"]) for r in rows)
     table = markdown_table(result)
     assert table.count("\n") == len(METHODS) + 1 and "value_surprise" in table
+    # The verdicts after k games: 8 scored episodes make 8 blocks of 1, 2 of 4, none of 16.
+    games = {(r["method"], r["games"]): r for r in games_rows(result)}
+    assert set(games) == {(m, k) for m in METHODS for k in GAMES}
+    assert games[("density", 1)]["blocks_per_normal"] == 8
+    assert games[("density", 4)]["blocks_per_normal"] == 2
+    assert games[("density", 16)]["blocks_per_normal"] == 0
+    for row in games.values():
+        assert row["session_normals"] == 2 * (3 if row["method"] == "discriminator" else 1)
+        assert 0 <= row["session_adversaries_flagged"] <= row["session_adversaries"] == 3
+    assert games_table(result).count("\n") == len(METHODS) * len(GAMES) + 1
 
 
 def test_the_docs_table_is_the_result_files():
@@ -69,7 +88,10 @@ def test_the_docs_table_is_the_result_files():
         "c4-heldout-random-strong.json",
         "mpe-heldout.json",
         "pong-heldout-seeds.json",
+        "pong-heldout-games.json",
     ):
         result = json.loads((root / "benchmarks/results/detection" / name).read_text())
         assert markdown_table(result) in page
         assert result["table"] == markdown_table(result)
+        if "games_table" in result:
+            assert result["games_table"] == games_table(result) and games_table(result) in page

@@ -508,6 +508,8 @@ def games_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
             normal_flags = [r.get("first_flag") for f in folds for r in f["false_alarms"].values()]
             found = [a.get("first_flag") for f in folds for a in f["adversaries"].values()]
             caught = sorted(g for g in found if g is not None)
+            # files saved before the session verdicts have no first_flag: no session columns
+            sessions = all("first_flag" in r for f in folds for r in f["false_alarms"].values())
             rows.append(
                 {
                     "method": entry["method"],
@@ -521,7 +523,9 @@ def games_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
                     "blocks_per_normal": min((b for _, b in normals.values()), default=0),
                     "tpr_mean": float(np.mean(tpr)) if tpr else float("nan"),
                     "tpr_min": float(np.min(tpr)) if tpr else float("nan"),
-                    "session_normals_flagged": sum(g is not None for g in normal_flags),
+                    "session_normals_flagged": sum(g is not None for g in normal_flags)
+                    if sessions
+                    else None,
                     "session_normals": len(normal_flags),
                     "session_adversaries_flagged": len(caught),
                     "session_adversaries": len(found),
@@ -547,8 +551,12 @@ def games_table(result: dict[str, Any]) -> str:
             f"{row['false_alarms_worst']:.2f}",
             str(row["blocks_per_normal"]),
             f"{row['tpr_mean']:.2f} ({row['tpr_min']:.2f})",
-            f"{row['session_normals_flagged']}/{row['session_normals']}",
-            f"{row['session_adversaries_flagged']}/{row['session_adversaries']}",
+            "-"
+            if row["session_normals_flagged"] is None
+            else f"{row['session_normals_flagged']}/{row['session_normals']}",
+            "-"
+            if row["session_normals_flagged"] is None
+            else f"{row['session_adversaries_flagged']}/{row['session_adversaries']}",
             "-"
             if row["games_to_detection_median"] is None
             else f"{row['games_to_detection_median']:.0f}",
