@@ -816,6 +816,11 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-c4-vs-pfsp": lambda: study_table("defense/c4-psro-vs-pfsp.json"),
     "psro-c4-rounds": lambda: rounds_table("defense/c4-psro.json"),
     "psro-c4-search": lambda: search_table("exact/c4-defense-search.json"),
+    "psro-pong-long": lambda: study_table("defense/pong-psro-long.json"),
+    "psro-pong-long-rounds": lambda: rounds_table("defense/pong-psro-long.json"),
+    "psro-c4-long": lambda: study_table("defense/c4-psro-long.json"),
+    "psro-c4-long-rounds": lambda: rounds_table("defense/c4-psro-long.json"),
+    "psro-c4-long-search": lambda: search_table("exact/c4-defense-search-long.json"),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
