@@ -821,6 +821,11 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-c4-long": lambda: study_table("defense/c4-psro-long.json"),
     "psro-c4-long-rounds": lambda: rounds_table("defense/c4-psro-long.json"),
     "psro-c4-long-search": lambda: search_table("exact/c4-defense-search-long.json"),
+    "psro-c4-long-confirm": lambda: study_table("defense/c4-psro-long-confirm.json"),
+    "psro-c4-long-confirm-rounds": lambda: rounds_table("defense/c4-psro-long-confirm.json"),
+    "psro-c4-long-confirm-search": lambda: search_table(
+        "exact/c4-defense-search-long-confirm.json"
+    ),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
