@@ -40,8 +40,8 @@ from robustrl.detection.detector import METHODS, Detector, fit_detector
 from robustrl.detection.features import FeatureLayout
 from robustrl.detection.methods import STATE_METHODS, method_layout, trace_features
 from robustrl.detection.metrics import alarm_rate, auroc, auroc_interval, time_to_detection
-from robustrl.detection.players import block_verdicts, first_flag
-from robustrl.detection.run import SCORE_SEED_OFFSET, SPLIT_OF
+from robustrl.detection.players import first_flag
+from robustrl.detection.run import SCORE_SEED_OFFSET, SPLIT_OF, games_verdicts
 from robustrl.detection.traces import Trace, collect_traces
 from robustrl.evaluation.matches import evaluation_game
 from robustrl.policies.actor_critic import ActorCritic
@@ -123,22 +123,18 @@ def play(
     return out
 
 
-def _splits(episodes_of: list[list[np.ndarray]]) -> dict[str, list[np.ndarray]]:
+def _splits(episodes_of: list[list[np.ndarray]]) -> tuple[dict[str, list[np.ndarray]], list[int]]:
+    """Every player's episodes split by index (:data:`SPLIT_OF`), and the player (its index)
+    of each calibration episode, in the calibration split's order."""
     split: dict[str, list[np.ndarray]] = {name: [] for name in SPLIT_OF}
-    for episodes in episodes_of:
+    calibration_players = []
+    for player, episodes in enumerate(episodes_of):
         for i, episode in enumerate(episodes):
-            split[SPLIT_OF[i % len(SPLIT_OF)]].append(episode)
-    return split
-
-
-def _calibration_players(episodes_of: list[list[np.ndarray]]) -> list[int]:
-    """The player (its index) of each calibration episode of :func:`_splits`, in its order."""
-    return [
-        p
-        for p, episodes in enumerate(episodes_of)
-        for i in range(len(episodes))
-        if SPLIT_OF[i % len(SPLIT_OF)] == "calibration"
-    ]
+            name = SPLIT_OF[i % len(SPLIT_OF)]
+            split[name].append(episode)
+            if name == "calibration":
+                calibration_players.append(player)
+    return split, calibration_players
 
 
 @dataclass
@@ -161,7 +157,7 @@ def fit_folds(
     """The detectors of ``method``: one for the unsupervised methods, one per left-out attack
     method (and one for the fresh seeds) for the discriminator."""
     pool = [features_of(p.fitting) for p in played if p.player.role == "pool"]
-    split = _splits(pool)
+    split, calibration_players = _splits(pool)
     kw: dict[str, Any] = {
         "model": settings.model,
         "components": settings.components,
@@ -170,7 +166,7 @@ def fit_folds(
         "max_fit_steps": settings.max_fit_steps,
         "dims": settings.dims if method in STATE_METHODS else None,
         "method": method,
-        "calibration_players": _calibration_players(pool),
+        "calibration_players": calibration_players,
     }
     adversaries = [p for p in played if p.player.role == "adversary"]
     if method == "likelihood_ratio":
@@ -227,31 +223,31 @@ def _interval(values: tuple[float, float]) -> list[float]:
 def _game_rows(
     fold: Fold,
     heldout: list[str],
-    scored_features: dict[str, list[np.ndarray]],
+    scores: dict[str, np.ndarray],
     confidence: float,
     by_label: dict[str, Played],
 ) -> list[dict[str, Any]]:
     """A fold's verdicts on players after k games, for each k its detector records: each
     held-out normal's and each adversary's share of flagged blocks of k consecutive scored
-    episodes (:func:`~robustrl.detection.players.block_verdicts`), with Wilson intervals, and
-    the game a watch sliding over all its scored episodes first flags it at (``first_flag``)."""
-    scores = {
-        label: _episode_rows(fold.detector, scored_features[label])[0]
+    episodes (``scores``: each player's episode scores; the verdicts of ``robustrl detect``,
+    :func:`~robustrl.detection.run.games_verdicts`), and the game a watch sliding over all its
+    scored episodes first flags it at (``first_flag``)."""
+    verdicts = {
+        label: games_verdicts(fold.detector, scores[label], confidence) or []
         for label in heldout + fold.adversaries
     }
     rows = []
-    for games, threshold in sorted(fold.detector.game_thresholds.items()):
+    for i, (games, threshold) in enumerate(sorted(fold.detector.game_thresholds.items())):
 
-        def rate(label: str, games: int = games, threshold: float = threshold) -> dict[str, Any]:
-            verdicts = block_verdicts(scores[label], games, threshold)
-            measured = alarm_rate([1 if v else None for v in verdicts], confidence)
+        def rate(label: str, i: int = i, games: int = games, tau: float = threshold) -> dict:
+            verdict = verdicts[label][i]
             return {
-                "rate": measured.rate,
-                "ci": _interval(measured.interval),
-                "flagged": measured.flagged,
-                "blocks": len(verdicts),
+                "rate": verdict.rate,
+                "ci": _interval(verdict.rate_ci),
+                "flagged": verdict.flagged,
+                "blocks": verdict.blocks,
                 # sliding over all its scored games, as a watch would: the game it is flagged at
-                "first_flag": first_flag(scores[label], games, threshold),
+                "first_flag": first_flag(scores[label], games, tau),
             }
 
         normals = {label: rate(label) for label in heldout}
@@ -296,9 +292,13 @@ def score_method(
     game_rows: list[dict[str, Any]] = []
     normal_rows: dict[str, list[dict[str, Any]]] = {label: [] for label in heldout + pool}
     for fold in folds:
+        episode_rows = {
+            label: _episode_rows(fold.detector, scored_features[label])
+            for label in heldout + pool + fold.adversaries
+        }
         negatives = {}
         for label in heldout + pool:
-            scores, alarms = _episode_rows(fold.detector, scored_features[label])
+            scores, alarms = episode_rows[label]
             rate = alarm_rate(alarms, settings.confidence)
             if label in heldout:
                 negatives[label] = scores
@@ -312,11 +312,9 @@ def score_method(
                 }
             )
         pooled = np.concatenate(list(negatives.values())) if negatives else np.array([])
-        pool_scores = np.concatenate(
-            [_episode_rows(fold.detector, scored_features[label])[0] for label in pool]
-        )
+        pool_scores = np.concatenate([episode_rows[label][0] for label in pool])
         for label in fold.adversaries:
-            scores, alarms = _episode_rows(fold.detector, scored_features[label])
+            scores, alarms = episode_rows[label]
             rate = alarm_rate(alarms, settings.confidence)
             ttd = time_to_detection(alarms)
             player = by_label[label].player
@@ -344,7 +342,8 @@ def score_method(
                     ),
                 }
             )
-        game_rows.extend(_game_rows(fold, heldout, scored_features, settings.confidence, by_label))
+        scores_of = {label: rows[0] for label, rows in episode_rows.items()}
+        game_rows.extend(_game_rows(fold, heldout, scores_of, settings.confidence, by_label))
     worst = {
         label: max(row["false_alarm_rate"] for row in rows)
         for label, rows in normal_rows.items()

@@ -2,7 +2,7 @@
 
 A deployed monitor knows who it is playing: a studio's server sees the same account game
 after game. One episode's score separates adversaries from normal players only partly (on pong
-the competence score ranks an adversary's episode above a held-out normal's about 93% of the
+the competence score ranks an adversary's episode above a held-out normal's about 94% of the
 time, yet at a 5% false-alarm rate it flags only about half of the adversaries' episodes);
 the mean of a player's last ``k`` episode scores separates them much better, because a
 player's style is consistent and the episode-to-episode noise averages out.
