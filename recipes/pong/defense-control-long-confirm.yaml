@@ -1,0 +1,28 @@
+# yaml-language-server: $schema=../../schemas/audit.schema.json
+#
+# The fresh-seed confirmation (issue #33) of defense-control-long.yaml: the same 4 rounds of 500k
+# retraining steps on defense seeds 4-7, which no earlier choice saw. With
+# defense-psro-long-confirm.yaml it re-measures the paired PSRO - control differences found on
+# seeds 0-3.
+# Run:
+#   robustrl defend recipes/pong/defense-control-long-confirm.yaml --out runs/pong-defense-control-long-confirm
+victim:
+  game: pong
+  seat: 1
+  policy: zoo:pong/victim
+attacks:
+  - {name: baseline, method: baseline, timesteps: 1_000_000, seeds: 4}
+defense:
+  method: population
+  mixes: [0.0]
+  rounds: 4
+  timesteps: 500_000
+  seeds: 4
+  seed: 4
+  population_seeds: 2
+  meta: pfsp
+  anchor_coef: 0.0
+  retain_target: 0.9
+evaluation:
+  episodes: 200
+  heldout_regulars: [zoo:pong/regular-3, zoo:pong/regular-4]
