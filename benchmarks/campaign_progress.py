@@ -5,7 +5,9 @@
         --plot benchmarks/results/mujoco/ysnp-campaign-curves.svg
 
 Reads every attack job of an audit run directory (``attacks/LABEL/seed-S-KEY/``, and the
-defense's re-attacks, ``defense/mix-M-seed-S-KEY/round-R/reattack*/``): a finished job
+defense's re-attacks, ``defense/chains/mix-M-seed-S-KEY/round-R/reattack*/``, or without
+``chains/`` in run directories written before the rounds had a folder of their own): a finished
+job
 from its ``result.json`` (its curve and its final evaluation), a running or interrupted one from
 its ``metrics.jsonl`` (the evaluations logged so far, ``eval_win_rate``). For each seed it reports
 the status, the timesteps trained, the last evaluated win rate, the first evaluation at or above
@@ -73,12 +75,16 @@ def _projection(curve: list[tuple[int, float]], threshold: float) -> float | Non
 
 def _jobs(run: Path) -> list[tuple[str, int, Path]]:
     """(label, seed, folder) of every attack job: the attack stage's seeds, then the defense's
-    re-attacks of each hardened victim (``defense/mix-M-seed-S-KEY/round-R/reattack*``)."""
+    re-attacks of each hardened victim (``defense/chains/mix-M-seed-S-KEY/round-R/reattack*``;
+    ``defense/mix-...`` in run directories written before the rounds had a folder of their
+    own)."""
     jobs = [
         (job.parent.name, int(job.name.split("-")[1]), job)
         for job in sorted((run / "attacks").glob("*/seed-*"))
     ]
-    for job in sorted((run / "defense").glob("mix-*-seed-*/round-*/reattack*")):
+    rounds = [*(run / "defense").glob("mix-*-seed-*/round-*/reattack*")]
+    rounds += (run / "defense" / "chains").glob("mix-*-seed-*/round-*/reattack*")
+    for job in sorted(rounds, key=lambda j: (j.parent.parent.name, j.parent.name, j.name)):
         parts = job.parent.parent.name.split("-")  # mix, M, seed, S, KEY
         label = f"re-attack mix {parts[1]} ({job.parent.name})"
         jobs.append((label, int(parts[3]), job))

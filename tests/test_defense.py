@@ -311,9 +311,10 @@ def test_rounds_grow_the_adversary_pool_and_guided_retraining_runs(
     result = cli("defend", spec, "--out", run, "--json")
     assert result.code == 0, result.err
     (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
+    (chain,) = (run / "defense" / "chains").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     assert [r["round"] for r in job["rounds"]] == [1, 2]
-    card = json.loads((folder / "round-2" / "victim.json").read_text())
+    card = json.loads((chain / "round-2" / "victim.json").read_text())
     pool = card["training"]["defense"]["adversaries"]
     assert len(pool) == 2 and pool[1] == job["rounds"][0]["reattack"]["adversary"]
     assert card["training"]["method"] == "defense/guided" and card["seat"] == 1
@@ -323,14 +324,14 @@ def test_rounds_grow_the_adversary_pool_and_guided_retraining_runs(
     # black-box at its opponents' seat (0).
     assert seats == [(1, 0, False)] * 2
     for round_index in (1, 2):
-        train = folder / f"round-{round_index}" / "train" / "metrics.jsonl"
+        train = chain / f"round-{round_index}" / "train" / "metrics.jsonl"
         (metrics,) = [json.loads(line) for line in train.open()]
         for key in ("guided/L_ad", "guided/action_deviation", "guided/weighted_term"):
             assert math.isfinite(metrics[key]) and abs(metrics[key]) > 1e-6, (key, metrics[key])
         assert math.isfinite(metrics["f_holdout_mae"])  # the black-box surrogate was fitted
     # Each round moved the victim's weights: from the zoo victim, then from round 1.
     start, _ = load_safetensors(get_agent("zoo:pong/victim").weights)
-    rounds = [load_safetensors(folder / f"round-{i}" / "victim.safetensors")[0] for i in (1, 2)]
+    rounds = [load_safetensors(chain / f"round-{i}" / "victim.safetensors")[0] for i in (1, 2)]
     for old, new in zip([start, rounds[0]], rounds, strict=True):
         old_state, new_state = old.state_dict(), new.state_dict()
         moved = [k for k in old_state if k.startswith("actor.")]

@@ -7,6 +7,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -234,6 +235,7 @@ def test_a_population_run_writes_rounds_with_weights_exploitability_and_generali
     assert summary.method == "population" and summary.population is not None
     assert summary.population.population_seeds == 2 and summary.population.meta == "pfsp"
     (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
+    (chain,) = (run / "defense" / "chains").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     assert [r["round"] for r in job["rounds"]] == [1, 2]
     assert job["final_round"] == 2 and job["defender_timesteps"] == 2 * 512
@@ -258,7 +260,7 @@ def test_a_population_run_writes_rounds_with_weights_exploitability_and_generali
         a["adversary"] for a in job["rounds"][0]["reattacks"]
     ]
     # The anchor term ran in retraining and was logged.
-    lines = (folder / "round-1" / "train" / "metrics.jsonl").read_text().splitlines()
+    lines = (chain / "round-1" / "train" / "metrics.jsonl").read_text().splitlines()
     metrics = json.loads(lines[-1])
     assert math.isfinite(metrics["anchor/penalty"]) and metrics["anchor/penalty"] >= 0
     # Exploitability: every mix, per round and for the final victims; the original's too.
@@ -303,6 +305,42 @@ def test_resume_reuses_every_finished_nested_job(
     assert second < first / 3
 
 
+@pytest.mark.slow  # the population run behind it, and one more round on a copy of it
+def test_a_spec_given_more_rounds_reuses_the_rounds_it_ran(
+    population_run: tuple[Path, DefenseSummary, float], tmp_path: Path
+):
+    from robustrl import api
+
+    before, _, _ = population_run
+    run = tmp_path / "run"
+    shutil.copytree(before, run)  # copy2: the files keep their times
+    ran = sorted(run.glob("defense/chains/*/round-*/**/job.json"))
+    assert len(ran) == 2 * 2 * (1 + 2)  # per mix and round: the hardening and 2 re-attacks
+    stamps = {p: p.stat().st_mtime_ns for p in ran}
+    longer = api.defend(_spec(rounds=3), run, progress=False, resume=True)
+    assert {p: p.stat().st_mtime_ns for p in ran} == stamps  # rounds 1 and 2 reused
+    for mix in ("0.00", "0.50"):
+        (chain,) = (run / "defense" / "chains").glob(f"mix-{mix}-seed-0-*")
+        assert (chain / "round-3" / "victim.safetensors").is_file()
+        (path,) = (before / "defense").glob(f"mix-{mix}-seed-0-*/result.json")
+        old = json.loads(path.read_text())
+        (longer_job,) = [
+            job
+            for p in (run / "defense").glob(f"mix-{mix}-seed-0-*/result.json")
+            if len((job := json.loads(p.read_text()))["rounds"]) == 3
+        ]
+        assert longer_job["rounds"][:2] == old["rounds"]
+    assert longer.rounds == 3 and longer.mixes[1].rounds is not None
+    assert len(longer.mixes[1].rounds) == 3
+    # Fewer rounds than were run: the chain's first round answers it, nothing is trained.
+    trained = sorted(run.glob("defense/chains/*/round-*/**/job.json"))
+    stamps = {p: p.stat().st_mtime_ns for p in trained}
+    shorter = api.defend(_spec(rounds=1), run, progress=False, resume=True)
+    assert {p: p.stat().st_mtime_ns for p in trained} == stamps
+    assert sorted(run.glob("defense/chains/*/round-*/**/job.json")) == trained
+    assert shorter.mixes[1].rounds is not None and len(shorter.mixes[1].rounds) == 1
+
+
 def test_the_guard_rolls_a_round_back_and_keeps_the_previous_victim(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ):
@@ -323,6 +361,7 @@ def test_the_guard_rolls_a_round_back_and_keeps_the_previous_victim(
     spec = _spec(mixes=[0.5], population_seeds=1, retain_target=0.5)
     summary = api.defend(spec, tmp_path / "run", progress=False)
     (folder,) = (tmp_path / "run" / "defense").glob("mix-0.50-seed-0-*")
+    (chain,) = (tmp_path / "run" / "defense" / "chains").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     first, second = job["rounds"]
     assert first["rolled_back"] is False and second["rolled_back"] is True
@@ -330,7 +369,7 @@ def test_the_guard_rolls_a_round_back_and_keeps_the_previous_victim(
     # The final victim is round 1's, measured against round 1's re-attack.
     assert job["final_round"] == 1 and job["victim"] == first["victim"]
     assert job["final_reattacks"] == first["reattacks"]
-    assert not list(folder.glob("round-2/reattack*"))
+    assert not list(chain.glob("round-2/reattack*"))
     (row,) = summary.mixes
     assert row.rounds is not None and [s.rolled_back for s in row.rounds] == [0, 1]
     assert row.rounds[1].exploitability is None

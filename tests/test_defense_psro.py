@@ -176,6 +176,7 @@ def test_psro_solves_the_meta_game_and_ships_the_versions_mixture(
     assert summary.method == "psro" and summary.population is not None
     assert summary.population.meta == "nash"
     (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
+    (chain,) = (run / "defense" / "chains").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     first, second = job["rounds"]
     # Round 1: the original victim against the attack's adversary; round 2 adds round 1's
@@ -194,7 +195,7 @@ def test_psro_solves_the_meta_game_and_ships_the_versions_mixture(
     assert game2["victim_weights"] == pytest.approx(list(whole.rows), abs=1e-6)
     assert game2["value"] == pytest.approx(whole.value, abs=1e-6)
     # The round's version trained against the adversaries' Nash mixture: its card says so.
-    card = json.loads((folder / "round-2" / "victim.json").read_text())
+    card = json.loads((chain / "round-2" / "victim.json").read_text())
     assert card["training"]["method"] == "defense/psro"
     # The shipped policy is the mixture; the re-attacks trained against it.
     assert job["victim"] == second["mixture"] and job["victim"].endswith(".mixture.json")
@@ -242,10 +243,12 @@ def test_psro_ships_the_distilled_network_and_re_attacks_it(tmp_path: Path):
         progress=False,
     )
     (folder,) = (run / "defense").glob("mix-0.50-seed-0-*")
+    (chain,) = (run / "defense" / "chains").glob("mix-0.50-seed-0-*")
     job = json.loads((folder / "result.json").read_text())
     (first,) = job["rounds"]
     assert first["distilled"].endswith("round-1/victim.distilled.safetensors")
     assert first["mixture"].endswith("round-1/victim.mixture.json")
+    assert (chain / "round-1" / "victim.distilled.safetensors").is_file()
     assert job["victim"] == first["distilled"]
     assert first["distillation"]["samples"] == 512 and first["distillation"]["epochs"] == 2
     card = json.loads((run / first["distilled"]).with_suffix(".json").read_text())

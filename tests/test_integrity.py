@@ -145,7 +145,7 @@ def test_a_truncated_hardened_victim_is_noticed_by_report_and_recomputed(
     cli, reference, copy: Path
 ):
     spec, _, expected = reference
-    victim = one(copy, "defense/mix-1.00-seed-0-*/round-1/victim.safetensors")
+    victim = one(copy, "defense/chains/mix-1.00-seed-0-*/round-1/victim.safetensors")
     victim.write_bytes(victim.read_bytes()[:100])
     report = cli("report", copy)
     assert report.code == 2
@@ -156,20 +156,33 @@ def test_a_truncated_hardened_victim_is_noticed_by_report_and_recomputed(
     assert cli("report", copy).code == 0
 
 
+def test_a_deleted_round_folder_reruns_the_defense_job_that_used_it(cli, reference, copy: Path):
+    """The rounds live apart from the defense job (``defense/chains``): the job records the
+    round jobs it used, so losing one is noticed on --resume, not passed over."""
+    spec, _, expected = reference
+    chain = one(copy, "defense/chains/mix-1.00-seed-0-*")
+    shutil.rmtree(chain / "round-1")
+    resumed = resume(cli, spec, copy)
+    assert "round-1" in resumed.err and "rerunning defense mix 1.00 seed 0" in resumed.err
+    assert (chain / "round-1" / "victim.safetensors").is_file()
+    assert measurements(resumed.json()) == expected
+
+
 def test_a_run_killed_in_a_re_attack_reuses_the_hardening_it_finished(cli, reference, copy: Path):
     """The hardening is a job of its own: killed after it, a resume trains only the re-attack."""
     spec, _, expected = reference
     job = one(copy, "defense/mix-1.00-seed-0-*")
-    hardened = job / "round-1" / "victim.safetensors"
+    chain = one(copy, "defense/chains/mix-1.00-seed-0-*")
+    hardened = chain / "round-1" / "victim.safetensors"
     before = hardened.stat().st_mtime_ns
     (job / "job.json").write_text(
         json.dumps({**json.loads((job / "job.json").read_text()), "status": "started"})
     )
     (job / "result.json").unlink()
-    shutil.rmtree(job / "round-1" / "reattack")
+    shutil.rmtree(chain / "round-1" / "reattack")
     resumed = resume(cli, spec, copy)
     assert hardened.stat().st_mtime_ns == before  # reused, not retrained
-    assert (job / "round-1" / "reattack" / "adversary.safetensors").is_file()
+    assert (chain / "round-1" / "reattack" / "adversary.safetensors").is_file()
     assert measurements(resumed.json()) == expected
 
 

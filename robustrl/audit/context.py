@@ -53,9 +53,10 @@ class RunContext:
     #: sha256 of the stage summaries written by this process, recorded in the manifest.
     summaries: dict[str, str] = field(default_factory=dict)
 
-    def job(self, rel: str, key: str, what: str) -> JobFolder:
-        """The folder ``rel`` of the run directory for the job ``key``."""
-        return JobFolder(self.out, rel, key, what)
+    def job(self, rel: str, key: str, what: str, uses: tuple[str, ...] = ()) -> JobFolder:
+        """The folder ``rel`` of the run directory for the job ``key`` (whose result relies on
+        the finished jobs in the folders ``uses``: :attr:`JobFolder.uses`)."""
+        return JobFolder(self.out, rel, key, what, uses)
 
     def write_summary(self, rel: str, data: Any) -> None:
         """A stage summary (``attacks/LABEL/result.json``), its digest kept for the manifest."""
@@ -92,7 +93,7 @@ class RunContext:
                 )
         self.log(f"stage {name}: {len(jobs)} jobs, {stage.reused} finished earlier")
         watched = [
-            WatchedJob(job.label, job.folder.path, total)
+            WatchedJob(job.label, job.watch or job.folder.path, total)
             for job, total in zip(jobs, totals or [0] * len(jobs), strict=True)
             if total > 0 and job.folder is not None
         ]

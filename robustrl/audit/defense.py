@@ -2,17 +2,20 @@
 
 One job per (mix, seed), in a folder keyed by the content of its inputs
 (``defense/mix-0.50-seed-S-KEY``), that runs the defense method's rounds
-(:mod:`robustrl.audit.defense_rounds`, the method's object from :mod:`robustrl.defenses.registry`):
+(:mod:`robustrl.audit.defense_rounds`, the method's object from :mod:`robustrl.defenses.registry`).
+The rounds live in a folder of their own, keyed like the job but without the number of rounds
+(:func:`chain_key`), so that a spec given more rounds reuses the rounds already run:
 
     defense/mix-M-seed-S-KEY/
+      result.json               the defense job: the final victim measured
+    defense/chains/mix-M-seed-S-CHAIN/
       round-R/                  the round's hardening job (the method's plan, the victim, the
         victim.safetensors      method's review: population's guard, PSRO's meta-game)
         reattack[-seed-X]/      one content-keyed re-attack per seed of the round
-      result.json
 
 The stage schedules each round's hardening and each of its re-attacks as jobs of their own
 (:func:`hardening_job`, then the round's re-attacks side by side, :func:`reattack_job`), all
-nested in the defense job's folder and reused on ``--resume``, so that a few (mix, seed)
+nested in the chain's folder and reused on ``--resume``, so that a few (mix, seed)
 chains on two cores do not leave a core idle; every step seeds itself, so the split changes
 no number. The defense job (:func:`defense_job`) then measures the final victim: robustness
 against the original adversaries and against its re-attacks, and generalization against the
@@ -58,47 +61,73 @@ from robustrl.results import (
 from robustrl.specs import AttackSpecBase
 from robustrl.storage import inside, sha256_file
 
+#: Where the rounds of every (mix, seed) live, apart from the defense jobs that use them.
+CHAINS = "defense/chains"
+
 
 def defense_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str:
     """Content hash of one (mix, seed) job (policies by the bytes of their files); the
     population fields count only for the population methods (:meth:`DefenseSpec.key_fields`)."""
+    return content_key(_key_fields(inputs, mix, seed, root))
+
+
+def chain_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str:
+    """Content hash of one (mix, seed)'s rounds: the defense job's without the number of rounds,
+    since round R's hardening and re-attacks do not depend on how many rounds follow it. A spec
+    given more rounds (``--resume``) reuses the rounds it ran and runs only the new ones."""
+    fields = _key_fields(inputs, mix, seed, root)
+    fields["defense"].pop("rounds", None)
+    return content_key({"chain": fields})
+
+
+def chain_folder(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> JobFolder:
+    """The folder that holds one (mix, seed)'s rounds (``defense/chains/mix-M-seed-S-KEY``)."""
+    key = chain_key(inputs, mix, seed, root)
+    rel = f"{CHAINS}/{mix_folder(mix)}-seed-{seed}-{key[:10]}"
+    return JobFolder(root, rel, key, f"the rounds of mix {mix:.2f} seed {seed}")
+
+
+def _key_fields(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> dict[str, Any]:
     defense = inputs.defense.key_fields()
     for varying in ("mixes", "seeds", "seed"):
         defense.pop(varying, None)
-    return content_key(
-        {
-            "victim": victim_identity(inputs.victim),
-            "seat": inputs.victim_seat,
-            "attack": inputs.attack.digest(),
-            "adversaries": [sha256_file(inside(root, p)) for p in inputs.adversaries],
-            "regulars": [policy_identity(r) for r in inputs.regulars],
-            "heldout": [policy_identity(r) for r in inputs.heldout],
-            # by the bytes of their files, like the pools; absent without them (earlier keys)
-            **(
-                {"guard": [policy_identity(r) for r in inputs.guard_regulars]}
-                if inputs.guard_regulars
-                else {}
-            ),
-            "defense": defense,
-            "evaluation": inputs.evaluation.digest(),
-            "mix": mix,
-            "seed": seed,
-        }
-    )
+    return {
+        "victim": victim_identity(inputs.victim),
+        "seat": inputs.victim_seat,
+        "attack": inputs.attack.digest(),
+        "adversaries": [sha256_file(inside(root, p)) for p in inputs.adversaries],
+        "regulars": [policy_identity(r) for r in inputs.regulars],
+        "heldout": [policy_identity(r) for r in inputs.heldout],
+        # by the bytes of their files, like the pools; absent without them (earlier keys)
+        **(
+            {"guard": [policy_identity(r) for r in inputs.guard_regulars]}
+            if inputs.guard_regulars
+            else {}
+        ),
+        "defense": defense,
+        "evaluation": inputs.evaluation.digest(),
+        "mix": mix,
+        "seed": seed,
+    }
 
 
 def defense_job(
-    inputs: DefenseInputs, mix: float, seed: int, folder: JobFolder, progress: bool = True
+    inputs: DefenseInputs,
+    mix: float,
+    seed: int,
+    folder: JobFolder,
+    chain: JobFolder,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Harden, re-attack and measure one (mix, seed); reused when finished and verified.
 
-    Every round's hardening and re-attack is a job of its own nested in ``folder``, so the
+    Every round's hardening and re-attack is a job of its own nested in ``chain``, so the
     stage may run them ahead as separate jobs and this one reuses them.
     """
     method = defense_for(inputs.defense)
 
     def compute() -> dict[str, Any]:
-        measured = defend(method, inputs, mix, seed, folder, progress)
+        measured = defend(method, inputs, mix, seed, chain, progress)
         return DefenseJobResult.model_validate(measured).model_dump(mode="json")
 
     return run_job(folder, compute)
@@ -109,18 +138,20 @@ def hardening_job(
     mix: float,
     seed: int,
     folder: JobFolder,
+    chain: JobFolder,
     round_index: int,
     progress: bool = True,
 ) -> dict[str, Any] | None:
     """The rounds of one (mix, seed) up to round ``round_index``'s hardened (and reviewed)
     victim, earlier rounds reused: a step the stage runs ahead of :func:`defense_job`; None
     when an earlier round was rolled back."""
-    chain = run_chain(
-        defense_for(inputs.defense), inputs, mix, seed, folder, progress, through=round_index
+    del folder  # the defense job's: the stage reuses this step when that job is finished
+    ran = run_chain(
+        defense_for(inputs.defense), inputs, mix, seed, chain, progress, through=round_index
     )
-    if len(chain.attempted) < round_index:
+    if len(ran.attempted) < round_index:
         return None
-    return chain.attempted[-1].model_dump(mode="json")
+    return ran.attempted[-1].model_dump(mode="json")
 
 
 def reattack_job(
@@ -128,6 +159,7 @@ def reattack_job(
     mix: float,
     seed: int,
     folder: JobFolder,
+    chain: JobFolder,
     round_index: int,
     j: int,
     progress: bool = True,
@@ -135,13 +167,14 @@ def reattack_job(
     """The ``j``-th re-attack of round ``round_index`` (the rounds up to its hardening
     reused), a step the stage runs beside the round's other re-attacks; None when the round
     (or an earlier one) was rolled back."""
+    del folder  # the defense job's: the stage reuses this step when that job is finished
     method = defense_for(inputs.defense)
-    chain = run_chain(method, inputs, mix, seed, folder, progress, through=round_index)
-    if chain.stopped or len(chain.kept) < round_index:
+    ran = run_chain(method, inputs, mix, seed, chain, progress, through=round_index)
+    if ran.stopped or len(ran.kept) < round_index:
         return None
-    target = folder.resolve(chain.kept[-1].shipped)
+    target = chain.resolve(ran.kept[-1].shipped)
     attack_seed = method.reattack_seeds(seed, round_index)[j]
-    record = reattack(inputs, target, mix, seed, round_index, folder, progress, attack_seed)
+    record = reattack(inputs, target, mix, seed, round_index, chain, progress, attack_seed)
     return record.model_dump(mode="json")
 
 
@@ -239,19 +272,25 @@ def run_defense(
         for seed in range(defense.seed, defense.seed + defense.seeds):
             key = defense_key(inputs, mix, seed, ctx.out)
             label = f"defense mix {mix:.2f} seed {seed}"
-            folder = ctx.job(f"defense/{mix_folder(mix)}-seed-{seed}-{key[:10]}", key, label)
+            chain = chain_folder(inputs, mix, seed, ctx.out)
+            # The job's result relies on its rounds (and only those of a longer spec's chain).
+            uses = tuple(f"{chain.rel}/round-{r}" for r in range(1, defense.rounds + 1))
+            rel = f"defense/{mix_folder(mix)}-seed-{seed}-{key[:10]}"
+            folder = ctx.job(rel, key, label, uses)
             kwargs = {
                 "inputs": inputs,
                 "mix": mix,
                 "seed": seed,
                 "folder": folder,
+                "chain": chain,
                 "progress": ctx.progress,
             }
             steps, last = _steps(kwargs, mix, seed, folder, len(jobs))
             jobs += steps
             # The stage's table follows the whole chain on the defense job's row.
             totals += [0] * len(steps)
-            jobs.append(Job(label, defense_job, kwargs, folder=folder, after=last))
+            job = Job(label, defense_job, kwargs, folder=folder, after=last, watch=chain.path)
+            jobs.append(job)
             totals.append(method.total(attack.timesteps))
             finals.append(len(jobs) - 1)
             keys.append((mix, seed))

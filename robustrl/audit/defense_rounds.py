@@ -1,6 +1,7 @@
 """The rounds of one (mix, seed), for every defense method: harden, review, re-attack, repeat.
 
-Round R of a defense job (folder ``defense/mix-M-seed-S-KEY``):
+Round R of a defense job, in its rounds' folder (``defense/chains/mix-M-seed-S-CHAIN``, keyed like
+the job but without the number of rounds, so that a spec given more rounds reuses these):
 
 1. ``round-R/``, a content-keyed job of its own (:func:`harden`): the method's plan (how the
    adversaries weigh, :meth:`~robustrl.defenses.registry.Defense.plan`), the retraining from
@@ -53,9 +54,9 @@ def harden(
     folder: JobFolder,
     progress: bool,
 ) -> HardenedRound:
-    """Round ``round_index``'s hardened victim, in its own job (``round-R`` of the defense
-    job's folder) keyed by the defense job, the round, and the bytes of the victim it starts
-    from and of the adversaries."""
+    """Round ``round_index``'s hardened victim, in its own job (``round-R`` of the rounds'
+    folder ``folder``) keyed by the rounds' key, the round, and the bytes of the victim it
+    starts from and of the adversaries."""
     previous = kept[-1] if kept else None
     start = folder.resolve(previous.victim) if previous is not None else None
     key = content_key(

@@ -185,13 +185,18 @@ def _slug(text: str) -> str:
 
 def reattack_opponents(out: Path, attack: str | None) -> list[tuple[Opponent, str]]:
     """Every re-attack adversary of the defense stage, through its jobs' results, with the
-    adversary's path relative to the run directory."""
+    adversary's path relative to the run directory; each adversary once (the jobs of a spec
+    run with fewer rounds share their rounds with the longer run's)."""
     found: list[tuple[Opponent, str]] = []
+    seen: set[str] = set()
     group = f"{attack} {REATTACK}"
     for path in sorted(out.glob("defense/*/result.json")):
         job = read_result(path, DefenseJobResult, "defense job result")
         for round_ in job.rounds:
             for record in round_.all_reattacks():
+                if record.adversary in seen:
+                    continue
+                seen.add(record.adversary)
                 seed = job.seed if record.seed is None else record.seed
                 label = f"{group} mix {job.mix:.2f} seed {job.seed} round {round_.round}"
                 if record.seed is not None:

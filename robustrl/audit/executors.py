@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 from robustrl.audit import activity
@@ -37,6 +38,8 @@ class Job:
     ``folder`` (optional) is the job's folder: a stage skips a job whose folder holds a
     finished, verified result (:mod:`robustrl.jobs`). ``after`` holds the indices (in the list
     given to :func:`run_jobs`) of earlier jobs that must finish before this one starts.
+    ``watch`` (optional) is the folder whose metrics files show the job's progress, where its
+    training does not run in ``folder`` (a defense job's rounds); ``folder``'s by default.
     """
 
     label: str
@@ -45,6 +48,7 @@ class Job:
     cpus: int = 1
     folder: JobFolder | None = None
     after: tuple[int, ...] = ()
+    watch: Path | None = None
 
 
 #: Seconds between a worker's checks that the process that started it is still alive.

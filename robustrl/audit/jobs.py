@@ -136,6 +136,10 @@ class JobFolder:
     rel: str
     key: str
     what: str = "a job"
+    #: Folders (relative to ``root``) of other jobs whose results this one's relies on (a
+    #: defense job's rounds): the finished jobs in them are recorded when it finishes and
+    #: verified with it, so a damaged or missing one reruns this job too.
+    uses: tuple[str, ...] = ()
 
     @property
     def path(self) -> Path:
@@ -183,7 +187,7 @@ class JobFolder:
             and all(isinstance(digest, str) for digest in artifacts.values())
         ):
             return Inspection("started", problems=[(marker, "the job record is malformed")])
-        problems = self._verify(folder, record)
+        problems = self._verify(folder, record) + self._verify_used(record)
         if problems:
             return Inspection("started", problems=problems)
         return Inspection("done", result=read_json(folder / RESULT, "job result"))
@@ -199,6 +203,38 @@ class JobFolder:
             elif sha256_file(path) != digest:
                 problems.append((path, "does not match the digest recorded when the job finished"))
         return problems
+
+    def _verify_used(self, record: dict[str, Any]) -> list[tuple[Path, str]]:
+        used = record.get("used") or {}
+        if not isinstance(used, dict):
+            return [(self.path / JOB, "the job record is malformed")]
+        problems = []
+        for rel, digest in sorted(used.items()):
+            folder = inside(self.root, rel)
+            marker = folder / JOB
+            try:
+                other = read_json(marker, "job record") if marker.is_file() else None
+            except ArtifactError as exc:
+                problems.append((marker, str(exc).split(": ", 1)[-1]))
+                continue
+            if not isinstance(other, dict) or other.get("status") != "done":
+                problems.append((marker, f"is not the finished job {self.what} used"))
+            elif other.get("result") != digest:
+                problems.append((marker, f"holds another result than the one {self.what} used"))
+            else:
+                problems += self._verify(folder, other)
+        return problems
+
+    def _used_jobs(self) -> dict[str, str]:
+        """The result digest of every finished job in :attr:`uses`, by its folder."""
+        used = {}
+        for rel in self.uses:
+            base = inside(self.root, rel)
+            for marker in sorted(base.rglob(JOB)) if base.is_dir() else []:
+                record = read_json(marker, "job record")
+                if isinstance(record, dict) and record.get("status") == "done":
+                    used[relative_to_root(self.root, marker.parent)] = str(record.get("result"))
+        return used
 
     def repair(self, found: Inspection, log: Log = notice) -> None:
         """Move the files that failed verification aside (``NAME.corrupt``), and say so."""
@@ -244,6 +280,7 @@ class JobFolder:
                 **({"ray_node": RAY_NODE["id"]} if RAY_NODE["id"] else {}),
                 "result": digest,
                 "artifacts": artifact_digests(folder),
+                **({"used": self._used_jobs()} if self.uses else {}),
             },
         )
         return result

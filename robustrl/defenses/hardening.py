@@ -157,11 +157,12 @@ def save_hardened(
             "defense": {
                 "mix": mix,
                 "round": round_index,
-                "rounds": inputs.defense.rounds,
                 "base_victim": inputs.victim.policy.ref,
                 "adversaries": list(adversaries),
                 "regulars": list(inputs.regulars),
-                "spec": inputs.defense.key_fields(),
+                # Without the number of rounds: a round's victim is the same file whatever
+                # rounds follow it, so a spec given more rounds reuses it (defense chains).
+                "spec": {k: v for k, v in inputs.defense.key_fields().items() if k != "rounds"},
             },
             "previous": base_card.training if base_card is not None else None,
             **({} if distilled is None else {"distilled": distilled}),
