@@ -834,6 +834,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-mpe-ablations": lambda: saved_table("detection/mpe-ablations.json"),
     "detection-stealth": lambda: saved_table("detection/pong-stealth.json"),
     "detection-stealth-competence": lambda: saved_table("detection/pong-stealth-competence.json"),
+    "detection-stealth-secret": lambda: saved_table("detection/pong-stealth-secret.json"),
     "detection-pong-games-set3": lambda: games_table("detection/pong-heldout-seeds.json"),
     "detection-mpe-games": lambda: games_table("detection/mpe-heldout.json"),
     "detection-pong-set4": lambda: saved_table("detection/pong-heldout-games.json"),
