@@ -319,12 +319,13 @@ def study_table(name: str) -> str:
         f"aim (≥ {aim['ratio']:g}x at ≥ {aim['kept']:.0%} kept)",
         f"Δ re-attack win rate vs {ref} [CI] (mde)",
         f"Δ timesteps to 50% vs {ref} [CI] (mde)",
+        f"Δ generalization kept vs {ref} [CI] (mde)",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     o = d["original"]
     lines.append(
         f"| original (the attack's own {o['n']} seeds) | 0 | {_median(o, full=True)} | 1.00x | "
-        f"{o['reached']}/{o['n']} | {_mean_ci(o['final_win_rate'])} | 1.000 | | | |"
+        f"{o['reached']}/{o['n']} | {_mean_ci(o['final_win_rate'])} | 1.000 | | | | |"
     )
     for r in d["rows"]:
         cost, a = r["exploitability"], r["aim"]
@@ -336,11 +337,12 @@ def study_table(name: str) -> str:
         met = {True: "met", False: "not met", None: "undecided"}[a["met"]]
         versus = r.get("versus_reference")
         if versus is None:
-            deltas = ["(reference)" if ref == f"{r['label']}:{r['mix']:.1f}" else "", ""]
+            deltas = ["(reference)" if ref == f"{r['label']}:{r['mix']:.1f}" else "", "", ""]
         else:
             deltas = [
                 _diff(versus["final_win_rate"]),
                 _diff(versus["timesteps_to_threshold"], 1.0, "{:+,.0f}", mde_fmt="{:,.0f}"),
+                _diff(versus.get("generalization_retained")),
             ]
         lines.append(
             f"| {r['label']}: {r['method']}, mix {r['mix']:.2f} | {r['defender_steps']:,} | "
@@ -809,6 +811,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     ),
     "psro-pong-guarded": lambda: study_table("defense/pong-psro-guarded.json"),
     "psro-pong-guarded-confirm": lambda: study_table("defense/pong-psro-guarded-confirm.json"),
+    "psro-pong-guard4": lambda: study_table("defense/pong-psro-guard4.json"),
+    "psro-pong-guard4-confirm": lambda: study_table("defense/pong-psro-guard4-confirm.json"),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
     "psro-c4-confirm": lambda: study_table("defense/c4-psro-confirm.json"),
     "psro-c4-confirm-vs-pfsp": lambda: study_table("defense/c4-psro-confirm-vs-pfsp.json"),
