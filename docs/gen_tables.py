@@ -823,6 +823,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-c4-search": lambda: search_table("exact/c4-defense-search.json"),
     "psro-pong-long": lambda: study_table("defense/pong-psro-long.json"),
     "psro-pong-long-rounds": lambda: rounds_table("defense/pong-psro-long.json"),
+    "psro-pong-long-confirm": lambda: study_table("defense/pong-psro-long-confirm.json"),
+    "psro-pong-long-confirm-rounds": lambda: rounds_table("defense/pong-psro-long-confirm.json"),
     "psro-c4-long": lambda: study_table("defense/c4-psro-long.json"),
     "psro-c4-long-rounds": lambda: rounds_table("defense/c4-psro-long.json"),
     "psro-c4-long-search": lambda: search_table("exact/c4-defense-search-long.json"),
