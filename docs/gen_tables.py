@@ -814,6 +814,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-pong-guard4": lambda: study_table("defense/pong-psro-guard4.json"),
     "psro-pong-guard4-confirm": lambda: study_table("defense/pong-psro-guard4-confirm.json"),
     "psro-pong-anchor": lambda: study_table("defense/pong-psro-anchor.json"),
+    "psro-pong-anchor-confirm": lambda: study_table("defense/pong-psro-anchor-confirm.json"),
     "psro-c4": lambda: study_table("defense/c4-psro.json"),
     "psro-c4-confirm": lambda: study_table("defense/c4-psro-confirm.json"),
     "psro-c4-confirm-vs-pfsp": lambda: study_table("defense/c4-psro-confirm-vs-pfsp.json"),
