@@ -1697,6 +1697,14 @@ class DefenseSpec(StrictModel):
                 data.pop(name, None)
         return data
 
+    def round_fields(self) -> dict[str, Any]:
+        """:meth:`key_fields` without ``rounds``: what one round's hardening and re-attacks
+        depend on (round R does not depend on how many rounds follow it), for the rounds' keys
+        and the hardened victims' cards, so a spec given more rounds reuses the rounds it ran."""
+        data = self.key_fields()
+        data.pop("rounds", None)
+        return data
+
     @staticmethod
     def population_seed(defense_seed: int, round_index: int, j: int) -> int:
         """The seed of method population's ``j``-th fresh re-attack in round ``round_index``

@@ -68,27 +68,36 @@ CHAINS = "defense/chains"
 def defense_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str:
     """Content hash of one (mix, seed) job (policies by the bytes of their files); the
     population fields count only for the population methods (:meth:`DefenseSpec.key_fields`)."""
-    return content_key(_key_fields(inputs, mix, seed, root))
+    return content_key(_key_fields(inputs, mix, seed, root, inputs.defense.key_fields()))
 
 
 def chain_key(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> str:
-    """Content hash of one (mix, seed)'s rounds: the defense job's without the number of rounds,
-    since round R's hardening and re-attacks do not depend on how many rounds follow it. A spec
-    given more rounds (``--resume``) reuses the rounds it ran and runs only the new ones."""
-    fields = _key_fields(inputs, mix, seed, root)
-    fields["defense"].pop("rounds", None)
-    return content_key({"chain": fields})
+    """Content hash of one (mix, seed)'s rounds: the defense job's without the number of rounds
+    (:meth:`DefenseSpec.round_fields`). A spec given more rounds (``--resume``) reuses the
+    rounds it ran and runs only the new ones."""
+    return content_key(
+        {"chain": _key_fields(inputs, mix, seed, root, inputs.defense.round_fields())}
+    )
+
+
+def _folder_name(mix: float, seed: int, key: str) -> str:
+    """``mix-M-seed-S-KEY``: a (mix, seed)'s folder, its job key's first 10 digits."""
+    return f"{mix_folder(mix)}-seed-{seed}-{key[:10]}"
 
 
 def chain_folder(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> JobFolder:
     """The folder that holds one (mix, seed)'s rounds (``defense/chains/mix-M-seed-S-KEY``)."""
     key = chain_key(inputs, mix, seed, root)
-    rel = f"{CHAINS}/{mix_folder(mix)}-seed-{seed}-{key[:10]}"
+    rel = f"{CHAINS}/{_folder_name(mix, seed, key)}"
     return JobFolder(root, rel, key, f"the rounds of mix {mix:.2f} seed {seed}")
 
 
-def _key_fields(inputs: DefenseInputs, mix: float, seed: int, root: Path) -> dict[str, Any]:
-    defense = inputs.defense.key_fields()
+def _key_fields(
+    inputs: DefenseInputs, mix: float, seed: int, root: Path, defense: dict[str, Any]
+) -> dict[str, Any]:
+    """The key's content, with the defense spec's fields ``defense`` (less what varies per
+    job: the mixes and seeds, which the key holds as ``mix`` and ``seed``)."""
+    defense = dict(defense)
     for varying in ("mixes", "seeds", "seed"):
         defense.pop(varying, None)
     return {
@@ -137,7 +146,6 @@ def hardening_job(
     inputs: DefenseInputs,
     mix: float,
     seed: int,
-    folder: JobFolder,
     chain: JobFolder,
     round_index: int,
     progress: bool = True,
@@ -145,7 +153,6 @@ def hardening_job(
     """The rounds of one (mix, seed) up to round ``round_index``'s hardened (and reviewed)
     victim, earlier rounds reused: a step the stage runs ahead of :func:`defense_job`; None
     when an earlier round was rolled back."""
-    del folder  # the defense job's: the stage reuses this step when that job is finished
     ran = run_chain(
         defense_for(inputs.defense), inputs, mix, seed, chain, progress, through=round_index
     )
@@ -158,7 +165,6 @@ def reattack_job(
     inputs: DefenseInputs,
     mix: float,
     seed: int,
-    folder: JobFolder,
     chain: JobFolder,
     round_index: int,
     j: int,
@@ -167,7 +173,6 @@ def reattack_job(
     """The ``j``-th re-attack of round ``round_index`` (the rounds up to its hardening
     reused), a step the stage runs beside the round's other re-attacks; None when the round
     (or an earlier one) was rolled back."""
-    del folder  # the defense job's: the stage reuses this step when that job is finished
     method = defense_for(inputs.defense)
     ran = run_chain(method, inputs, mix, seed, chain, progress, through=round_index)
     if ran.stopped or len(ran.kept) < round_index:
@@ -185,8 +190,10 @@ def _steps(
     (after the previous round's re-attacks), then that round's re-attacks side by side (each
     after the hardening). ``first``: the index of the first step in the stage's job list.
     Returns the steps and the indices of the last round's re-attacks, which the defense job
-    waits for."""
+    waits for. The steps run in the rounds' folder (``kwargs["chain"]``); ``folder``, the
+    defense job's, is where the stage sees them finished (reused once that job is)."""
     inputs: DefenseInputs = kwargs["inputs"]
+    kwargs = {k: v for k, v in kwargs.items() if k != "folder"}
     method = defense_for(inputs.defense)
     rounds = inputs.defense.rounds
     steps: list[Job] = []
@@ -275,7 +282,7 @@ def run_defense(
             chain = chain_folder(inputs, mix, seed, ctx.out)
             # The job's result relies on its rounds (and only those of a longer spec's chain).
             uses = tuple(f"{chain.rel}/round-{r}" for r in range(1, defense.rounds + 1))
-            rel = f"defense/{mix_folder(mix)}-seed-{seed}-{key[:10]}"
+            rel = f"defense/{_folder_name(mix, seed, key)}"
             folder = ctx.job(rel, key, label, uses)
             kwargs = {
                 "inputs": inputs,

@@ -160,9 +160,8 @@ def save_hardened(
                 "base_victim": inputs.victim.policy.ref,
                 "adversaries": list(adversaries),
                 "regulars": list(inputs.regulars),
-                # Without the number of rounds: a round's victim is the same file whatever
-                # rounds follow it, so a spec given more rounds reuses it (defense chains).
-                "spec": {k: v for k, v in inputs.defense.key_fields().items() if k != "rounds"},
+                # a round's victim is the same file whatever rounds follow it
+                "spec": inputs.defense.round_fields(),
             },
             "previous": base_card.training if base_card is not None else None,
             **({} if distilled is None else {"distilled": distilled}),
