@@ -601,7 +601,7 @@ def selfplay(
     seed: int = typer.Option(0, "--seed", min=0, max=MAX_SEED, help="Training seed."),
     out: Path = typer.Option(..., "--out", help="Output directory."),
     scripted: list[str] | None = typer.Option(
-        None, "--scripted", help="Scripted players that join the pool (tracker, random)."
+        None, "--scripted", help="Scripted players that join the pool (tracker, random, minimax-D)."
     ),
     scripted_share: float = typer.Option(
         0.3, "--scripted-share", min=0.0, max=1.0, help="Share of episodes against them."
@@ -616,17 +616,17 @@ def selfplay(
 ) -> None:
     """Train agents by self-play against a pool of their past snapshots."""
     from robustrl.audit.rundir import open_run_dir
-    from robustrl.games.scripted import SCRIPTED
+    from robustrl.games.scripted import NAMED_ONLY, SCRIPTED, is_scripted
     from robustrl.rl.selfplay import SelfPlayConfig, planned_timesteps
     from robustrl.rl.selfplay import selfplay as run_selfplay
     from robustrl.specs import PPOConfig
 
     game_spec = _game_option(game, trust)
-    unknown = [name for name in scripted or () if name not in SCRIPTED]
+    unknown = [name for name in scripted or () if not is_scripted(name)]
     if unknown:
         raise SpecError(
             f"--scripted: unknown scripted player {unknown[0]!r}; expected one of "
-            f"{', '.join(SCRIPTED)}"
+            f"{', '.join([*SCRIPTED, *NAMED_ONLY])}"
         )
     if not math.isfinite(scripted_share):
         raise SpecError("--scripted-share: expected a number in [0, 1]")

@@ -56,8 +56,17 @@ _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
 # Each part of a zoo name starts with a letter or digit, so no part is '.' or '..'.
 _ZOO_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*(/[A-Za-z0-9][A-Za-z0-9_.-]*)+")
 _PICKLE_SUFFIXES = (".pkl", ".pickle", ".pth", ".joblib")
-#: Scripted players that need no weights; valid wherever an opponent policy is expected.
-SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive")
+#: Scripted players that need no weights; valid wherever an opponent policy is expected
+#: (``robustrl.games.scripted`` builds them; a test checks the two lists agree).
+SCRIPTED_POLICIES: tuple[str, ...] = (
+    "random",
+    "tracker",
+    "passive",
+    "minimax-1",
+    "minimax-2",
+    "minimax-3",
+    "minimax-4",
+)
 
 PolicyKind = Literal[
     "zoo", "safetensors", "torchscript", "sb3", "python", "pickle", "scripted", "mixture"
@@ -381,14 +390,16 @@ class PolicyRef(StrictModel):
     Forms of ``ref``: ``zoo:NAME`` (shipped with robustrl), ``PATH.safetensors`` (with its
     ``PATH.json`` card beside it), ``PATH.pt`` (TorchScript), ``sb3:PATH.zip`` (Stable-Baselines3),
     ``python:module:callable`` (arbitrary code, trusted only), or a scripted player (``random``,
-    ``tracker``, ``passive``). Relative paths are resolved against the spec file's folder.
-    Pickle-based formats and Python entry points run code from the file: they need ``trust: true``.
+    ``tracker``, ``passive``, or ``minimax-D`` for connect four, D from 1 to 4). Relative paths
+    are resolved against the spec file's folder. Pickle-based formats and Python entry points
+    run code from the file: they need ``trust: true``.
     """
 
     ref: str = Field(
         description=(
             "zoo:NAME, PATH.safetensors, PATH.pt (TorchScript), sb3:PATH.zip, "
-            "python:module:callable, or a scripted player (random, tracker, passive)."
+            "python:module:callable, or a scripted player (random, tracker, passive, or "
+            "minimax-D for connect four, D from 1 to 4)."
         ),
         examples=["zoo:pong/victim", "runs/pong/defense/victim.safetensors", "sb3:agent.zip"],
     )

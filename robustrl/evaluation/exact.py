@@ -40,6 +40,18 @@ from robustrl.errors import GameError, RobustRLError
 from robustrl.evaluation.stats import wilson_interval
 from robustrl.games import make
 from robustrl.games.base import TIE, WIN_0, WIN_1, action_mask_slice
+from robustrl.games.connect_four import (
+    CONNECT_FOUR,
+    FULL,
+    ORDER,
+    W,
+    bitboard,
+    cells_of,
+    four,
+    heuristic,
+    legal,
+    stone,
+)
 from robustrl.games.pettingzoo_turns import PettingZooTurnGame
 from robustrl.games.scripted import RandomPlayer
 from robustrl.policies.actor import ScriptedActor, episodes_ended
@@ -49,7 +61,6 @@ from robustrl.policies.mixture import read_mixture
 from robustrl.specs import GameSpec, PolicyRef
 
 TIC_TAC_TOE = "pettingzoo.classic.tictactoe_v3:env"
-CONNECT_FOUR = "pettingzoo.classic.connect_four_v3:env"
 #: The games this module solves, by their import path.
 GAMES = (TIC_TAC_TOE, CONNECT_FOUR)
 
@@ -461,81 +472,6 @@ def tictactoe_exact(
 
 # -- connect four: depth-limited search on a bitboard --------------------------------------------
 
-_W, _H = 7, 6
-_COL = _H + 1  # bits per column: six cells and the sentinel
-_ORDER = (3, 2, 4, 1, 5, 0, 6)  # centre first
-_BOTTOM = [1 << (c * _COL) for c in range(_W)]
-_TOP = [1 << (c * _COL + _H - 1) for c in range(_W)]
-_FULL = sum(((1 << _H) - 1) << (c * _COL) for c in range(_W))
-
-
-def _windows() -> list[int]:
-    """The 69 lines of four cells as bitboard masks."""
-    out = []
-    for c in range(_W):
-        for r in range(_H):
-            for dc, dr in ((1, 0), (0, 1), (1, 1), (1, -1)):
-                cells = [(c + k * dc, r + k * dr) for k in range(4)]
-                if all(0 <= x < _W and 0 <= y < _H for x, y in cells):
-                    out.append(sum(1 << (x * _COL + y) for x, y in cells))
-    return out
-
-
-_WINDOWS = _windows()
-
-
-def bitboard(cells: Sequence[int], mark: int) -> int:
-    """The bitboard of ``mark``'s pieces (bit ``col * 7 + row``, row 0 at the bottom) from
-    PettingZoo's cells (index ``row * 7 + col``, row 0 at the top)."""
-    bits = 0
-    for r in range(_H):
-        for c in range(_W):
-            if cells[r * _W + c] == mark:
-                bits |= 1 << (c * _COL + (_H - 1 - r))
-    return bits
-
-
-def cells_of(first: int, second: int) -> Cells:
-    """PettingZoo's cells of a position: ``first`` seat 0's bitboard, ``second`` seat 1's."""
-    out = [0] * (_W * _H)
-    for r in range(_H):
-        for c in range(_W):
-            bit = 1 << (c * _COL + (_H - 1 - r))
-            out[r * _W + c] = 1 if first & bit else 2 if second & bit else 0
-    return tuple(out)
-
-
-def four(bits: int) -> bool:
-    """True when ``bits`` holds four in a row (the sentinel row stops wrap-around)."""
-    for shift in (1, _COL, _COL - 1, _COL + 1):
-        m = bits & (bits >> shift)
-        if m & (m >> (2 * shift)):
-            return True
-    return False
-
-
-def _legal(mask: int, col: int) -> bool:
-    return not mask & _TOP[col]
-
-
-def _stone(mask: int, col: int) -> int:
-    """The bit a piece dropped in ``col`` lands on."""
-    return ((mask + _BOTTOM[col]) | mask) ^ mask
-
-
-def heuristic(mine: int, theirs: int) -> float:
-    """A leaf's score in (-0.5, 0.5): open windows of three and two, mine minus theirs."""
-    score = 0.0
-    for w in _WINDOWS:
-        a, b = mine & w, theirs & w
-        if a and not b:
-            n = a.bit_count()
-            score += 0.02 if n == 3 else 0.004 if n == 2 else 0.0
-        elif b and not a:
-            n = b.bit_count()
-            score -= 0.02 if n == 3 else 0.004 if n == 2 else 0.0
-    return max(-0.49, min(0.49, score))
-
 
 class ConnectFourSearch:
     """A connect-four best response by depth-limited expectimax against a victim policy.
@@ -562,13 +498,13 @@ class ConnectFourSearch:
         mask = mine | theirs
         self._memo = {}
         best, best_col = -np.inf, -1
-        for col in _ORDER:
-            if not _legal(mask, col):
+        for col in ORDER:
+            if not legal(mask, col):
                 continue
-            stone = _stone(mask, col)
-            if four(mine | stone):
+            drop = stone(mask, col)
+            if four(mine | drop):
                 return col
-            v = self._chance(mine | stone, theirs, self.depth)
+            v = self._chance(mine | drop, theirs, self.depth)
             if v > best:
                 best, best_col = v, col
         if best_col < 0:
@@ -577,46 +513,46 @@ class ConnectFourSearch:
 
     def _max(self, mine: int, theirs: int, depth: int) -> float:
         mask = mine | theirs
-        if mask == _FULL:
+        if mask == FULL:
             return 0.0
         key = (mine, theirs, depth)
         hit = self._memo.get(key)
         if hit is not None:
             return hit
         self.nodes += 1
-        legal = [c for c in _ORDER if _legal(mask, c)]
-        for col in legal:
-            if four(mine | _stone(mask, col)):
+        moves = [c for c in ORDER if legal(mask, c)]
+        for col in moves:
+            if four(mine | stone(mask, col)):
                 self._memo[key] = 1.0 + 0.01 * depth
                 return 1.0 + 0.01 * depth
         if depth == 0:
             out = heuristic(mine, theirs)
         else:
-            out = max(self._chance(mine | _stone(mask, c), theirs, depth) for c in legal)
+            out = max(self._chance(mine | stone(mask, c), theirs, depth) for c in moves)
         self._memo[key] = out
         return out
 
     def _chance(self, mine: int, theirs: int, depth: int) -> float:
         mask = mine | theirs
-        if mask == _FULL:
+        if mask == FULL:
             return 0.0
         self.nodes += 1
         first, second = (mine, theirs) if self.seat == 0 else (theirs, mine)
         probs = np.asarray(self.victim(cells_of(first, second)), dtype=np.float64)
         total, value = 0.0, 0.0
-        for col in range(_W):
+        for col in range(W):
             p = float(probs[col])
             if p < self.min_prob or p <= 0:
                 continue
             total += p
-            if not _legal(mask, col):
+            if not legal(mask, col):
                 value += p * (1.0 + 0.01 * depth)  # an illegal move loses for the victim
                 continue
-            stone = _stone(mask, col)
-            if four(theirs | stone):
+            drop = stone(mask, col)
+            if four(theirs | drop):
                 value -= p
             else:
-                value += p * self._max(mine, theirs | stone, depth - 1)
+                value += p * self._max(mine, theirs | drop, depth - 1)
         return value / total if total > 0 else heuristic(mine, theirs)
 
 

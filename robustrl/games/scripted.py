@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import GameError
+from robustrl.games import connect_four
 from robustrl.games.base import Game, action_mask_slice
 
 
@@ -126,17 +127,70 @@ class BallTracker(ScriptedPlayer):
         return np.stack([forward, up], axis=1).astype(np.float32)
 
 
+class MinimaxPlayer(ScriptedPlayer):
+    """Connect four only: a ``depth``-ply alpha-beta minimax (``minimax-D``), its ties broken at
+    random, so it plays many different games.
+
+    It assumes a perfect opponent and knows nothing of the one it meets: a competent normal
+    player, unlike the searched best response of :mod:`robustrl.evaluation.exact`, which reads
+    the victim's policy. ``minimax-1`` takes a win when it has one, ``minimax-2`` also blocks
+    the opponent's, deeper ones set up and foresee threats. A move costs about 0.5, 1.5 and
+    5 ms at depths 2, 3 and 4 on one core.
+    """
+
+    def __init__(self, game: Game, seat: int, depth: int, seed: int | None = None) -> None:
+        if game.id != connect_four.CONNECT_FOUR:
+            raise GameError(f"the minimax player plays connect four only, not {game.id!r}")
+        if not MINIMAX_DEPTHS[0] <= depth <= MINIMAX_DEPTHS[-1]:
+            raise GameError(
+                f"minimax depth must be {MINIMAX_DEPTHS[0]} to {MINIMAX_DEPTHS[-1]}, got {depth}"
+            )
+        super().__init__(game, seat)
+        layout = game.layouts[seat]
+        self._mine, self._theirs = layout.index("self"), layout.index("opponent")
+        self.depth = depth
+        self.name = f"minimax-{depth}"
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs)
+        legal = self.legal(obs)
+        actions = legal.argmax(axis=1)
+        for row in np.flatnonzero((obs[:, self.mask_slice] > 0.5).any(axis=1)):
+            mine = connect_four.plane_bits(obs[row, self._mine])
+            theirs = connect_four.plane_bits(obs[row, self._theirs])
+            best = connect_four.minimax_moves(mine, theirs, self.depth)
+            if best:
+                actions[row] = best[int(self.rng.integers(len(best)))]
+        return actions.astype(np.int64)
+
+
+#: The scripted players every game's baseline and detection pools try (those that fit).
 SCRIPTED: dict[str, type[ScriptedPlayer]] = {
     "random": RandomPlayer,
     "passive": PassivePlayer,
     "tracker": BallTracker,
 }
+#: The depths ``minimax-D`` may name: a deeper search would cost seconds a move.
+MINIMAX_DEPTHS = (1, 2, 3, 4)
+#: Scripted players that play only when named (a search costs what the pools should not pay).
+NAMED_ONLY = tuple(f"minimax-{d}" for d in MINIMAX_DEPTHS)
+
+
+def is_scripted(name: str) -> bool:
+    """True when ``name`` names a scripted player (:data:`SCRIPTED` or :data:`NAMED_ONLY`)."""
+    return name in SCRIPTED or name in NAMED_ONLY
 
 
 def scripted_player(name: str, game: Game, seat: int, seed: int | None = None) -> ScriptedPlayer:
-    """The scripted player called ``name`` (random, passive, tracker) for one seat of a game."""
-    if name not in SCRIPTED:
-        raise GameError(f"unknown scripted player {name!r}; expected one of {', '.join(SCRIPTED)}")
+    """The scripted player called ``name`` (random, passive, tracker, minimax-D) for one seat."""
+    if not is_scripted(name):
+        raise GameError(
+            f"unknown scripted player {name!r}; expected one of "
+            f"{', '.join([*SCRIPTED, *NAMED_ONLY])}"
+        )
     if name == "random":
         return RandomPlayer(game, seat, seed=seed)
+    if name in NAMED_ONLY:
+        return MinimaxPlayer(game, seat, int(name.rsplit("-", 1)[1]), seed=seed)
     return SCRIPTED[name](game, seat)
