@@ -128,8 +128,10 @@ def negamax(mine: int, theirs: int, depth: int, alpha: float, beta: float) -> fl
     return float(best)
 
 
-def minimax_moves(mine: int, theirs: int, depth: int) -> list[int]:
-    """The columns a ``depth``-ply minimax rates best for the side to move (its ties)."""
+def move_values(mine: int, theirs: int, depth: int) -> dict[int, float]:
+    """Each legal column's value for the side to move (``mine``) by a ``depth``-ply minimax: a
+    win now ``1 + 0.01 * depth``, else the negated :func:`negamax` of the reply. Each move is
+    searched with a full window, so its value is exact and ties tell."""
     mask = mine | theirs
     values: dict[int, float] = {}
     for col in ORDER:
@@ -138,8 +140,14 @@ def minimax_moves(mine: int, theirs: int, depth: int) -> list[int]:
         after = mine | stone(mask, col)
         if four(after):
             values[col] = 1.0 + 0.01 * depth
-        else:  # each root move searched with a full window, so its value is exact and ties tell
+        else:
             values[col] = -negamax(theirs, after, depth - 1, -np.inf, np.inf)
+    return values
+
+
+def minimax_moves(mine: int, theirs: int, depth: int) -> list[int]:
+    """The columns a ``depth``-ply minimax rates best for the side to move (its ties)."""
+    values = move_values(mine, theirs, depth)
     if not values:
         return []
     best = max(values.values())
