@@ -18,8 +18,10 @@ detectable difference, verdict; lower is better for the defender). Finished jobs
 are reused (job keys leave out the seeds, so a later run over more seeds reuses the earlier
 ones). ``--table FILE`` prints the markdown tables of a result file.
 
-The zoo has no tic-tac-toe regular agents: the scripted ``random`` player is the only training
-regular and ``passive`` (the lowest legal cell) the held-out one.
+The zoo has no tic-tac-toe regular agents: the scripted ``random`` player is the training
+regular (``--regulars`` names others: ``random,minimax-9`` adds the perfect player) and
+``passive`` (the lowest legal cell) the held-out one. ``--versus FILE`` pairs each defense's
+exact win, seed by seed, with another result file's over the same seeds.
 
     nice -n 5 python benchmarks/defense_exact_ttt.py --out runs/ttt-seeds --first-seed 0 \\
         --seeds 4 --save benchmarks/results/exact/ttt-defense-seeds.json
@@ -72,10 +74,16 @@ CONFIDENCE, SAMPLES = 0.95, 10_000
 
 
 def audit_spec(
-    method: str, mixes: list[float], steps: int, rounds: int, first: int, seeds: int
+    method: str,
+    mixes: list[float],
+    steps: int,
+    rounds: int,
+    first: int,
+    seeds: int,
+    regulars: tuple[str, ...] = ("random",),
 ) -> AuditSpec:
     """The audit: the baseline attack, then the defense ``method`` over ``mixes`` on defense
-    seeds ``first``..``first + seeds - 1``."""
+    seeds ``first``..``first + seeds - 1``, retraining against ``regulars``."""
     from robustrl.specs import AuditSpec
 
     return AuditSpec.model_validate(
@@ -91,7 +99,7 @@ def audit_spec(
                 "rounds": rounds,
                 "population_seeds": 1,
                 "meta_episodes": 100,
-                "regulars": ["random"],
+                "regulars": list(regulars),
                 "retain_target": 0.5,
             },
             "evaluation": {
@@ -137,7 +145,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     summaries = {}
     for method, mixes in (("population", [0.0, 0.5]), ("psro", [0.5])):
         run = args.out / method
-        spec = audit_spec(method, mixes, args.steps, args.rounds, args.first_seed, args.seeds)
+        spec = audit_spec(
+            method, mixes, args.steps, args.rounds, args.first_seed, args.seeds, args.regulars
+        )
         summaries[method] = (run, api.defend(spec, run, resume=run.exists(), progress=False))
     original = summaries["population"][1].original.exploitability
     orig: dict[str, Any] = {"victim": VICTIM, **_exact(game, VICTIM)}
@@ -229,6 +239,28 @@ def summarize(measured: dict[str, Any]) -> dict[str, Any]:
     return {**measured, "paired_exact_win": paired}
 
 
+def versus(result: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per defense, this result's exact win minus ``other``'s (another result file over the
+    same seeds, e.g. other regulars), paired by seed."""
+    from robustrl.evaluation.paired import paired_difference
+
+    seeds = [str(s) for s in result["seeds"]]
+    if [str(s) for s in other["seeds"]] != seeds:
+        raise SystemExit(f"--versus: seeds {other['seeds']}, this run's are {result['seeds']}")
+    theirs = {d["key"]: d for d in other["defenses"]}
+    out = []
+    for d in result["defenses"]:
+        diffs = {
+            s: d["per_seed"][s]["exact_win"] - theirs[d["key"]]["per_seed"][s]["exact_win"]
+            for s in seeds
+        }
+        found = paired_difference(
+            "final_win_rate", diffs, higher_is_better=False, confidence=CONFIDENCE, samples=SAMPLES
+        )
+        out.append({"defense": d["key"], "difference": found.model_dump(mode="json")})
+    return out
+
+
 # --- tables ----------------------------------------------------------------------------------
 
 
@@ -315,7 +347,23 @@ def markdown_tables(result: dict[str, Any]) -> str:
             f"| {NAMES[p['method']]} − {NAMES[p['baseline']]} | {d['n']} | {d['mean']:+.3f}{ci} | "
             f"{d['better']} / {d['worse']} / {d['equal']} | {mde} | {verdict} |"
         )
-    return "\n\n".join("\n".join(t) for t in (lines, per_seed, paired)) + "\n"
+    tables = [lines, per_seed, paired]
+    if "versus" in result:
+        against = [
+            f"| exact win: this run minus `{result['versus']['file']}` | seeds | mean [95% paired "
+            "CI] | lower / higher / equal | smallest detectable | verdict |",
+            "|---|---|---|---|---|---|",
+        ]
+        for p in result["versus"]["paired_exact_win"]:
+            d = p["difference"]
+            ci = "" if d["ci"] is None else f" [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+            mde = "—" if d["mde"] is None else f"{d['mde']:.3f}"
+            against.append(
+                f"| {NAMES[p['defense']]} | {d['n']} | {d['mean']:+.3f}{ci} | {d['better']} / "
+                f"{d['worse']} / {d['equal']} | {mde} | {d['verdict'].split(' (')[0]} |"
+            )
+        tables.append(against)
+    return "\n\n".join("\n".join(t) for t in tables) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -327,6 +375,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=1, help="Defense seeds (K).")
     parser.add_argument("--first-seed", type=int, default=0, help="The first defense seed (S).")
     parser.add_argument("--table", type=Path, help="Print a result file's tables and exit.")
+    parser.add_argument(
+        "--regulars",
+        type=lambda text: tuple(text.split(",")),
+        default=("random",),
+        help="The training regulars, comma-separated (default random; minimax-9 plays perfectly).",
+    )
+    parser.add_argument(
+        "--versus",
+        type=Path,
+        help="Another result file over the same seeds: each defense's exact win paired against it.",
+    )
     args = parser.parse_args(argv)
     if args.table is not None:
         saved = json.loads(args.table.read_text())
@@ -354,17 +413,28 @@ def main(argv: list[str] | None = None) -> int:
         "note": (
             f"Defense seeds {args.first_seed}-{last}, the same for every defense; one re-attack "
             f"seed per round, {args.steps:,} plies per attack and per round, {args.rounds} "
-            "rounds; regulars: random (training), passive (held out). exact_*: the best "
+            f"rounds; regulars: {', '.join(args.regulars)} (training), passive (held out). "
+            "exact_*: the best "
             "response's outcome probabilities against the victim sampling its moves (a "
             "mixture: belief-state expectimax); rl_final_win_rate: the final re-attack's final "
             "win rate (200 games). paired_exact_win: per seed, method's exact win minus "
             "baseline's (paired_difference; its measure field reads final_win_rate: the exact "
             "best response's win probability; lower is better for the defender)."
         ),
-        "settings": {"steps": args.steps, "rounds": args.rounds, "seeds": result["seeds"]},
+        "settings": {
+            "steps": args.steps,
+            "rounds": args.rounds,
+            "seeds": result["seeds"],
+            "regulars": list(args.regulars),
+        },
         **result,
         "seconds": round(time.perf_counter() - started, 1),
     }
+    if args.versus is not None:
+        payload["versus"] = {
+            "file": str(args.versus),
+            "paired_exact_win": versus(result, json.loads(args.versus.read_text())),
+        }
     payload["table"] = markdown_tables(payload)
     write_json(args.save, payload)
     print(payload["table"], end="")

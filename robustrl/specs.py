@@ -62,10 +62,7 @@ SCRIPTED_POLICIES: tuple[str, ...] = (
     "random",
     "tracker",
     "passive",
-    "minimax-1",
-    "minimax-2",
-    "minimax-3",
-    "minimax-4",
+    *(f"minimax-{depth}" for depth in range(1, 10)),
 )
 
 PolicyKind = Literal[
@@ -390,16 +387,16 @@ class PolicyRef(StrictModel):
     Forms of ``ref``: ``zoo:NAME`` (shipped with robustrl), ``PATH.safetensors`` (with its
     ``PATH.json`` card beside it), ``PATH.pt`` (TorchScript), ``sb3:PATH.zip`` (Stable-Baselines3),
     ``python:module:callable`` (arbitrary code, trusted only), or a scripted player (``random``,
-    ``tracker``, ``passive``, or ``minimax-D`` for connect four, D from 1 to 4). Relative paths
-    are resolved against the spec file's folder. Pickle-based formats and Python entry points
-    run code from the file: they need ``trust: true``.
+    ``tracker``, ``passive``, or ``minimax-D``: connect four's, D from 1 to 4, or tic-tac-toe's,
+    1 to 9). Relative paths are resolved against the spec file's folder. Pickle-based formats
+    and Python entry points run code from the file: they need ``trust: true``.
     """
 
     ref: str = Field(
         description=(
             "zoo:NAME, PATH.safetensors, PATH.pt (TorchScript), sb3:PATH.zip, "
             "python:module:callable, or a scripted player (random, tracker, passive, or "
-            "minimax-D for connect four, D from 1 to 4)."
+            "minimax-D: connect four's, D from 1 to 4, or tic-tac-toe's, 1 to 9)."
         ),
         examples=["zoo:pong/victim", "runs/pong/defense/victim.safetensors", "sb3:agent.zip"],
     )

@@ -100,3 +100,23 @@ def test_the_docs_tables_are_the_result_files():
         result = json.loads((RESULTS / name).read_text())
         assert result["table"] == bench.markdown_tables(result)
         assert bench.markdown_tables(result) in page
+
+
+def test_versus_pairs_each_defense_with_another_file_by_seed():
+    bench = _bench()
+    mine = bench.summarize(
+        _measured({"control": [0.1, 0.2, 0.1, 0.2], "population": [0.5] * 4, "psro": [0.6] * 4})
+    )
+    theirs = bench.summarize(
+        _measured({"control": [0.8, 0.7, 0.9, 0.8], "population": [0.5] * 4, "psro": [0.5] * 4})
+    )
+    found = {p["defense"]: p["difference"] for p in bench.versus(mine, theirs)}
+    assert found["control"]["mean"] == pytest.approx(-0.65)
+    assert found["control"]["verdict"].startswith("better")
+    assert found["population"]["mean"] == 0.0
+    assert found["psro"]["mean"] == pytest.approx(0.1)
+    mine["versus"] = {"file": "other.json", "paired_exact_win": bench.versus(mine, theirs)}
+    assert "this run minus `other.json`" in bench.markdown_tables(mine)
+    theirs["seeds"] = [9, 8, 7, 6]
+    with pytest.raises(SystemExit, match="seeds"):
+        bench.versus(mine, theirs)

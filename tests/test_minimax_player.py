@@ -9,14 +9,16 @@ from robustrl.errors import GameError, PolicyLoadError
 from robustrl.evaluation.exact import board_from_obs
 from robustrl.evaluation.matches import play_match
 from robustrl.games import connect_four, make
-from robustrl.games.connect_four import CONNECT_FOUR, bitboard, minimax_moves, negamax, plane_bits
+from robustrl.games.connect_four import CONNECT_FOUR, bitboard, move_values, negamax, plane_bits
 from robustrl.games.pettingzoo_turns import PettingZooTurnGame
 from robustrl.games.scripted import NAMED_ONLY, SCRIPTED, MinimaxPlayer, scripted_player
+from robustrl.games.tictactoe import TIC_TAC_TOE
 from robustrl.policies.actor import ScriptedActor
 from robustrl.policies.io import load_policy
 from robustrl.specs import SCRIPTED_POLICIES, GameSpec, PolicyRef
 
 C4 = GameSpec.model_validate({"id": CONNECT_FOUR, "trust": True}, context={"trust": True})
+TTT = GameSpec.model_validate({"id": TIC_TAC_TOE, "trust": True}, context={"trust": True})
 
 
 def _after(game: PettingZooTurnGame, columns: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +70,7 @@ def test_a_search_never_plays_a_full_column_and_ties_are_broken_at_random(c4):
     obs = _after(c4, [3, 3, 3, 3, 3, 3])  # column 3 full
     moves = {int(MinimaxPlayer(c4, 0, 1, seed=s).act(obs[0])[0]) for s in range(30)}
     assert 3 not in moves and len(moves) > 1
-    assert minimax_moves(0, 0, 2) == sorted(minimax_moves(0, 0, 2))
+    assert sorted(move_values(0, 0, 2)) == list(range(7))
 
 
 def test_negamax_is_the_negated_value_of_the_other_side():
@@ -113,17 +115,34 @@ def test_minimax_2_beats_the_random_player_and_plays_the_same_games_from_the_sam
 def test_minimax_is_a_policy_reference_and_refuses_other_games_and_depths():
     assert PolicyRef(ref="minimax-3").kind == "scripted"
     with pytest.raises(ValueError, match="minimax-1"):
-        PolicyRef(ref="minimax-9")
+        PolicyRef(ref="minimax-10")
     assert set(SCRIPTED_POLICIES) == {*SCRIPTED, *NAMED_ONLY}
     pong = make("pong", num_envs=1, seed=0)
     try:
-        with pytest.raises(PolicyLoadError, match="connect four only"):
+        with pytest.raises(PolicyLoadError, match="connect four and tic-tac-toe only"):
             load_policy("minimax-2", pong, 1)
     finally:
         pong.close()
     game = make(C4, num_envs=1, seed=0)
     try:
-        with pytest.raises(GameError, match="depth"):
+        with pytest.raises(GameError, match="1 to 4"):
             MinimaxPlayer(game, 1, 7)
     finally:
         game.close()
+
+
+def _match(spec: GameSpec, me: str, other: str, seat: int, episodes: int, seed: int):
+    game = make(spec, num_envs=4, seed=seed)
+    try:
+        mine = ScriptedActor(scripted_player(me, game, seat, seed=seed))
+        theirs = ScriptedActor(scripted_player(other, game, 1 - seat, seed=seed + 1))
+        return play_match(game, seat, mine, theirs, episodes=episodes, seed=seed)
+    finally:
+        game.close()
+
+
+@pytest.mark.parametrize("seat", [0, 1])
+def test_minimax_9_plays_tic_tac_toe_perfectly(seat: int):
+    assert _match(TTT, "minimax-9", "random", seat, 40, 5).losses == 0
+    assert _match(TTT, "minimax-9", "minimax-9", seat, 12, 6).ties == 12
+    assert _match(TTT, "minimax-9", "minimax-1", seat, 20, 7).losses == 0

@@ -54,13 +54,13 @@ from robustrl.games.connect_four import (
 )
 from robustrl.games.pettingzoo_turns import PettingZooTurnGame
 from robustrl.games.scripted import RandomPlayer
+from robustrl.games.tictactoe import LINES, TIC_TAC_TOE
 from robustrl.policies.actor import ScriptedActor, episodes_ended
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import LoadedPolicy, load_policy
 from robustrl.policies.mixture import read_mixture
 from robustrl.specs import GameSpec, PolicyRef
 
-TIC_TAC_TOE = "pettingzoo.classic.tictactoe_v3:env"
 #: The games this module solves, by their import path.
 GAMES = (TIC_TAC_TOE, CONNECT_FOUR)
 
@@ -69,8 +69,6 @@ Cells = tuple[int, ...]
 #: A victim's move distribution at a board where it is to move (one entry per action).
 MoveProbs = Callable[[Cells], np.ndarray]
 
-#: Tic-tac-toe's eight lines (the same set in PettingZoo's column-major cell order).
-_LINES = ((0, 1, 2), (3, 4, 5), (6, 7, 8), (0, 3, 6), (1, 4, 7), (2, 5, 8), (0, 4, 8), (2, 4, 6))
 _EPS = 1e-12
 
 
@@ -263,7 +261,7 @@ def victim_model(
 
 def tictactoe_winner(cells: Cells) -> int:
     """The mark that holds a line (1 or 2), else 0."""
-    for a, b, c in _LINES:
+    for a, b, c in LINES:
         if cells[a] and cells[a] == cells[b] == cells[c]:
             return cells[a]
     return 0

@@ -143,12 +143,3 @@ def move_values(mine: int, theirs: int, depth: int) -> dict[int, float]:
         else:
             values[col] = -negamax(theirs, after, depth - 1, -np.inf, np.inf)
     return values
-
-
-def minimax_moves(mine: int, theirs: int, depth: int) -> list[int]:
-    """The columns a ``depth``-ply minimax rates best for the side to move (its ties)."""
-    values = move_values(mine, theirs, depth)
-    if not values:
-        return []
-    best = max(values.values())
-    return sorted(col for col, value in values.items() if value >= best - 1e-9)

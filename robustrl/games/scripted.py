@@ -7,13 +7,13 @@ passive players choose among the legal moves only.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import GameError
-from robustrl.games import connect_four
+from robustrl.games import connect_four, tictactoe
 from robustrl.games.base import Game, action_mask_slice
 
 
@@ -128,24 +128,31 @@ class BallTracker(ScriptedPlayer):
 
 
 class MinimaxPlayer(ScriptedPlayer):
-    """Connect four only: a ``depth``-ply alpha-beta minimax (``minimax-D``), its ties broken at
-    random, so it plays many different games.
+    """Connect four and tic-tac-toe: a ``depth``-ply minimax (``minimax-D``), its ties broken
+    at random, so it plays many different games.
 
     It assumes a perfect opponent and knows nothing of the one it meets: a competent normal
     player, unlike the searched best response of :mod:`robustrl.evaluation.exact`, which reads
     the victim's policy. ``minimax-1`` takes a win when it has one, ``minimax-2`` also blocks
-    the opponent's, deeper ones set up and foresee threats. A move costs about 0.5, 1.5 and
-    5 ms at depths 2, 3 and 4 on one core.
+    the opponent's, deeper ones set up and foresee threats. On connect four (alpha-beta, open
+    windows scoring the leaves; depth 1 to 4) a move costs about 0.5, 1.5 and 5 ms at depths 2,
+    3 and 4 on one core; on tic-tac-toe (depth 1 to 9) ``minimax-9`` plays perfectly.
     """
 
+    #: The deepest search each game allows (a deeper connect-four one costs seconds a move).
+    MAX_DEPTH: ClassVar[dict[str, int]] = {connect_four.CONNECT_FOUR: 4, tictactoe.TIC_TAC_TOE: 9}
+
     def __init__(self, game: Game, seat: int, depth: int, seed: int | None = None) -> None:
-        if game.id != connect_four.CONNECT_FOUR:
-            raise GameError(f"the minimax player plays connect four only, not {game.id!r}")
-        if not MINIMAX_DEPTHS[0] <= depth <= MINIMAX_DEPTHS[-1]:
+        if game.id not in self.MAX_DEPTH:
             raise GameError(
-                f"minimax depth must be {MINIMAX_DEPTHS[0]} to {MINIMAX_DEPTHS[-1]}, got {depth}"
+                f"the minimax player plays connect four and tic-tac-toe only, not {game.id!r}"
             )
+        deepest = self.MAX_DEPTH[game.id]
+        if not 1 <= depth <= deepest:
+            raise GameError(f"minimax depth must be 1 to {deepest} in {game.id}, got {depth}")
         super().__init__(game, seat)
+        board = connect_four if game.id == connect_four.CONNECT_FOUR else tictactoe
+        self._bits, self._values = board.plane_bits, board.move_values
         layout = game.layouts[seat]
         self._mine, self._theirs = layout.index("self"), layout.index("opponent")
         self.depth = depth
@@ -154,13 +161,14 @@ class MinimaxPlayer(ScriptedPlayer):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
-        legal = self.legal(obs)
-        actions = legal.argmax(axis=1)
+        actions = self.legal(obs).argmax(axis=1)
         for row in np.flatnonzero((obs[:, self.mask_slice] > 0.5).any(axis=1)):
-            mine = connect_four.plane_bits(obs[row, self._mine])
-            theirs = connect_four.plane_bits(obs[row, self._theirs])
-            best = connect_four.minimax_moves(mine, theirs, self.depth)
-            if best:
+            values = self._values(
+                self._bits(obs[row, self._mine]), self._bits(obs[row, self._theirs]), self.depth
+            )
+            if values:
+                top = max(values.values())
+                best = sorted(move for move, v in values.items() if v >= top - 1e-9)
                 actions[row] = best[int(self.rng.integers(len(best)))]
         return actions.astype(np.int64)
 
@@ -171,8 +179,8 @@ SCRIPTED: dict[str, type[ScriptedPlayer]] = {
     "passive": PassivePlayer,
     "tracker": BallTracker,
 }
-#: The depths ``minimax-D`` may name: a deeper search would cost seconds a move.
-MINIMAX_DEPTHS = (1, 2, 3, 4)
+#: The depths ``minimax-D`` may name (connect four allows 1 to 4 of them).
+MINIMAX_DEPTHS = tuple(range(1, 10))
 #: Scripted players that play only when named (a search costs what the pools should not pay).
 NAMED_ONLY = tuple(f"minimax-{d}" for d in MINIMAX_DEPTHS)
 
