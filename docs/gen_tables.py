@@ -431,6 +431,26 @@ def saved_table(name: str) -> str:
     return d["table"].strip() + f"\n\n{_source(name)} Made with `{d['command']}`."
 
 
+def versus_table(name: str) -> str:
+    """Final victims against named opponents (``final_victims_vs.py``): one row per victim,
+    then each label's mean over its defense seeds."""
+    d = _load(name)
+    opponents = d["opponents"]
+    lines = [
+        "| victim | defense seed | " + " | ".join(f"win rate vs `{o}`" for o in opponents) + " |",
+        "|---|---|" + "---|" * len(opponents),
+    ]
+    for r in d["rows"]:
+        seed = "" if r["seed"] == "-" else r["seed"]
+        cells = " | ".join(f"{r['win_rate'][o]:.3f}" for o in opponents)
+        lines.append(f"| {r['label']} | {seed} | {cells} |")
+    for label, means in d["means"].items():
+        if label != "original":
+            cells = " | ".join(f"**{means[o]:.3f}**" for o in opponents)
+            lines.append(f"| {label}: mean over seeds | | {cells} |")
+    return "\n".join(lines) + f"\n\n{_source(name)} Made with `{d['command']}`."
+
+
 def games_table(name: str) -> str:
     """The verdicts after k games a held-out study saved (``detection_heldout.py``)."""
     d = _load(name)
@@ -834,6 +854,10 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-c4-long-confirm-search": lambda: search_table(
         "exact/c4-defense-search-long-confirm.json"
     ),
+    "psro-c4-minimax": lambda: study_table("defense/c4-minimax.json"),
+    "psro-c4-minimax-rounds": lambda: rounds_table("defense/c4-minimax.json"),
+    "psro-c4-minimax-search": lambda: search_table("exact/c4-defense-search-minimax.json"),
+    "psro-c4-minimax-vs": lambda: versus_table("defense/c4-minimax-vs-search.json"),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
