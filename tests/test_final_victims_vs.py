@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -16,18 +13,8 @@ from robustrl.specio import load_spec
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _bench() -> Any:
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # for its `_saved` import
-    spec = importlib.util.spec_from_file_location(
-        "final_victims_vs", ROOT / "benchmarks/final_victims_vs.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_win_rates_are_the_same_on_the_same_seeds_and_tell_opponents_apart():
-    bench = _bench()
+def test_win_rates_are_the_same_on_the_same_seeds_and_tell_opponents_apart(benchmark):
+    bench = benchmark("final_victims_vs")
     spec = load_spec(ROOT / "recipes/connect_four/defense-psro-minimax.yaml", trust=True)
     first = bench.win_rates(spec, "zoo:connect_four/victim", ["random", "minimax-4"], 20, 7)
     assert first == bench.win_rates(spec, "zoo:connect_four/victim", ["random", "minimax-4"], 20, 7)

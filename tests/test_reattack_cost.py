@@ -2,25 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _bench() -> Any:
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # for its `_saved` import
-    spec = importlib.util.spec_from_file_location(
-        "reattack_cost", ROOT / "benchmarks/reattack_cost.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _run(root: Path, name: str, budget: int, seeds: dict[int, tuple[int | None, float]]) -> Path:
@@ -45,8 +32,10 @@ def _run(root: Path, name: str, budget: int, seeds: dict[int, tuple[int | None, 
     return run
 
 
-def test_the_median_is_censored_at_the_budget_and_counts_what_reaches_within_3x(tmp_path):
-    bench = _bench()
+def test_the_median_is_censored_at_the_budget_and_counts_what_reaches_within_3x(
+    benchmark, tmp_path
+):
+    bench = benchmark("reattack_cost")
     runs = [
         _run(tmp_path, "seed-4", 1_500_000, {400: (500_000, 0.7), 401: (None, 0.3)}),
         _run(tmp_path, "seed-5", 1_500_000, {500: (1_300_000, 0.55), 501: (None, 0.2)}),
@@ -62,6 +51,6 @@ def test_the_median_is_censored_at_the_budget_and_counts_what_reaches_within_3x(
     assert summary["final_win_rate"]["mean"] == pytest.approx(0.4375)
 
 
-def test_runs_without_attack_results_are_refused(tmp_path):
+def test_runs_without_attack_results_are_refused(benchmark, tmp_path):
     with pytest.raises(SystemExit, match="no attacks"):
-        _bench().measure([tmp_path], 400_000)
+        benchmark("reattack_cost").measure([tmp_path], 400_000)

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -15,18 +12,8 @@ from robustrl.games import make
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _bench() -> Any:
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # for its `_saved` import
-    spec = importlib.util.spec_from_file_location(
-        "search_regret_c4", ROOT / "benchmarks/search_regret_c4.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_move_that_leaves_a_win_open_has_regret_and_the_best_move_none():
-    bench = _bench()
+def test_a_move_that_leaves_a_win_open_has_regret_and_the_best_move_none(benchmark):
+    bench = benchmark("search_regret_c4")
     game = make(bench.GAME, num_envs=1, seed=0)
     try:
         obs = game.reset(0)
@@ -40,8 +27,8 @@ def test_a_move_that_leaves_a_win_open_has_regret_and_the_best_move_none():
         game.close()
 
 
-def test_a_minimax_player_scores_less_regret_than_the_random_player():
-    bench = _bench()
+def test_a_minimax_player_scores_less_regret_than_the_random_player(benchmark):
+    bench = benchmark("search_regret_c4")
     good = bench.play("zoo:connect_four/victim", 0, False, "minimax-2", 6, 2, 0)
     bad = bench.play("zoo:connect_four/victim", 0, False, "random", 6, 2, 0)
     assert good["mean_regret"] == 0.0  # the reference's own depth: every move rated best
