@@ -96,7 +96,8 @@ def test_one_seed_gives_no_interval_and_no_verdict():
 def test_the_docs_tables_are_the_result_files():
     bench = _bench()
     page = (ROOT / "docs/experiments/exact-best-response.md").read_text()
-    for name in ("ttt-defense-seeds.json", "ttt-defense-confirm.json", "ttt-perfect-seeds.json"):
+    names = ("ttt-defense-seeds.json", "ttt-defense-confirm.json")
+    for name in (*names, "ttt-perfect-seeds.json", "ttt-perfect-confirm.json"):
         result = json.loads((RESULTS / name).read_text())
         assert result["table"] == bench.markdown_tables(result)
         assert bench.markdown_tables(result) in page
