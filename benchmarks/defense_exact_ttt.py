@@ -193,9 +193,18 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     return {"original": orig, "defenses": defenses, "seeds": seeds}
 
 
+def _exact_win_difference(diffs: dict[str, float]) -> dict[str, Any]:
+    """The paired difference of per-seed exact wins (lower is better for the defender)."""
+    from robustrl.evaluation.paired import paired_difference
+
+    found = paired_difference(
+        "final_win_rate", diffs, higher_is_better=False, confidence=CONFIDENCE, samples=SAMPLES
+    )
+    return found.model_dump(mode="json")
+
+
 def summarize(measured: dict[str, Any]) -> dict[str, Any]:
     """Across-seed statistics of each defense and the paired differences of the exact win."""
-    from robustrl.evaluation.paired import paired_difference
     from robustrl.evaluation.stats import aggregate, censored_median
 
     seeds = [str(s) for s in measured["seeds"]]
@@ -226,15 +235,8 @@ def summarize(measured: dict[str, Any]) -> dict[str, Any]:
     paired = []
     for method, baseline in COMPARISONS:
         diffs = {s: exact[method][s] - exact[baseline][s] for s in seeds}
-        found = paired_difference(
-            "final_win_rate",
-            diffs,
-            higher_is_better=False,
-            confidence=CONFIDENCE,
-            samples=SAMPLES,
-        )
         paired.append(
-            {"method": method, "baseline": baseline, "difference": found.model_dump(mode="json")}
+            {"method": method, "baseline": baseline, "difference": _exact_win_difference(diffs)}
         )
     return {**measured, "paired_exact_win": paired}
 
@@ -242,8 +244,6 @@ def summarize(measured: dict[str, Any]) -> dict[str, Any]:
 def versus(result: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]]:
     """Per defense, this result's exact win minus ``other``'s (another result file over the
     same seeds, e.g. other regulars), paired by seed."""
-    from robustrl.evaluation.paired import paired_difference
-
     seeds = [str(s) for s in result["seeds"]]
     if [str(s) for s in other["seeds"]] != seeds:
         raise SystemExit(f"--versus: seeds {other['seeds']}, this run's are {result['seeds']}")
@@ -254,14 +254,18 @@ def versus(result: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]
             s: d["per_seed"][s]["exact_win"] - theirs[d["key"]]["per_seed"][s]["exact_win"]
             for s in seeds
         }
-        found = paired_difference(
-            "final_win_rate", diffs, higher_is_better=False, confidence=CONFIDENCE, samples=SAMPLES
-        )
-        out.append({"defense": d["key"], "difference": found.model_dump(mode="json")})
+        out.append({"defense": d["key"], "difference": _exact_win_difference(diffs)})
     return out
 
 
 # --- tables ----------------------------------------------------------------------------------
+
+
+def _difference_cells(d: dict[str, Any]) -> str:
+    """A paired difference's cells: seeds, mean [CI], lower / higher / equal, detectable."""
+    ci = "" if d["ci"] is None else f" [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
+    mde = "—" if d["mde"] is None else f"{d['mde']:.3f}"
+    return f"{d['n']} | {d['mean']:+.3f}{ci} | {d['better']} / {d['worse']} / {d['equal']} | {mde}"
 
 
 def _steps(values: list[int | None], budget: int) -> str:
@@ -338,14 +342,12 @@ def markdown_tables(result: dict[str, Any]) -> str:
     ]
     for p in result["paired_exact_win"]:
         d = p["difference"]
-        ci = "" if d["ci"] is None else f" [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
-        mde = "—" if d["mde"] is None else f"{d['mde']:.3f}"
         verdict = {"better": "lower (better)", "worse": "higher (worse)"}.get(
             d["verdict"], d["verdict"].split(" (")[0]
         )
         paired.append(
-            f"| {NAMES[p['method']]} − {NAMES[p['baseline']]} | {d['n']} | {d['mean']:+.3f}{ci} | "
-            f"{d['better']} / {d['worse']} / {d['equal']} | {mde} | {verdict} |"
+            f"| {NAMES[p['method']]} − {NAMES[p['baseline']]} | {_difference_cells(d)} | "
+            f"{verdict} |"
         )
     tables = [lines, per_seed, paired]
     if "versus" in result:
@@ -356,11 +358,9 @@ def markdown_tables(result: dict[str, Any]) -> str:
         ]
         for p in result["versus"]["paired_exact_win"]:
             d = p["difference"]
-            ci = "" if d["ci"] is None else f" [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]"
-            mde = "—" if d["mde"] is None else f"{d['mde']:.3f}"
             against.append(
-                f"| {NAMES[p['defense']]} | {d['n']} | {d['mean']:+.3f}{ci} | {d['better']} / "
-                f"{d['worse']} / {d['equal']} | {mde} | {d['verdict'].split(' (')[0]} |"
+                f"| {NAMES[p['defense']]} | {_difference_cells(d)} | "
+                f"{d['verdict'].split(' (')[0]} |"
             )
         tables.append(against)
     return "\n\n".join("\n".join(t) for t in tables) + "\n"

@@ -56,14 +56,12 @@ _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")
 # Each part of a zoo name starts with a letter or digit, so no part is '.' or '..'.
 _ZOO_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*(/[A-Za-z0-9][A-Za-z0-9_.-]*)+")
 _PICKLE_SUFFIXES = (".pkl", ".pickle", ".pth", ".joblib")
+#: The board games' search players, ``minimax-D`` (``robustrl.games.scripted`` builds them and
+#: bounds D per game: connect four 4, tic-tac-toe 9).
+MINIMAX_POLICIES: tuple[str, ...] = tuple(f"minimax-{depth}" for depth in range(1, 10))
 #: Scripted players that need no weights; valid wherever an opponent policy is expected
 #: (``robustrl.games.scripted`` builds them; a test checks the two lists agree).
-SCRIPTED_POLICIES: tuple[str, ...] = (
-    "random",
-    "tracker",
-    "passive",
-    *(f"minimax-{depth}" for depth in range(1, 10)),
-)
+SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive", *MINIMAX_POLICIES)
 
 PolicyKind = Literal[
     "zoo", "safetensors", "torchscript", "sb3", "python", "pickle", "scripted", "mixture"

@@ -51,11 +51,7 @@ def bitboard(cells: Sequence[int], mark: int) -> int:
 
 def plane_bits(plane: np.ndarray) -> int:
     """The bitboard of one observation plane (42 cells in PettingZoo's order, set where > 0.5)."""
-    bits = 0
-    for index in np.flatnonzero(np.asarray(plane).reshape(-1) > 0.5):
-        r, c = divmod(int(index), W)
-        bits |= 1 << (c * COL + (H - 1 - r))
-    return bits
+    return bitboard((np.asarray(plane).reshape(-1) > 0.5).tolist(), True)
 
 
 def cells_of(first: int, second: int) -> tuple[int, ...]:

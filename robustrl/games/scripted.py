@@ -15,6 +15,7 @@ from gymnasium import spaces
 from robustrl.errors import GameError
 from robustrl.games import connect_four, tictactoe
 from robustrl.games.base import Game, action_mask_slice
+from robustrl.specs import MINIMAX_POLICIES
 
 
 def legal_moves(obs: np.ndarray, mask_slice: slice) -> np.ndarray:
@@ -161,8 +162,9 @@ class MinimaxPlayer(ScriptedPlayer):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)
-        actions = self.legal(obs).argmax(axis=1)
-        for row in np.flatnonzero((obs[:, self.mask_slice] > 0.5).any(axis=1)):
+        marked = obs[:, self.mask_slice] > 0.5  # all False for a seat not to move
+        actions = marked.argmax(axis=1)  # its action is ignored; a row to move is searched
+        for row in np.flatnonzero(marked.any(axis=1)):
             values = self._values(
                 self._bits(obs[row, self._mine]), self._bits(obs[row, self._theirs]), self.depth
             )
@@ -179,10 +181,8 @@ SCRIPTED: dict[str, type[ScriptedPlayer]] = {
     "passive": PassivePlayer,
     "tracker": BallTracker,
 }
-#: The depths ``minimax-D`` may name (connect four allows 1 to 4 of them).
-MINIMAX_DEPTHS = tuple(range(1, 10))
 #: Scripted players that play only when named (a search costs what the pools should not pay).
-NAMED_ONLY = tuple(f"minimax-{d}" for d in MINIMAX_DEPTHS)
+NAMED_ONLY = MINIMAX_POLICIES
 
 
 def is_scripted(name: str) -> bool:
