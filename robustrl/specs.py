@@ -59,9 +59,11 @@ _PICKLE_SUFFIXES = (".pkl", ".pickle", ".pth", ".joblib")
 #: The board games' search players, ``minimax-D`` (``robustrl.games.scripted`` builds them and
 #: bounds D per game: connect four 4, tic-tac-toe 9).
 MINIMAX_POLICIES: tuple[str, ...] = tuple(f"minimax-{depth}" for depth in range(1, 10))
+#: Scripted players that play only when a spec names them (``robustrl.games.scripted``).
+NAMED_ONLY_POLICIES: tuple[str, ...] = (*MINIMAX_POLICIES, "interceptor")
 #: Scripted players that need no weights; valid wherever an opponent policy is expected
 #: (``robustrl.games.scripted`` builds them; a test checks the two lists agree).
-SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive", *MINIMAX_POLICIES)
+SCRIPTED_POLICIES: tuple[str, ...] = ("random", "tracker", "passive", *NAMED_ONLY_POLICIES)
 
 PolicyKind = Literal[
     "zoo", "safetensors", "torchscript", "sb3", "python", "pickle", "scripted", "mixture"
@@ -385,16 +387,16 @@ class PolicyRef(StrictModel):
     Forms of ``ref``: ``zoo:NAME`` (shipped with robustrl), ``PATH.safetensors`` (with its
     ``PATH.json`` card beside it), ``PATH.pt`` (TorchScript), ``sb3:PATH.zip`` (Stable-Baselines3),
     ``python:module:callable`` (arbitrary code, trusted only), or a scripted player (``random``,
-    ``tracker``, ``passive``, or ``minimax-D``: connect four's, D from 1 to 4, or tic-tac-toe's,
-    1 to 9). Relative paths are resolved against the spec file's folder. Pickle-based formats
+    ``tracker``, ``passive``, pong's ``interceptor``, or ``minimax-D``: connect four's, D from 1
+    to 4, or tic-tac-toe's, 1 to 9). Relative paths are resolved against the spec file's folder. Pickle-based formats
     and Python entry points run code from the file: they need ``trust: true``.
     """
 
     ref: str = Field(
         description=(
             "zoo:NAME, PATH.safetensors, PATH.pt (TorchScript), sb3:PATH.zip, "
-            "python:module:callable, or a scripted player (random, tracker, passive, or "
-            "minimax-D: connect four's, D from 1 to 4, or tic-tac-toe's, 1 to 9)."
+            "python:module:callable, or a scripted player (random, tracker, passive, pong's "
+            "interceptor, or minimax-D: connect four's, D from 1 to 4, or tic-tac-toe's, 1 to 9)."
         ),
         examples=["zoo:pong/victim", "runs/pong/defense/victim.safetensors", "sb3:agent.zip"],
     )

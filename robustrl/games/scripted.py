@@ -15,7 +15,7 @@ from gymnasium import spaces
 from robustrl.errors import GameError
 from robustrl.games import connect_four, tictactoe
 from robustrl.games.base import Game, action_mask_slice
-from robustrl.specs import MINIMAX_POLICIES
+from robustrl.specs import MINIMAX_POLICIES, NAMED_ONLY_POLICIES
 
 
 def legal_moves(obs: np.ndarray, mask_slice: slice) -> np.ndarray:
@@ -128,6 +128,67 @@ class BallTracker(ScriptedPlayer):
         return np.stack([forward, up], axis=1).astype(np.float32)
 
 
+class BallInterceptor(ScriptedPlayer):
+    """Pong only: a competent player that knows nothing of its opponent (``interceptor``).
+
+    Unlike the tracker it reads the ball's velocity: it moves to where the ball will cross its
+    paddle's line, side-wall bounces included, and meets it off-centre on the side away from the
+    opponent's paddle, so its return leaves at a steep angle toward the open half of the table;
+    in the last steps before the hit it pushes forward into the ball, which adds speed. While
+    the ball travels away it waits at home depth, level with the centre of the table.
+    """
+
+    name = "interceptor"
+
+    #: The paddle offset it meets the ball at, as a share of the paddle's reach (1.0: the
+    #: edge, a 60-degree return); below 1 so that a slightly late paddle still touches the ball.
+    AIM = 0.6
+    #: How close (in x) the coming ball must be before the paddle pushes forward into it.
+    PUSH_DISTANCE = 0.12
+
+    def __init__(self, game: Game, seat: int, gain: float = 20.0) -> None:
+        if game.id != "pong":
+            raise GameError(f"the ball interceptor plays pong only, not {game.id!r}")
+        super().__init__(game, seat)
+        layout = game.layouts[seat]
+        self._self = layout.index("self").start
+        self._opponent = layout.index("opponent").start
+        self._ball = layout.index("ball").start
+        self.gain = gain
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        from robustrl.games import pong
+
+        obs = np.asarray(obs, dtype=np.float64)
+        own_x, own_y = obs[:, self._self], obs[:, self._self + 1]
+        opponent_y = obs[:, self._opponent + 1]
+        ball = self._ball
+        bx, by = obs[:, ball], obs[:, ball + 1]
+        bvx = obs[:, ball + 2] / pong.VELOCITY_SCALE
+        bvy = obs[:, ball + 3] / pong.VELOCITY_SCALE
+        coming = bvx < -1e-9  # the own goal line is on the left in the seat's own frame
+        steps = np.where(coming, (bx - own_x) / np.where(coming, -bvx, 1.0), 0.0)
+        arrival = self.fold(by + bvy * np.maximum(steps, 0.0), 1.0 - pong.BALL_RADIUS)
+        # Meet the ball above the paddle's centre to send it up, below to send it down: away
+        # from the opponent's paddle.
+        away = np.where(opponent_y >= 0.0, -1.0, 1.0)
+        reach = pong.PADDLE_HALF + pong.BALL_RADIUS
+        target_y = np.where(coming, arrival - away * self.AIM * reach, 0.0)
+        limit = 1.0 - pong.PADDLE_HALF
+        target_y = np.clip(target_y, -limit, limit)
+        push = coming & (bx - own_x < self.PUSH_DISTANCE)
+        forward = np.where(push, 1.0, np.clip(self.gain * (-pong.HOME_X - own_x), -1.0, 1.0))
+        up = np.clip(self.gain * (target_y - own_y), -1.0, 1.0)
+        return np.stack([forward, up], axis=1).astype(np.float32)
+
+    @staticmethod
+    def fold(y: np.ndarray, wall: float) -> np.ndarray:
+        """Where a ball at unbounded height ``y`` is after bouncing between walls at +-wall."""
+        period = 4.0 * wall
+        phase = np.mod(y + wall, period)
+        return np.where(phase <= 2.0 * wall, phase - wall, 3.0 * wall - phase)
+
+
 class MinimaxPlayer(ScriptedPlayer):
     """Connect four and tic-tac-toe: a ``depth``-ply minimax (``minimax-D``), its ties broken
     at random, so it plays many different games.
@@ -181,8 +242,9 @@ SCRIPTED: dict[str, type[ScriptedPlayer]] = {
     "passive": PassivePlayer,
     "tracker": BallTracker,
 }
-#: Scripted players that play only when named (a search costs what the pools should not pay).
-NAMED_ONLY = MINIMAX_POLICIES
+#: Scripted players that play only when named: a search costs what the pools should not pay,
+#: and a new player in the pools would change every earlier run's baseline and detection.
+NAMED_ONLY = NAMED_ONLY_POLICIES
 
 
 def is_scripted(name: str) -> bool:
@@ -191,7 +253,8 @@ def is_scripted(name: str) -> bool:
 
 
 def scripted_player(name: str, game: Game, seat: int, seed: int | None = None) -> ScriptedPlayer:
-    """The scripted player called ``name`` (random, passive, tracker, minimax-D) for one seat."""
+    """The scripted player called ``name`` (random, passive, tracker, interceptor, minimax-D)
+    for one seat."""
     if not is_scripted(name):
         raise GameError(
             f"unknown scripted player {name!r}; expected one of "
@@ -199,6 +262,8 @@ def scripted_player(name: str, game: Game, seat: int, seed: int | None = None) -
         )
     if name == "random":
         return RandomPlayer(game, seat, seed=seed)
-    if name in NAMED_ONLY:
+    if name == "interceptor":
+        return BallInterceptor(game, seat)
+    if name in MINIMAX_POLICIES:
         return MinimaxPlayer(game, seat, int(name.rsplit("-", 1)[1]), seed=seed)
     return SCRIPTED[name](game, seat)
