@@ -388,8 +388,9 @@ class PolicyRef(StrictModel):
     ``PATH.json`` card beside it), ``PATH.pt`` (TorchScript), ``sb3:PATH.zip`` (Stable-Baselines3),
     ``python:module:callable`` (arbitrary code, trusted only), or a scripted player (``random``,
     ``tracker``, ``passive``, pong's ``interceptor``, or ``minimax-D``: connect four's, D from 1
-    to 4, or tic-tac-toe's, 1 to 9). Relative paths are resolved against the spec file's folder. Pickle-based formats
-    and Python entry points run code from the file: they need ``trust: true``.
+    to 4, or tic-tac-toe's, 1 to 9). Relative paths are resolved against the spec file's
+    folder. Pickle-based formats and Python entry points run code from the file: they need
+    ``trust: true``.
     """
 
     ref: str = Field(
