@@ -877,6 +877,17 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "psro-c4-minimax-rounds": lambda: rounds_table("defense/c4-minimax.json"),
     "psro-c4-minimax-search": lambda: search_table("exact/c4-defense-search-minimax.json"),
     "psro-c4-minimax-vs": lambda: versus_table("defense/c4-minimax-vs-search.json"),
+    "psro-pong-interceptor": lambda: study_table("defense/pong-interceptor.json"),
+    "psro-pong-interceptor-rounds": lambda: rounds_table("defense/pong-interceptor.json"),
+    "psro-pong-interceptor-vs": lambda: versus_table("defense/pong-interceptor-vs.json"),
+    "psro-pong-interceptor-confirm": lambda: study_table("defense/pong-interceptor-confirm.json"),
+    "psro-pong-interceptor-confirm-vs": lambda: versus_table(
+        "defense/pong-interceptor-confirm-vs.json"
+    ),
+    "psro-pong-psro-interceptor": lambda: study_table("defense/pong-psro-interceptor.json"),
+    "psro-pong-psro-interceptor-vs": lambda: versus_table(
+        "defense/pong-psro-interceptor-vs.json"
+    ),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
