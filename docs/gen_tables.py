@@ -885,9 +885,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
         "defense/pong-interceptor-confirm-vs.json"
     ),
     "psro-pong-psro-interceptor": lambda: study_table("defense/pong-psro-interceptor.json"),
-    "psro-pong-psro-interceptor-vs": lambda: versus_table(
-        "defense/pong-psro-interceptor-vs.json"
-    ),
+    "psro-pong-psro-interceptor-vs": lambda: versus_table("defense/pong-psro-interceptor-vs.json"),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
     "detection-pong-ablations": lambda: saved_table("detection/pong-ablations.json"),
