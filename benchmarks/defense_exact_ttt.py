@@ -142,8 +142,14 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
     game = GameSpec.model_validate(GAME, context={"trust": True})
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    chosen = [d for d in DEFENSES if d[0] in args.defenses]
     summaries = {}
-    for method, mixes in (("population", [0.0, 0.5]), ("psro", [0.5])):
+    for method in ("population", "psro"):
+        mixes = [mix for _, _, m, mix in chosen if m == method]
+        if method == "population" and not mixes:
+            mixes = [0.0]  # the population run also measures the original victim
+        if not mixes:
+            continue
         run = args.out / method
         spec = audit_spec(
             method, mixes, args.steps, args.rounds, args.first_seed, args.seeds, args.regulars
@@ -158,7 +164,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             "rl_budget": original.budget,
         }
     defenses = []
-    for key, label, method, mix in DEFENSES:
+    for key, label, method, mix in chosen:
         run, summary = summaries[method]
         row = summary.row(mix)
         per_seed: dict[str, dict[str, Any]] = {}
@@ -234,6 +240,8 @@ def summarize(measured: dict[str, Any]) -> dict[str, Any]:
         d["across_seeds"] = across
     paired = []
     for method, baseline in COMPARISONS:
+        if method not in exact or baseline not in exact:
+            continue
         diffs = {s: exact[method][s] - exact[baseline][s] for s in seeds}
         paired.append(
             {"method": method, "baseline": baseline, "difference": _exact_win_difference(diffs)}
@@ -250,6 +258,8 @@ def versus(result: dict[str, Any], other: dict[str, Any]) -> list[dict[str, Any]
     theirs = {d["key"]: d for d in other["defenses"]}
     out = []
     for d in result["defenses"]:
+        if d["key"] not in theirs:
+            continue
         diffs = {
             s: d["per_seed"][s]["exact_win"] - theirs[d["key"]]["per_seed"][s]["exact_win"]
             for s in seeds
@@ -382,11 +392,21 @@ def main(argv: list[str] | None = None) -> int:
         help="The training regulars, comma-separated (default random; minimax-9 plays perfectly).",
     )
     parser.add_argument(
+        "--defenses",
+        type=lambda text: tuple(text.split(",")),
+        default=tuple(d[0] for d in DEFENSES),
+        help="The defenses to run and measure, comma-separated: control, population, psro "
+        "(default all three).",
+    )
+    parser.add_argument(
         "--versus",
         type=Path,
         help="Another result file over the same seeds: each defense's exact win paired against it.",
     )
     args = parser.parse_args(argv)
+    unknown = set(args.defenses) - {d[0] for d in DEFENSES}
+    if unknown or not args.defenses:
+        parser.error(f"--defenses: expected some of control, population, psro, got {args.defenses}")
     if args.table is not None:
         saved = json.loads(args.table.read_text())
         if "defenses" not in saved:

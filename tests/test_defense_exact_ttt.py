@@ -122,3 +122,20 @@ def test_versus_pairs_each_defense_with_another_file_by_seed():
     theirs["seeds"] = [9, 8, 7, 6]
     with pytest.raises(SystemExit, match="seeds"):
         bench.versus(mine, theirs)
+
+
+def test_a_subset_of_defenses_compares_only_what_it_measured():
+    bench = _bench()
+    measured = _measured({"control": [0.2, 0.1], "population": [0.5] * 2, "psro": [0.6] * 2})
+    measured["defenses"] = [d for d in measured["defenses"] if d["key"] == "control"]
+    result = bench.summarize(measured)
+    assert {(p["method"], p["baseline"]) for p in result["paired_exact_win"]} == {
+        ("control", "original")
+    }
+    everything = bench.summarize(
+        _measured({"control": [0.4, 0.3], "population": [0.5] * 2, "psro": [0.6] * 2})
+    )
+    found = {p["defense"]: p["difference"]["mean"] for p in bench.versus(result, everything)}
+    assert found == {"control": pytest.approx(-0.2)}
+    with pytest.raises(SystemExit):
+        bench.main(["--defenses", "control,nash", "--out", "x", "--save", "y"])
