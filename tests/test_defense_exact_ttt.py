@@ -97,7 +97,7 @@ def test_the_docs_tables_are_the_result_files():
     bench = _bench()
     page = (ROOT / "docs/experiments/exact-best-response.md").read_text()
     names = ("ttt-defense-seeds.json", "ttt-defense-confirm.json")
-    perfect = ("seeds", "confirm", "long", "long-confirm", "8", "8-confirm")
+    perfect = ("seeds", "confirm", "long", "long-confirm", "8", "8-confirm", "10", "10-confirm")
     for name in (*names, *(f"ttt-perfect-{p}.json" for p in perfect)):
         result = json.loads((RESULTS / name).read_text())
         assert result["table"] == bench.markdown_tables(result)
