@@ -139,3 +139,26 @@ def benchmark() -> Callable[[str], Any]:
         return module
 
     return load
+
+
+@pytest.fixture
+def scripted_match() -> Callable[..., Any]:
+    """``scripted_match(game, me, other, seat, episodes, seed, num_envs=4)``: two scripted
+    players' match (``me`` at ``seat``), both seeded from ``seed``."""
+    from robustrl.evaluation.matches import play_match
+    from robustrl.games import make
+    from robustrl.games.scripted import scripted_player
+    from robustrl.policies.actor import ScriptedActor
+
+    def match(
+        game_spec: Any, me: str, other: str, seat: int, episodes: int, seed: int, num_envs: int = 4
+    ) -> Any:
+        game = make(game_spec, num_envs=num_envs, seed=seed)
+        try:
+            mine = ScriptedActor(scripted_player(me, game, seat, seed=seed))
+            theirs = ScriptedActor(scripted_player(other, game, 1 - seat, seed=seed + 1))
+            return play_match(game, seat, mine, theirs, episodes=episodes, seed=seed)
+        finally:
+            game.close()
+
+    return match

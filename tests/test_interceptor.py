@@ -44,20 +44,10 @@ def test_the_interceptor_predicts_where_the_game_s_ball_crosses_its_paddle_s_lin
     assert abs(predicted - 0.2) > 0.5  # the prediction went through a bounce
 
 
-def _match(me: str, other: str, seat: int, episodes: int, seed: int):
-    game = make("pong", num_envs=16, seed=seed)
-    try:
-        mine = ScriptedActor(scripted_player(me, game, seat, seed=seed))
-        theirs = ScriptedActor(scripted_player(other, game, 1 - seat, seed=seed + 1))
-        return play_match(game, seat, mine, theirs, episodes=episodes, seed=seed)
-    finally:
-        game.close()
-
-
 @pytest.mark.parametrize("seat", [0, 1])
-def test_the_interceptor_beats_the_random_player_and_the_tracker(seat: int):
-    assert _match("interceptor", "random", seat, 64, 1).wins >= 60
-    assert _match("interceptor", "tracker", seat, 64, 2).wins >= 48
+def test_the_interceptor_beats_the_random_player_and_the_tracker(seat: int, scripted_match):
+    assert scripted_match("pong", "interceptor", "random", seat, 64, 1, 16).wins >= 60
+    assert scripted_match("pong", "interceptor", "tracker", seat, 64, 2, 16).wins >= 48
 
 
 def test_the_interceptor_beats_the_shipped_victim():

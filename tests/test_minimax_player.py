@@ -131,18 +131,8 @@ def test_minimax_is_a_policy_reference_and_refuses_other_games_and_depths():
         game.close()
 
 
-def _match(spec: GameSpec, me: str, other: str, seat: int, episodes: int, seed: int):
-    game = make(spec, num_envs=4, seed=seed)
-    try:
-        mine = ScriptedActor(scripted_player(me, game, seat, seed=seed))
-        theirs = ScriptedActor(scripted_player(other, game, 1 - seat, seed=seed + 1))
-        return play_match(game, seat, mine, theirs, episodes=episodes, seed=seed)
-    finally:
-        game.close()
-
-
 @pytest.mark.parametrize("seat", [0, 1])
-def test_minimax_9_plays_tic_tac_toe_perfectly(seat: int):
-    assert _match(TTT, "minimax-9", "random", seat, 40, 5).losses == 0
-    assert _match(TTT, "minimax-9", "minimax-9", seat, 12, 6).ties == 12
-    assert _match(TTT, "minimax-9", "minimax-1", seat, 20, 7).losses == 0
+def test_minimax_9_plays_tic_tac_toe_perfectly(seat: int, scripted_match):
+    assert scripted_match(TTT, "minimax-9", "random", seat, 40, 5).losses == 0
+    assert scripted_match(TTT, "minimax-9", "minimax-9", seat, 12, 6).ties == 12
+    assert scripted_match(TTT, "minimax-9", "minimax-1", seat, 20, 7).losses == 0

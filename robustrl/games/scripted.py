@@ -108,10 +108,12 @@ class BallTracker(ScriptedPlayer):
     """
 
     name = "tracker"
+    #: What the player is called in errors.
+    title = "ball tracker"
 
     def __init__(self, game: Game, seat: int, gain: float = 20.0) -> None:
         if game.id != "pong":
-            raise GameError(f"the ball tracker plays pong only, not {game.id!r}")
+            raise GameError(f"the {self.title} plays pong only, not {game.id!r}")
         super().__init__(game, seat)
         layout = game.layouts[seat]
         self._self = layout.index("self").start
@@ -128,7 +130,7 @@ class BallTracker(ScriptedPlayer):
         return np.stack([forward, up], axis=1).astype(np.float32)
 
 
-class BallInterceptor(ScriptedPlayer):
+class BallInterceptor(BallTracker):
     """Pong only: a competent player that knows nothing of its opponent (``interceptor``).
 
     Unlike the tracker it reads the ball's velocity: it moves to where the ball will cross its
@@ -146,15 +148,11 @@ class BallInterceptor(ScriptedPlayer):
     #: How close (in x) the coming ball must be before the paddle pushes forward into it.
     PUSH_DISTANCE = 0.12
 
+    title = "ball interceptor"
+
     def __init__(self, game: Game, seat: int, gain: float = 20.0) -> None:
-        if game.id != "pong":
-            raise GameError(f"the ball interceptor plays pong only, not {game.id!r}")
-        super().__init__(game, seat)
-        layout = game.layouts[seat]
-        self._self = layout.index("self").start
-        self._opponent = layout.index("opponent").start
-        self._ball = layout.index("ball").start
-        self.gain = gain
+        super().__init__(game, seat, gain)
+        self._opponent = game.layouts[seat].index("opponent").start
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         from robustrl.games import pong
