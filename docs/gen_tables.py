@@ -885,6 +885,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
         "defense/pong-interceptor-confirm-vs.json"
     ),
     "psro-pong-psro-interceptor": lambda: study_table("defense/pong-psro-interceptor.json"),
+    "psro-pong-interceptor-long": lambda: study_table("defense/pong-interceptor-long.json"),
+    "psro-pong-interceptor-long-vs": lambda: versus_table("defense/pong-interceptor-long-vs.json"),
     "psro-pong-psro-interceptor-vs": lambda: versus_table("defense/pong-psro-interceptor-vs.json"),
     # detection.md
     "detection-pong-audit": lambda: detection_table("detection/pong-detection-audit.json"),
