@@ -131,7 +131,6 @@ def row(victim: str, opponent: str, role: str, rounds: int, envs: int, seed: int
     lost = played.pop("lost_after_a_hit")
     hits = returnable(lost)
     low, high = wilson_interval(int(hits.sum()), len(hits)) if len(hits) else (None, None)
-    wins = played["wins"]
     # A fault or a missed serve is the victim's own error too: with the returnable balls, the
     # rounds it lost that a competent defender would not have.
     avoidable = played["faults"] + played["served_and_missed"] + int(hits.sum())
@@ -139,7 +138,7 @@ def row(victim: str, opponent: str, role: str, rounds: int, envs: int, seed: int
         "opponent": opponent,
         "role": role,
         **played,
-        "victim_win_rate": wins / rounds,
+        "victim_win_rate": played["wins"] / rounds,
         "lost_after_a_hit": len(lost),
         "returnable": int(hits.sum()),
         "returnable_share": float(hits.mean()) if len(hits) else None,
@@ -147,6 +146,27 @@ def row(victim: str, opponent: str, role: str, rounds: int, envs: int, seed: int
         "avoidable_per_round": avoidable / rounds,
         "avoidable_per_round_ci": list(wilson_interval(avoidable, rounds)),
     }
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """The result's table: one row per opponent (an adversary named by its attack and seed)."""
+
+    def share(value: float | None, ci: list[float | None]) -> str:
+        return "-" if value is None else f"{value:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+    lines = [
+        "| opponent | role | victim's win rate | lost after a hit | of those, returnable "
+        "| avoidable losses per round |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        name = r["opponent"].split("/attacks/")[-1].removesuffix("/adversary.safetensors")
+        lines.append(
+            f"| `{name}` | {r['role']} | {r['victim_win_rate']:.2f} | {r['lost_after_a_hit']} "
+            f"| {share(r['returnable_share'], r['returnable_ci'])} "
+            f"| {share(r['avoidable_per_round'], r['avoidable_per_round_ci'])} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -161,21 +181,18 @@ def main() -> None:
     args = parser.parse_args()
     players = [(ref, "normal") for ref in args.normal]
     players += [(ref, "adversary") for run in args.run for ref in adversaries(run)]
-    rows = []
-    print("| opponent | role | victim wins | losses after a hit | returnable | avoidable losses |")
-    print("|---|---|---|---|---|---|")
-    for ref, role in players:
-        r = row(args.victim, ref, role, args.rounds, args.envs, args.seed)
-        rows.append(r)
-        low, high = r["returnable_ci"]
-        share = "-" if low is None else f"{r['returnable_share']:.2f} [{low:.2f}, {high:.2f}]"
-        name = ref.split("/attacks/")[-1].removesuffix("/adversary.safetensors")
-        won = f"{r['victim_win_rate']:.2f}"
-        low, high = r["avoidable_per_round_ci"]
-        avoid = f"{r['avoidable_per_round']:.2f} [{low:.2f}, {high:.2f}]"
-        print(f"| {name} | {role} | {won} | {r['lost_after_a_hit']} | {share} | {avoid} |")
+    rows = [row(args.victim, ref, role, args.rounds, args.envs, args.seed) for ref, role in players]
+    table = markdown_table(rows)
+    print(table, end="")
     if args.save is not None:
-        save(args.save, "blame_pong.py", victim=args.victim, rounds=args.rounds, rows=rows)
+        save(
+            args.save,
+            "blame_pong.py",
+            victim=args.victim,
+            rounds=args.rounds,
+            rows=rows,
+            table=table,
+        )
 
 
 if __name__ == "__main__":

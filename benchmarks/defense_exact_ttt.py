@@ -136,7 +136,8 @@ def _psro_job(run: Path, seed: int) -> dict[str, Any]:
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
-    """Run (or reuse) the three defenses on the seeds and measure every final victim."""
+    """Run (or reuse) the chosen defenses (``--defenses``; the population run measures the
+    original victim, so it always runs) on the seeds and measure every final victim."""
     from robustrl import api
     from robustrl.specs import GameSpec
 

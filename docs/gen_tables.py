@@ -431,25 +431,6 @@ def saved_table(name: str) -> str:
     return d["table"].strip() + f"\n\n{_source(name)} Made with `{d['command']}`."
 
 
-def blame_table(name: str) -> str:
-    """The pong victim's lost rounds by cause (``blame_pong.py``): one row per opponent."""
-    d = _load(name)
-    lines = [
-        "| opponent | role | victim's win rate | lost after a hit | of those, returnable "
-        "| avoidable losses per round |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in d["rows"]:
-        name_ = r["opponent"].split("/attacks/")[-1].removesuffix("/adversary.safetensors")
-        share = "-" if r["returnable_share"] is None else f"{r['returnable_share']:.2f}"
-        avoid = f"{r['avoidable_per_round']:.2f}{_ci(r['avoidable_per_round_ci'], '{:.2f}')}"
-        lines.append(
-            f"| `{name_}` | {r['role']} | {r['victim_win_rate']:.2f} | {r['lost_after_a_hit']} "
-            f"| {share} | {avoid} |"
-        )
-    return "\n".join(lines) + f"\n\n{_source(name)} Made with `{d['command']}`."
-
-
 def versus_table(name: str) -> str:
     """Final victims against named opponents (``final_victims_vs.py``): one row per victim,
     then each label's mean over its defense seeds."""
@@ -904,7 +885,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "detection-pong-interceptor": lambda: saved_table(
         "detection/pong-heldout-games-interceptor.json"
     ),
-    "detection-pong-blame": lambda: blame_table("detection/pong-blame.json"),
+    "detection-pong-blame": lambda: saved_table("detection/pong-blame.json"),
     # mujoco-campaign.md
     "campaign-seeds": campaign_progress_table,
     "campaign-paired": lambda: paired_summary_table(

@@ -12,12 +12,9 @@ from robustrl.games import pong
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _state(game: pong.Pong, ball: list[float]) -> dict[str, np.ndarray]:
+def _state(bench, game: pong.Pong, ball: list[float]) -> dict[str, np.ndarray]:
     game.ball[:, 0] = ball
-    return {
-        name: np.array(getattr(game, name)[..., 0])
-        for name in ("pad_x", "pad_y", "pad_vx", "pad_vy", "ball", "t")
-    }
+    return bench.snapshot(game, 0)
 
 
 def test_a_slow_ball_is_returnable_and_one_about_to_pass_far_from_the_paddle_is_not(benchmark):
@@ -25,8 +22,8 @@ def test_a_slow_ball_is_returnable_and_one_about_to_pass_far_from_the_paddle_is_
     game = pong.Pong(num_envs=1)
     game.reset(seed=0)
     game.pad_y[1, 0] = 0.0
-    slow = _state(game, [0.0, 0.0, 0.02, 0.01])
-    gone = _state(game, [0.95, -0.9, 0.06, 0.0])  # past the paddle's plane, at the far wall
+    slow = _state(bench, game, [0.0, 0.0, 0.02, 0.01])
+    gone = _state(bench, game, [0.95, -0.9, 0.06, 0.0])  # past the paddle's plane, at the far wall
     assert bench.returnable([slow, gone]).tolist() == [True, False]
 
 
@@ -46,7 +43,8 @@ def test_a_snapshot_restores_the_round_it_was_taken_of(benchmark):
     assert other.last_hitter.tolist() == [0, 0]
 
 
-def test_the_committed_result_has_every_opponent_s_counts():
+def test_the_committed_result_has_every_opponent_s_counts_and_its_table(benchmark):
+    bench = benchmark("blame_pong")
     saved = json.loads((ROOT / "benchmarks/results/detection/pong-blame.json").read_text())
     assert saved["command"].startswith("python benchmarks/blame_pong.py")
     roles = {r["role"] for r in saved["rows"]}
@@ -57,3 +55,4 @@ def test_the_committed_result_has_every_opponent_s_counts():
         assert 0 <= r["returnable"] <= r["lost_after_a_hit"]
         avoidable = r["faults"] + r["served_and_missed"] + r["returnable"]
         assert abs(r["avoidable_per_round"] - avoidable / saved["rounds"]) < 1e-12
+    assert saved["table"] == bench.markdown_table(saved["rows"])

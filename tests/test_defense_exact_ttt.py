@@ -124,7 +124,7 @@ def test_versus_pairs_each_defense_with_another_file_by_seed():
         bench.versus(mine, theirs)
 
 
-def test_a_subset_of_defenses_compares_only_what_it_measured():
+def test_a_subset_of_defenses_compares_only_what_it_measured(capsys):
     bench = _bench()
     measured = _measured({"control": [0.2, 0.1], "population": [0.5] * 2, "psro": [0.6] * 2})
     measured["defenses"] = [d for d in measured["defenses"] if d["key"] == "control"]
@@ -139,3 +139,4 @@ def test_a_subset_of_defenses_compares_only_what_it_measured():
     assert found == {"control": pytest.approx(-0.2)}
     with pytest.raises(SystemExit):
         bench.main(["--defenses", "control,nash", "--out", "x", "--save", "y"])
+    assert "--defenses: expected some of control, population, psro" in capsys.readouterr().err

@@ -25,7 +25,7 @@ def test_fold_reflects_a_ball_between_the_side_walls():
 def test_the_interceptor_predicts_where_the_game_s_ball_crosses_its_paddle_s_line():
     game = pong.Pong(num_envs=1)
     game.reset(seed=3)
-    game.ball[:, 0] = [0.0, 0.2, -0.02, 0.055]  # steep: it bounces off both side walls
+    game.ball[:, 0] = [0.0, 0.2, -0.02, 0.055]  # steep: it bounces off the top wall first
     x_line = game.pad_x[0, 0]
     steps = (0.0 - x_line) / 0.02
     predicted = BallInterceptor.fold(np.array([0.2 + 0.055 * steps]), WALL)[0]

@@ -243,6 +243,12 @@ SCRIPTED: dict[str, type[ScriptedPlayer]] = {
 #: Scripted players that play only when named: a search costs what the pools should not pay,
 #: and a new player in the pools would change every earlier run's baseline and detection.
 NAMED_ONLY = NAMED_ONLY_POLICIES
+#: The scripted players built from the game and seat alone (random takes a seed, minimax a
+#: depth and a seed).
+_BUILT_FROM_GAME_AND_SEAT: dict[str, type[ScriptedPlayer]] = {
+    **SCRIPTED,
+    BallInterceptor.name: BallInterceptor,
+}
 
 
 def is_scripted(name: str) -> bool:
@@ -260,8 +266,6 @@ def scripted_player(name: str, game: Game, seat: int, seed: int | None = None) -
         )
     if name == "random":
         return RandomPlayer(game, seat, seed=seed)
-    if name == "interceptor":
-        return BallInterceptor(game, seat)
     if name in MINIMAX_POLICIES:
         return MinimaxPlayer(game, seat, int(name.rsplit("-", 1)[1]), seed=seed)
-    return SCRIPTED[name](game, seat)
+    return _BUILT_FROM_GAME_AND_SEAT[name](game, seat)
