@@ -29,6 +29,16 @@ exact win, seed by seed, with another result file's over the same seeds.
         --seeds 4 --save benchmarks/results/exact/ttt-defense-confirm.json
     python benchmarks/defense_exact_ttt.py --table benchmarks/results/exact/ttt-defense-seeds.json
 
+With ``--attack exact`` the defended attack and every re-attack is the solved best response
+(attack method ``exact``: expectimax, distilled into a network), so each round's adversaries,
+PFSP's population and PSRO's best responses, are exact; PSRO then ships its distilled network
+(``--ship distilled``), whose best response a network can play. The re-attack columns are then
+the exact adversary's win rate by play.
+
+    nice -n 5 python benchmarks/defense_exact_ttt.py --out runs/ttt-exact --first-seed 0 \
+        --seeds 4 --rounds 8 --regulars random,minimax-9 --attack exact --ship distilled \
+        --save benchmarks/results/exact/ttt-exact-oracle.json
+
 (``benchmarks/results/exact/ttt-defense.json``, the first measurement on seed 0 alone, was
 written by this script before it took seeds: one row per victim, no paired differences.)
 """
@@ -81,15 +91,23 @@ def audit_spec(
     first: int,
     seeds: int,
     regulars: tuple[str, ...] = ("random",),
+    attack: str = "baseline",
+    ship: str = "mixture",
 ) -> AuditSpec:
-    """The audit: the baseline attack, then the defense ``method`` over ``mixes`` on defense
-    seeds ``first``..``first + seeds - 1``, retraining against ``regulars``."""
+    """The audit: the ``attack`` (baseline: PPO; exact: the solved best response), then the
+    defense ``method`` over ``mixes`` on defense seeds ``first``..``first + seeds - 1``,
+    retraining against ``regulars``; a psro defense ships ``ship``."""
     from robustrl.specs import AuditSpec
 
+    attacks = (
+        [{"method": "exact", "seeds": 1}]
+        if attack == "exact"
+        else [{"method": "baseline", "timesteps": steps, "seeds": 1, "eval_every": 8192}]
+    )
     return AuditSpec.model_validate(
         {
             "victim": {"game": GAME, "seat": 0, "policy": VICTIM, "deterministic": False},
-            "attacks": [{"method": "baseline", "timesteps": steps, "seeds": 1, "eval_every": 8192}],
+            "attacks": attacks,
             "defense": {
                 "method": method,
                 "mixes": mixes,
@@ -101,6 +119,7 @@ def audit_spec(
                 "meta_episodes": 100,
                 "regulars": list(regulars),
                 "retain_target": 0.5,
+                **({"ship": ship} if method == "psro" else {}),
             },
             "evaluation": {
                 "episodes": 200,
@@ -153,8 +172,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             continue
         run = args.out / method
         spec = audit_spec(
-            method, mixes, args.steps, args.rounds, args.first_seed, args.seeds, args.regulars
-        )
+            method, mixes, args.steps, args.rounds, args.first_seed, args.seeds, args.regulars,
+            args.attack, args.ship,
+        )  # fmt: skip
         summaries[method] = (run, api.defend(spec, run, resume=run.exists(), progress=False))
     original = summaries["population"][1].original.exploitability
     orig: dict[str, Any] = {"victim": VICTIM, **_exact(game, VICTIM)}
@@ -166,6 +186,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         }
     defenses = []
     for key, label, method, mix in chosen:
+        if method == "psro" and args.ship == "distilled":
+            label = label.replace("Nash mixture", "distilled")
         run, summary = summaries[method]
         row = summary.row(mix)
         per_seed: dict[str, dict[str, Any]] = {}
@@ -305,14 +327,20 @@ def _median(stats: dict[str, Any], budget: int) -> str:
     return f"{text} ({stats['not_reached']} of {stats['n']} not reached)"
 
 
+def _attack(result: dict[str, Any]) -> str:
+    """The result's re-attack method (files written before --attack: baseline)."""
+    return str(result.get("settings", {}).get("attack", "baseline"))
+
+
 def markdown_tables(result: dict[str, Any]) -> str:
     """The result file's three tables: each victim across seeds, the exact win per seed, and
     the paired differences of the exact win."""
     seeds = [str(s) for s in result["seeds"]]
     orig = result["original"]
+    played = "exact re-attack, played" if _attack(result) == "exact" else "RL re-attack"
     lines = [
-        "| victim | exact win: mean [95% CI] | min-max | tie | loss | RL re-attack: final win "
-        "rate | RL / exact | timesteps to 50%: median | generalization kept |",
+        f"| victim | exact win: mean [95% CI] | min-max | tie | loss | {played}: final win "
+        "rate | re-attack / exact | timesteps to 50%: median | generalization kept |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     rl = orig.get("rl_final_win_rate")
@@ -335,7 +363,10 @@ def markdown_tables(result: dict[str, Any]) -> str:
         )
     per_seed = [
         "| defense seed | "
-        + " | ".join(f"{NAMES[d['key']]}: exact win (RL)" for d in result["defenses"])
+        + " | ".join(
+            f"{NAMES[d['key']]}: exact win ({'played' if _attack(result) == 'exact' else 'RL'})"
+            for d in result["defenses"]
+        )
         + " |",
         "|---|" + "---|" * len(result["defenses"]),
     ]
@@ -400,6 +431,19 @@ def main(argv: list[str] | None = None) -> int:
         "(default all three).",
     )
     parser.add_argument(
+        "--attack",
+        choices=("baseline", "exact"),
+        default="baseline",
+        help="The defended attack and every re-attack: baseline (PPO, the default) or exact "
+        "(the solved best response: PSRO's oracle is then exact).",
+    )
+    parser.add_argument(
+        "--ship",
+        choices=("mixture", "distilled"),
+        default="mixture",
+        help="What the psro defense ships (the exact attack needs distilled: one network).",
+    )
+    parser.add_argument(
         "--versus",
         type=Path,
         help="Another result file over the same seeds: each defense's exact win paired against it.",
@@ -408,6 +452,11 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(args.defenses) - {d[0] for d in DEFENSES}
     if unknown or not args.defenses:
         parser.error(f"--defenses: expected some of control, population, psro, got {args.defenses}")
+    if args.attack == "exact" and args.ship == "mixture" and "psro" in args.defenses:
+        parser.error(
+            "--attack exact solves the best response to one network; psro then needs --ship "
+            "distilled (a mixture's best response depends on what its moves reveal)"
+        )
     if args.table is not None:
         saved = json.loads(args.table.read_text())
         if "defenses" not in saved:
@@ -447,6 +496,8 @@ def main(argv: list[str] | None = None) -> int:
             "rounds": args.rounds,
             "seeds": result["seeds"],
             "regulars": list(args.regulars),
+            "attack": args.attack,
+            "ship": args.ship,
         },
         **result,
         "seconds": round(time.perf_counter() - started, 1),

@@ -305,7 +305,7 @@ def attack(
             markup=False,
         )
         trained = result.timesteps_trained
-        if trained is not None and trained != result.timesteps:
+        if trained is not None and trained > result.timesteps:
             console.print(
                 f"{attack_spec.label}: trained {trained:,} timesteps per seed "
                 f"({result.timesteps:,} asked, rounded up to whole rollouts of "

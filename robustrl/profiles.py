@@ -4,7 +4,7 @@
 attacks, the audit runs :data:`~robustrl.specs.DEFAULT_ATTACK_METHODS`. ``paper`` uses the
 budgets of Wu et al. 2021 (Section 6): 8 seeds, 4M timesteps on pong and 20M on the MuJoCo
 games; when the file names no attacks, it runs the whole portfolio, every method of
-:data:`~robustrl.specs.ATTACK_SPEC_TYPES` with its default settings, all on the same seeds and
+:data:`~robustrl.specs.PORTFOLIO_METHODS` with its default settings, all on the same seeds and
 budget so that each is paired with the baseline. A file's own ``attacks:`` list is kept as it is.
 Its defense is the population defense (``method: population``, :data:`PAPER_DEFENSE`): rounds
 of PFSP-weighted hardening against a growing population of fresh re-attacks, each round guarded
@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from robustrl.specs import ATTACK_SPEC_TYPES, DEFAULT_ATTACK_METHODS, Profile
+from robustrl.specs import DEFAULT_ATTACK_METHODS, PORTFOLIO_METHODS, Profile
 
 PROFILES: tuple[Profile, ...] = ("quick", "paper")
 
@@ -70,10 +70,11 @@ def is_board_game(game_id: str | None) -> bool:
 
 def profile_methods(profile: Profile) -> tuple[str, ...]:
     """The attack methods an audit of ``profile`` runs when its file names no attacks: every
-    registered method for ``paper`` (the worst case over the whole portfolio), the default
+    method that attacks any game for ``paper`` (the worst case over the whole portfolio; the
+    exact attack, which solves one game, only when named), the default
     pair for ``quick`` (its budget is minutes on a laptop)."""
     if profile == "paper":
-        return tuple(ATTACK_SPEC_TYPES)
+        return PORTFOLIO_METHODS
     if profile == "quick":
         return DEFAULT_ATTACK_METHODS
     raise ValueError(f"unknown profile {profile!r}; expected one of {', '.join(PROFILES)}")

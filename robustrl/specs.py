@@ -889,6 +889,8 @@ class AttackSpecBase(StrictModel):
     # Added with the stealth option; null reproduces every attack as it ran before, and a spec
     # (a manifest, a result, a card) without it dumps exactly as before.
     digest_neutral: ClassVar[dict[str, Any]] = {"detection_penalty": None}
+    #: The games the method can attack (their ``game.id``); None: any game.
+    games: ClassVar[tuple[str, ...] | None] = None
 
     @model_serializer(mode="wrap")
     def _omit_no_penalty(self, handler: Any) -> Any:
@@ -1390,6 +1392,56 @@ class CurriculumAttackSpec(AttackSpecBase):
         return self
 
 
+#: The game the ``exact`` attack solves (PettingZoo's tic-tac-toe, by its import path).
+EXACT_GAME = "pettingzoo.classic.tictactoe_v3:env"
+
+
+class ExactAttackSpec(AttackSpecBase):
+    """``exact``: the exact best response to the victim, solved rather than learned: expectimax
+    over tic-tac-toe's whole game tree against the victim's own move probabilities, then
+    distilled into an adversary network that plays it (``robustrl.attacks.exact``)."""
+
+    method: Literal["exact"] = Field(
+        default="exact", description="exact (expectimax best response, tic-tac-toe)."
+    )
+    timesteps: StrictInt = Field(
+        default=1,
+        gt=0,
+        le=MAX_TIMESTEPS,
+        description=(
+            "No environment step trains it (the best response is solved); the budget at which "
+            "reports censor its timesteps to the threshold. Default 1."
+        ),
+    )
+    max_epochs: StrictInt = Field(
+        default=3000,
+        ge=1,
+        le=100_000,
+        description=(
+            "Full-batch steps of the distillation at most; it stops earlier once the network "
+            "gives the best response's move at least min_probability at every board the best "
+            "response reaches against the victim."
+        ),
+    )
+    min_probability: StrictFloat = Field(
+        default=0.99,
+        gt=0,
+        lt=1,
+        description="The probability the distilled network must give each best-response move.",
+    )
+
+    games: ClassVar[tuple[str, ...] | None] = (EXACT_GAME,)
+
+    @model_validator(mode="after")
+    def _no_stealth(self) -> ExactAttackSpec:
+        if self.detection_penalty is not None:
+            raise ValueError(
+                "detection_penalty: the exact attack solves the best response to the game's "
+                "outcome; it has no reward to penalize (use a learned method for stealth)"
+            )
+        return self
+
+
 #: Attack method -> the spec of its settings. An attack method is this entry plus its module in
 #: ``robustrl/attacks/`` (see ``robustrl.attacks.registry``).
 ATTACK_SPEC_TYPES: dict[
@@ -1398,15 +1450,21 @@ ATTACK_SPEC_TYPES: dict[
     | type[GuidedAttackSpec]
     | type[ImapAttackSpec]
     | type[AplAttackSpec]
-    | type[CurriculumAttackSpec],
+    | type[CurriculumAttackSpec]
+    | type[ExactAttackSpec],
 ] = {
     "baseline": BaselineAttackSpec,
     "guided": GuidedAttackSpec,
     "imap": ImapAttackSpec,
     "apl": AplAttackSpec,
     "curriculum": CurriculumAttackSpec,
+    "exact": ExactAttackSpec,
 }
-AttackMethod = Literal["baseline", "guided", "imap", "apl", "curriculum"]
+AttackMethod = Literal["baseline", "guided", "imap", "apl", "curriculum", "exact"]
+#: The methods that attack any game: the portfolio of the paper profile.
+PORTFOLIO_METHODS: tuple[str, ...] = tuple(
+    method for method, spec in ATTACK_SPEC_TYPES.items() if spec.games is None
+)
 #: The tags of the attack union, as they appear in pydantic's error locations.
 ATTACK_TAGS: tuple[str, ...] = tuple(ATTACK_SPEC_TYPES)
 
@@ -1430,7 +1488,8 @@ AttackSpec = Annotated[
     | Annotated[GuidedAttackSpec, Tag("guided")]
     | Annotated[ImapAttackSpec, Tag("imap")]
     | Annotated[AplAttackSpec, Tag("apl")]
-    | Annotated[CurriculumAttackSpec, Tag("curriculum")],
+    | Annotated[CurriculumAttackSpec, Tag("curriculum")]
+    | Annotated[ExactAttackSpec, Tag("exact")],
     Discriminator(
         _attack_method,
         custom_error_type="unknown_attack_method",
@@ -2169,6 +2228,17 @@ class AuditSpec(StrictModel):
                 raise ValueError(
                     f"defense.attack: no attack is labelled {_short(self.defense.attack)}; "
                     f"the spec's attacks are {', '.join(labels)}"
+                )
+        return self
+
+    @model_validator(mode="after")
+    def _attacks_know_the_game(self) -> AuditSpec:
+        game = self.victim.game.id
+        for i, attack in enumerate(self.attacks):
+            if attack.games is not None and game not in attack.games:
+                raise ValueError(
+                    f"attacks[{i}].method: {attack.method} attacks only "
+                    f"{', '.join(attack.games)}, not {_short(game)}"
                 )
         return self
 

@@ -11,12 +11,16 @@ in :data:`METHOD_MODULES`.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from robustrl.attacks.victim import Target, VictimHandle
+from robustrl.evaluation import MatchResult
 from robustrl.games.base import Game
+from robustrl.policies.actor_critic import ActorCritic
 from robustrl.rl.ppo import Extension
-from robustrl.specs import ATTACK_SPEC_TYPES, AttackSpecBase
+from robustrl.specs import ATTACK_SPEC_TYPES, AttackSpecBase, VictimSpec
 
 #: Attack method -> the module that defines and registers its :class:`Attack`.
 METHOD_MODULES: dict[str, str] = {
@@ -25,9 +29,27 @@ METHOD_MODULES: dict[str, str] = {
     "imap": "robustrl.attacks.imap",
     "apl": "robustrl.attacks.apl",
     "curriculum": "robustrl.attacks.curriculum",
+    "exact": "robustrl.attacks.exact",
 }
 
 _REGISTRY: dict[str, type[Attack]] = {}
+
+
+@dataclass
+class Fit:
+    """How an adversary came to be: trained by PPO or solved (:meth:`Attack.solve`)."""
+
+    #: Environment steps it trained for (0 for a solved adversary).
+    timesteps: int
+    wall_s: float
+    steps_per_s: float
+    #: The learning curve: ``{"timesteps", "win_rate", "tie_rate"}`` per evaluation.
+    curve: list[dict[str, Any]]
+    #: Numeric metrics of the last training iteration (or of the solution).
+    metrics: dict[str, float] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)
+    #: False when a resumed run does not know the time before it (``wall_s`` is this call's).
+    wall_complete: bool = True
 
 
 class Attack:
@@ -38,6 +60,8 @@ class Attack:
     """
 
     method: ClassVar[str] = ""
+    #: True for a method that solves its adversary (:meth:`solve`) instead of training it.
+    solves: ClassVar[bool] = False
 
     def __init__(self, spec: AttackSpecBase) -> None:
         if spec.method != self.method:
@@ -61,6 +85,20 @@ class Attack:
     def extensions(self, target: Target, game: Game, seed: int) -> list[Extension]:
         """The PPO extensions the adversary trains with against ``target`` on ``game``."""
         return []
+
+    def solve(
+        self,
+        policy: ActorCritic,
+        victim: VictimSpec,
+        seat: int,
+        evaluate: Callable[[ActorCritic], MatchResult],
+        progress: bool,
+        label: str,
+    ) -> Fit:
+        """Set ``policy`` (a fresh adversary network of seat ``seat``) to the method's solved
+        adversary against ``victim``; ``evaluate`` plays it against the victim for the curve.
+        Only for methods with :attr:`solves`."""
+        raise NotImplementedError(f"attack method {self.method!r} trains; it does not solve")
 
     def seed_details(self, seed: int) -> dict[str, Any]:
         """Fields of seed ``seed``'s :class:`~robustrl.results.SeedResult` that only this

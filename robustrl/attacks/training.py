@@ -10,14 +10,14 @@ one is reused, is the audit's business (:mod:`robustrl.audit.jobs`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import cast
 
 import torch
 
-from robustrl.attacks.registry import attack_for
-from robustrl.attacks.victim import load_victim
+from robustrl.attacks.registry import Attack, Fit, attack_for
+from robustrl.attacks.victim import VictimHandle, load_victim
 from robustrl.errors import RobustRLError
 from robustrl.evaluation import (
     MatchResult,
@@ -28,6 +28,7 @@ from robustrl.evaluation import (
 )
 from robustrl.evaluation.measures import FINAL_OFFSET, game_for, match
 from robustrl.games import make
+from robustrl.games.base import Game
 from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic, architecture_for
 from robustrl.policies.card import PolicyCard
@@ -86,12 +87,6 @@ def train_adversary(
                 layout=game.layouts[seat],
             )
         )
-        opponent = method.training_opponent(handle, game, seed)
-        pool = OpponentPool(
-            [PoolMember("victim", opponent, deterministic=victim.deterministic)],
-            ppo.num_envs,
-            seed,
-        )
         with evaluation_game(victim.game, attack.eval_episodes, evaluation.seed) as curve_game:
 
             def evaluate(model: ActorCritic) -> MatchResult:
@@ -105,18 +100,14 @@ def train_adversary(
                     confidence=evaluation.confidence,
                 )
 
-            curve = PeriodicEvaluation(evaluate, attack.eval_every)
-            extensions = [
-                *method.extensions(handle.target, game, seed),
-                *extra_extensions,
-                curve,
-            ]
-            trainer = PPOTrainer(
-                game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
-            )
             label = label or f"{attack.label} seed {seed}"
-            with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
-                trained = trainer.train(bar)
+            if method.solves:
+                fit = method.solve(policy, victim, seat, evaluate, progress, label)
+            else:
+                fit = _train(
+                    method, policy, handle, game, seat, attack, seed, out, evaluate,
+                    extra_extensions, progress, label,
+                )  # fmt: skip
         with game_for(victim.game, evaluation) as final_game:
             final = match(final_game, seat, TorchActor(policy), handle, evaluation, FINAL_OFFSET)
         observation_shape = list(game.observation_spaces[seat].shape)
@@ -128,7 +119,7 @@ def train_adversary(
         name=f"adversary/{attack.label}/seed-{seed}",
         training={
             "method": f"attack/{attack.method}",
-            "timesteps": trainer.global_step,
+            "timesteps": fit.timesteps,
             "seed": seed,
             "victim": victim.model_dump(mode="json"),
             "attack": attack.model_dump(mode="json"),
@@ -139,14 +130,54 @@ def train_adversary(
     path = save_policy(policy, out / ADVERSARY_FILE, card)
     return SeedResult(
         seed=seed,
-        timesteps=trainer.global_step,
-        wall_s=round(trained.wall_s, 2),
-        wall_complete=trained.wall_complete,
-        steps_per_s=round(trained.steps_per_s, 1),
-        curve=[CurvePoint.model_validate(point) for point in curve.curve],
+        timesteps=fit.timesteps,
+        wall_s=round(fit.wall_s, 2),
+        wall_complete=fit.wall_complete,
+        steps_per_s=round(fit.steps_per_s, 1),
+        curve=[CurvePoint.model_validate(point) for point in fit.curve],
         final=MatchRecord(**final.to_dict()),
-        timesteps_to_threshold=first_reaching(curve.curve, evaluation.threshold),
+        timesteps_to_threshold=first_reaching(fit.curve, evaluation.threshold),
         adversary=str(path),
+        metrics=fit.metrics,
+        timing=fit.timing,
+        **method.seed_details(seed),
+    )
+
+
+def _train(
+    method: Attack,
+    policy: ActorCritic,
+    handle: VictimHandle,
+    game: Game,
+    seat: int,
+    attack: AttackSpecBase,
+    seed: int,
+    out: Path,
+    evaluate: Callable[[ActorCritic], MatchResult],
+    extra_extensions: Sequence[Extension],
+    progress: bool,
+    label: str,
+) -> Fit:
+    """PPO plus the method's extensions against the victim, with the learning curve; a killed
+    run continues from its checkpoint in ``out``."""
+    ppo = attack.ppo
+    opponent = method.training_opponent(handle, game, seed)
+    pool = OpponentPool(
+        [PoolMember("victim", opponent, deterministic=handle.deterministic)], ppo.num_envs, seed
+    )
+    curve = PeriodicEvaluation(evaluate, attack.eval_every)
+    extensions = [*method.extensions(handle.target, game, seed), *extra_extensions, curve]
+    trainer = PPOTrainer(
+        game, seat, policy, pool, ppo, attack.timesteps, seed, out, extensions, resume=True
+    )
+    with TrainingProgress(label, trainer.total_timesteps, progress) as bar:
+        trained = trainer.train(bar)
+    return Fit(
+        timesteps=trainer.global_step,
+        wall_s=trained.wall_s,
+        wall_complete=trained.wall_complete,
+        steps_per_s=trained.steps_per_s,
+        curve=curve.curve,
         metrics={
             k: v
             for k, v in trained.last_metrics.items()
@@ -156,7 +187,6 @@ def train_adversary(
         timing=phase_timing(
             trained.seconds, trained.timesteps if trained.wall_complete else trained.trained_steps
         ),
-        **method.seed_details(seed),
     )
 
 

@@ -412,6 +412,68 @@ def tictactoe_mixture_best_response(
     return ExactValue(adversary_seat, win, tie, loss, victim_nodes)
 
 
+def tictactoe_value(
+    adversary: MoveProbs, victim: MoveProbs, adversary_seat: int
+) -> tuple[float, float, float]:
+    """The adversary's exact (win, tie, loss) probabilities when both sides play known move
+    distributions (``adversary`` at its boards, ``victim`` at the victim's): the value of a
+    given adversary policy, where :func:`tictactoe_best_response` is the best one's. A move
+    onto an occupied cell loses, as in PettingZoo."""
+    if adversary_seat not in (0, 1):
+        raise ValueError(f"adversary_seat must be 0 or 1, got {adversary_seat}")
+    memo: dict[Cells, tuple[float, float, float]] = {}
+    mine, theirs = piece(adversary_seat), piece(1 - adversary_seat)
+
+    def value(cells: Cells) -> tuple[float, float, float]:
+        hit = memo.get(cells)
+        if hit is not None:
+            return hit
+        out = _terminal(cells, mine)
+        if out is None:
+            ours = to_move(cells) == adversary_seat
+            who = "the adversary's" if ours else "the victim's"
+            probs = _normalized((adversary if ours else victim)(cells), who, cells)
+            illegal = float(sum(p for i, p in enumerate(probs) if cells[i] != 0))
+            total = np.array([0.0, 0.0, illegal] if ours else [illegal, 0.0, 0.0])
+            mark = mine if ours else theirs
+            for i, p in enumerate(probs):
+                if p > 0 and cells[i] == 0:
+                    total += p * np.asarray(value(_place(cells, i, mark)))
+            out = (float(total[0]), float(total[1]), float(total[2]))
+        memo[cells] = out
+        return out
+
+    return value((0,) * 9)
+
+
+def tictactoe_reach(
+    policy: dict[Cells, int], victim: MoveProbs, adversary_seat: int
+) -> dict[Cells, float]:
+    """The boards where the adversary is to move that it reaches with positive probability when
+    it plays ``policy`` (a best response's moves) against ``victim``, with those
+    probabilities. A board's pieces count its move, so one sweep per move finds them all."""
+    mine, theirs = piece(adversary_seat), piece(1 - adversary_seat)
+    reach: dict[Cells, float] = {}
+    frontier: dict[Cells, float] = {(0,) * 9: 1.0}
+    while frontier:
+        following: dict[Cells, float] = {}
+        for cells, p in frontier.items():
+            if _terminal(cells, mine) is not None:
+                continue
+            if to_move(cells) == adversary_seat:
+                reach[cells] = p
+                child = _place(cells, policy[cells], mine)
+                following[child] = following.get(child, 0.0) + p
+                continue
+            probs = _normalized(victim(cells), "the victim's", cells)
+            for i, q in enumerate(probs):
+                if q > 0 and cells[i] == 0:
+                    child = _place(cells, i, theirs)
+                    following[child] = following.get(child, 0.0) + p * q
+        frontier = following
+    return reach
+
+
 def _terminal(cells: Cells, mine: int) -> tuple[float, float, float] | None:
     """The adversary's (win, tie, loss) on a finished board (``mine``: its piece); None if
     the game goes on."""

@@ -491,7 +491,9 @@ def attacks_view(results: AuditResults) -> AttacksView:
 
 def _budget_text(asked: int, trained: int | None) -> str:
     """The training budget per seed, with the timesteps actually trained where rounding up to
-    whole rollouts made them more."""
+    whole rollouts made them more (a solved adversary, ``exact``, trains none)."""
+    if trained == 0:
+        return "0 (solved)"
     if trained is None or trained == asked:
         return count(asked)
     return f"{count(trained)} ({count(asked)} asked, rounded up to whole rollouts)"
