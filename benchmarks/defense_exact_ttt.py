@@ -337,10 +337,11 @@ def markdown_tables(result: dict[str, Any]) -> str:
     the paired differences of the exact win."""
     seeds = [str(s) for s in result["seeds"]]
     orig = result["original"]
-    played = "exact re-attack, played" if _attack(result) == "exact" else "RL re-attack"
+    exact = _attack(result) == "exact"
+    played, ratio = ("exact re-attack, played", "played") if exact else ("RL re-attack", "RL")
     lines = [
         f"| victim | exact win: mean [95% CI] | min-max | tie | loss | {played}: final win "
-        "rate | re-attack / exact | timesteps to 50%: median | generalization kept |",
+        f"rate | {ratio} / exact | timesteps to 50%: median | generalization kept |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     rl = orig.get("rl_final_win_rate")
