@@ -6,15 +6,22 @@ exits 130 with one line, never with a traceback, as a Ctrl-C at any later point 
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import NoReturn
 
 
 def _interrupted() -> NoReturn:
+    # os._exit, not sys.exit: once, in a test run under load, the interpreter printed this line
+    # and still ended as killed by SIGINT (-2) while it finalized; leaving without finalizing
+    # gives 130 for sure. Nothing is open that finalizing would need to close (the streams are
+    # flushed here).
     try:
         print("robustrl: interrupted while starting; nothing was written", file=sys.stderr)
+        sys.stderr.flush()
+        sys.stdout.flush()
     finally:
-        sys.exit(130)
+        os._exit(130)
 
 
 def entrypoint() -> NoReturn:
