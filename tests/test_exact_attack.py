@@ -153,3 +153,11 @@ def test_the_exact_attack_refuses_a_mixture_victim(tmp_path: Path):
     )
     with pytest.raises(RobustRLError, match="ship: distilled"):
         api.attack(spec, tmp_path / "run", progress=False)
+
+
+def test_attack_method_exact_on_another_game_exits_2_before_writing(cli, repo, tmp_path: Path):
+    out = tmp_path / "run"
+    result = cli("attack", repo / "recipes/pong/victim.yaml", "--method", "exact", "--out", out)
+    assert result.code == 2
+    assert "--method: exact attacks only" in result.err and "'pong'" in result.err
+    assert not out.exists()
