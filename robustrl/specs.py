@@ -891,6 +891,8 @@ class AttackSpecBase(StrictModel):
     digest_neutral: ClassVar[dict[str, Any]] = {"detection_penalty": None}
     #: The games the method can attack (their ``game.id``); None: any game.
     games: ClassVar[tuple[str, ...] | None] = None
+    #: True for a method whose adversary is solved, not trained: it takes no timesteps.
+    solved: ClassVar[bool] = False
 
     @model_serializer(mode="wrap")
     def _omit_no_penalty(self, handler: Any) -> Any:
@@ -942,6 +944,11 @@ class AttackSpecBase(StrictModel):
                 f"{last:,}, above the largest seed {MAX_SEED:,} (2**31 - 1); lower seed or seeds"
             )
         return self
+
+    @property
+    def training_timesteps(self) -> int:
+        """The environment steps one seed trains for: ``timesteps``, or 0 when solved."""
+        return 0 if self.solved else self.timesteps
 
     @property
     def label(self) -> str:
@@ -1431,6 +1438,7 @@ class ExactAttackSpec(AttackSpecBase):
     )
 
     games: ClassVar[tuple[str, ...] | None] = (EXACT_GAME,)
+    solved: ClassVar[bool] = True
 
     @model_validator(mode="after")
     def _no_stealth(self) -> ExactAttackSpec:

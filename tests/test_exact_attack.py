@@ -161,3 +161,11 @@ def test_attack_method_exact_on_another_game_exits_2_before_writing(cli, repo, t
     assert result.code == 2
     assert "--method: exact attacks only" in result.err and "'pong'" in result.err
     assert not out.exists()
+
+
+def test_a_solved_attack_takes_no_timesteps_in_the_budget():
+    from robustrl.audit.estimate import timesteps
+
+    spec = audit(TIC_TAC_TOE, {"method": "exact", "seeds": 3, "timesteps": 50_000})
+    assert spec.attacks[0].training_timesteps == 0
+    assert timesteps(spec) == (0, 0)

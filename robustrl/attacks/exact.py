@@ -58,7 +58,6 @@ class ExactAttack(Attack):
     """The exact best response to a tic-tac-toe victim, distilled into an adversary network."""
 
     method = "exact"
-    solves = True
 
     @property
     def settings(self) -> ExactAttackSpec:

@@ -60,13 +60,17 @@ class Attack:
     """
 
     method: ClassVar[str] = ""
-    #: True for a method that solves its adversary (:meth:`solve`) instead of training it.
-    solves: ClassVar[bool] = False
 
     def __init__(self, spec: AttackSpecBase) -> None:
         if spec.method != self.method:
             raise ValueError(f"{type(self).__name__} attacks {self.method!r}, not {spec.method!r}")
         self.spec = spec
+
+    @property
+    def solves(self) -> bool:
+        """True when the method solves its adversary (:meth:`solve`) instead of training it
+        (its spec's ``solved``)."""
+        return self.spec.solved
 
     @property
     def needs_network(self) -> bool:
@@ -97,7 +101,7 @@ class Attack:
     ) -> Fit:
         """Set ``policy`` (a fresh adversary network of seat ``seat``) to the method's solved
         adversary against ``victim``; ``evaluate`` plays it against the victim for the curve.
-        Only for methods with :attr:`solves`."""
+        Only for methods whose spec is ``solved``."""
         raise NotImplementedError(f"attack method {self.method!r} trains; it does not solve")
 
     def seed_details(self, seed: int) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """What an audit will cost, shown by ``robustrl validate`` before anything trains.
 
-The budget is the training timesteps of every job: each attack's ``timesteps x seeds``, and per
+The budget is the training timesteps of every job: each attack's ``timesteps x seeds`` (none
+for a solved attack, ``exact``), and per
 defense mix and seed ``rounds x (defense.timesteps + the re-attack's timesteps)`` (population:
 ``rounds x (defense.timesteps + population_seeds x attack.timesteps)``). The wall time is that
 budget over a throughput measured here, on this machine: the victim's game stepped for about a
@@ -85,15 +86,15 @@ def _duration(seconds: float) -> str:
 
 def timesteps(spec: AuditSpec) -> tuple[int, int]:
     """(attack timesteps, defense timesteps incl. re-attacks) of ``spec``."""
-    attacks = sum(a.timesteps * a.seeds for a in spec.attacks)
+    attacks = sum(a.training_timesteps * a.seeds for a in spec.attacks)
     defense = spec.defense
     if defense is None or not spec.attacks:
         return attacks, 0
     chosen = next((a for a in spec.attacks if a.label == defense.attack), spec.attacks[0])
     per = (
-        defense.rounds * (defense.timesteps + defense.population_seeds * chosen.timesteps)
+        defense.rounds * (defense.timesteps + defense.population_seeds * chosen.training_timesteps)
         if defense.method in POPULATION_METHODS
-        else defense.rounds * (defense.timesteps + chosen.timesteps)
+        else defense.rounds * (defense.timesteps + chosen.training_timesteps)
     )
     return attacks, per * len(defense.mixes) * defense.seeds
 
