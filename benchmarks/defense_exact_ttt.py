@@ -226,6 +226,10 @@ def _exact_win_difference(diffs: dict[str, float]) -> dict[str, Any]:
     """The paired difference of per-seed exact wins (lower is better for the defender)."""
     from robustrl.evaluation.paired import paired_difference
 
+    # The exact values are computed from a network's float32 move probabilities, so differences
+    # below 1e-6 are rounding: the same victim retrained in a rebuilt environment agreed with
+    # its earlier self to 3e-9, which unrounded would count as "lower" on every seed.
+    diffs = {seed: round(value, 6) for seed, value in diffs.items()}
     found = paired_difference(
         "final_win_rate", diffs, higher_is_better=False, confidence=CONFIDENCE, samples=SAMPLES
     )

@@ -96,7 +96,12 @@ def test_one_seed_gives_no_interval_and_no_verdict():
 def test_the_docs_tables_are_the_result_files():
     bench = _bench()
     page = (ROOT / "docs/experiments/exact-best-response.md").read_text()
-    names = ("ttt-defense-seeds.json", "ttt-defense-confirm.json")
+    names = (
+        "ttt-defense-seeds.json",
+        "ttt-defense-confirm.json",
+        "ttt-exact-oracle.json",
+        "ttt-exact-oracle-confirm.json",
+    )
     perfect = ("seeds", "confirm", "long", "long-confirm", "8", "8-confirm", "10", "10-confirm")
     for name in (*names, *(f"ttt-perfect-{p}.json" for p in perfect)):
         result = json.loads((RESULTS / name).read_text())
@@ -140,3 +145,39 @@ def test_a_subset_of_defenses_compares_only_what_it_measured(capsys):
     with pytest.raises(SystemExit):
         bench.main(["--defenses", "control,nash", "--out", "x", "--save", "y"])
     assert "--defenses: expected some of control, population, psro" in capsys.readouterr().err
+
+
+def test_differences_below_a_millionth_are_equal_not_lower():
+    bench = _bench()
+    mine = bench.summarize(
+        _measured({"control": [0.15, 0.2, 0.1, 0.12], "population": [0.5] * 4, "psro": [0.6] * 4})
+    )
+    same = bench.summarize(
+        _measured(
+            {
+                "control": [0.15 + 3e-9, 0.2 + 1e-9, 0.1 + 2e-10, 0.12 + 5e-9],
+                "population": [0.5] * 4,
+                "psro": [0.6] * 4,
+            }
+        )
+    )
+    control = {p["defense"]: p["difference"] for p in bench.versus(mine, same)}["control"]
+    assert control["equal"] == 4 and control["verdict"].startswith("not distinguishable")
+
+
+def test_the_exact_attack_and_its_tables(capsys):
+    bench = _bench()
+    with pytest.raises(SystemExit):
+        bench.main(["--attack", "exact", "--out", "x", "--save", "y"])
+    assert "psro then needs --ship" in capsys.readouterr().err
+    spec = bench.audit_spec(
+        "psro", [0.5], 4096, 2, 0, 1, ("random",), attack="exact", ship="distilled"
+    )
+    assert spec.attacks[0].method == "exact" and spec.defense.ship == "distilled"
+    result = bench.summarize(
+        _measured({"control": [0.2, 0.1], "population": [0.5] * 2, "psro": [0.6] * 2})
+    )
+    assert "RL re-attack" in bench.markdown_tables(result)
+    result["settings"] = {"attack": "exact"}
+    tables = bench.markdown_tables(result)
+    assert "exact re-attack, played" in tables and "played / exact" in tables
