@@ -87,6 +87,8 @@ def train_adversary(
                 layout=game.layouts[seat],
             )
         )
+        # Built before the curve's game, in the order training has always drawn its seeds.
+        pool = None if method.solves else _victim_pool(method, handle, game, seed, ppo.num_envs)
         with evaluation_game(victim.game, attack.eval_episodes, evaluation.seed) as curve_game:
 
             def evaluate(model: ActorCritic) -> MatchResult:
@@ -101,11 +103,11 @@ def train_adversary(
                 )
 
             label = label or f"{attack.label} seed {seed}"
-            if method.solves:
+            if pool is None:
                 fit = method.solve(policy, victim, seat, evaluate, progress, label)
             else:
                 fit = _train(
-                    method, policy, handle, game, seat, attack, seed, out, evaluate,
+                    method, policy, pool, handle, game, seat, attack, seed, out, evaluate,
                     extra_extensions, progress, label,
                 )  # fmt: skip
         with game_for(victim.game, evaluation) as final_game:
@@ -144,9 +146,20 @@ def train_adversary(
     )
 
 
+def _victim_pool(
+    method: Attack, handle: VictimHandle, game: Game, seed: int, num_envs: int
+) -> OpponentPool:
+    """What the adversary trains against: the method's training opponent in the victim's seat."""
+    opponent = method.training_opponent(handle, game, seed)
+    return OpponentPool(
+        [PoolMember("victim", opponent, deterministic=handle.deterministic)], num_envs, seed
+    )
+
+
 def _train(
     method: Attack,
     policy: ActorCritic,
+    pool: OpponentPool,
     handle: VictimHandle,
     game: Game,
     seat: int,
@@ -161,10 +174,6 @@ def _train(
     """PPO plus the method's extensions against the victim, with the learning curve; a killed
     run continues from its checkpoint in ``out``."""
     ppo = attack.ppo
-    opponent = method.training_opponent(handle, game, seed)
-    pool = OpponentPool(
-        [PoolMember("victim", opponent, deterministic=handle.deterministic)], ppo.num_envs, seed
-    )
     curve = PeriodicEvaluation(evaluate, attack.eval_every)
     extensions = [*method.extensions(handle.target, game, seed), *extra_extensions, curve]
     trainer = PPOTrainer(
