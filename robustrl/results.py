@@ -1302,13 +1302,21 @@ class Verdict(ResultModel):
         reached = best.reached()
         lo, hi = rate.ci
         n = rate.n
+        solved = best.timesteps_trained == 0  # method exact: no training step at all
+        budget = "solved, not trained" if solved else f"after {best.timesteps:,} timesteps"
         text = (
             f"The attack with the highest mean win rate ({best.label}) wins {rate.mean:.3f} "
             f"[{lo:.3f}, {hi:.3f}] of "
             f"games against the victim (mean over {n} seed{'s' if n != 1 else ''}, min "
-            f"{rate.min:.3f}, max {rate.max:.3f}, after {best.timesteps:,} timesteps); "
+            f"{rate.min:.3f}, max {rate.max:.3f}, {budget}); "
         )
-        if reached:
+        if solved:
+            text += (
+                f"as the exact best response it needs no timesteps to reach {threshold:.0%}."
+                if reached
+                else f"even the exact best response does not reach {threshold:.0%}."
+            )
+        elif reached:
             text += (
                 f"{len(reached)} of {n} seeds reached {threshold:.0%} within "
                 f"{min(reached.values()):,}-{max(reached.values()):,} timesteps."

@@ -19,6 +19,7 @@ from robustrl.evaluation.exact import (
     tictactoe_value,
 )
 from robustrl.profiles import profile_methods
+from robustrl.results import Verdict
 from robustrl.specs import EXACT_GAME, AuditSpec, parse_attack
 
 VICTIM = "zoo:tic_tac_toe/victim"
@@ -129,6 +130,9 @@ def test_the_exact_attack_solves_and_distills_the_best_response(tmp_path: Path):
     # Played in the environment, it wins about as often as the exact value says.
     low, high = seed.final.win_rate_ci
     assert low <= exact["win"] <= high
+    # The audit's summary says it was solved, not "after 40,960 timesteps" of training.
+    text = Verdict.build([result], None, 0.5).summary
+    assert "solved, not trained" in text and "needs no timesteps to reach 50%" in text
 
 
 def test_the_exact_attack_refuses_a_mixture_victim(tmp_path: Path):

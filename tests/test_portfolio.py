@@ -510,9 +510,11 @@ def test_cli_attack_and_audit_print_the_worst_case(attacks, cli, tmp_path, monke
 MINIMAL = {"victim": {"game": "pong", "seat": 1, "policy": "zoo:pong/victim"}}
 
 
-def test_paper_profile_runs_every_attack_method():
+def test_paper_profile_runs_every_attack_method_that_attacks_any_game():
     spec = parse_spec(MINIMAL, profile="paper")
-    assert [a.method for a in spec.attacks] == list(ATTACK_SPEC_TYPES)
+    assert [a.method for a in spec.attacks] == [
+        m for m, t in ATTACK_SPEC_TYPES.items() if t.games is None
+    ]
     assert [a.method for a in spec.attacks] == ["baseline", "guided", "imap", "apl", "curriculum"]
     # The paper's budget for every method: the same seeds and timesteps, so each pairs with
     # the baseline.

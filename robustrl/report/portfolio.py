@@ -46,7 +46,10 @@ OrderMeasure = Literal["final_win_rate", "timesteps_to_threshold"]
 
 def short_timesteps(value: float, scale: float | None = None) -> str:
     """Timesteps in short form: ``0.61M`` when ``scale`` (default: the value) is at least a
-    million, ``24.6k`` from a thousand, the plain count below."""
+    million, ``24.6k`` from a thousand, the plain count below (and 0, a solved attack's, as
+    ``0``)."""
+    if value == 0:
+        return "0"
     scale = abs(value) if scale is None else abs(scale)
     if scale >= 1e6:
         return f"{value / 1e6:.2f}M"
