@@ -342,10 +342,10 @@ def markdown_tables(result: dict[str, Any]) -> str:
     seeds = [str(s) for s in result["seeds"]]
     orig = result["original"]
     exact = _attack(result) == "exact"
-    played, ratio = ("exact re-attack, played", "played") if exact else ("RL re-attack", "RL")
+    played, source = ("exact re-attack, played", "played") if exact else ("RL re-attack", "RL")
     lines = [
         f"| victim | exact win: mean [95% CI] | min-max | tie | loss | {played}: final win "
-        f"rate | {ratio} / exact | timesteps to 50%: median | generalization kept |",
+        f"rate | {source} / exact | timesteps to 50%: median | generalization kept |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     rl = orig.get("rl_final_win_rate")
@@ -368,10 +368,7 @@ def markdown_tables(result: dict[str, Any]) -> str:
         )
     per_seed = [
         "| defense seed | "
-        + " | ".join(
-            f"{NAMES[d['key']]}: exact win ({'played' if _attack(result) == 'exact' else 'RL'})"
-            for d in result["defenses"]
-        )
+        + " | ".join(f"{NAMES[d['key']]}: exact win ({source})" for d in result["defenses"])
         + " |",
         "|---|" + "---|" * len(result["defenses"]),
     ]

@@ -44,6 +44,7 @@ from pydantic import (
 )
 
 from robustrl.specs import (
+    ATTACK_SPEC_TYPES,
     AttackMethod,
     AuditSpec,
     DefenseMethod,
@@ -522,6 +523,11 @@ class AttackResult(ResultModel):
                 if key in data and data[key] is None:
                     del data[key]
         return data
+
+    @property
+    def solved(self) -> bool:
+        """Whether its adversaries were solved, not trained (method ``exact``: no timesteps)."""
+        return ATTACK_SPEC_TYPES[self.method].solved
 
     @property
     def mean_win_rate(self) -> float:
@@ -1302,7 +1308,7 @@ class Verdict(ResultModel):
         reached = best.reached()
         lo, hi = rate.ci
         n = rate.n
-        solved = best.timesteps_trained == 0  # method exact: no training step at all
+        solved = best.solved
         budget = "solved, not trained" if solved else f"after {best.timesteps:,} timesteps"
         text = (
             f"The attack with the highest mean win rate ({best.label}) wins {rate.mean:.3f} "

@@ -945,6 +945,14 @@ class AttackSpecBase(StrictModel):
             )
         return self
 
+    @classmethod
+    def refuses_game(cls, game_id: str) -> str | None:
+        """Why the method cannot attack ``game_id`` (None: it can)."""
+        if cls.games is None or game_id in cls.games:
+            return None
+        method = cls.model_fields["method"].default
+        return f"{method} attacks only {', '.join(cls.games)}, not {_short(game_id)}"
+
     @property
     def training_timesteps(self) -> int:
         """The environment steps one seed trains for: ``timesteps``, or 0 when solved."""
@@ -2241,13 +2249,10 @@ class AuditSpec(StrictModel):
 
     @model_validator(mode="after")
     def _attacks_know_the_game(self) -> AuditSpec:
-        game = self.victim.game.id
         for i, attack in enumerate(self.attacks):
-            if attack.games is not None and game not in attack.games:
-                raise ValueError(
-                    f"attacks[{i}].method: {attack.method} attacks only "
-                    f"{', '.join(attack.games)}, not {_short(game)}"
-                )
+            refused = attack.refuses_game(self.victim.game.id)
+            if refused is not None:
+                raise ValueError(f"attacks[{i}].method: {refused}")
         return self
 
     @model_validator(mode="after")

@@ -36,7 +36,6 @@ from robustrl.attacks.registry import Attack, Fit, register
 from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult
 from robustrl.evaluation.exact import (
-    Cells,
     MixtureMoves,
     PolicyMoves,
     tictactoe_best_response,
@@ -44,7 +43,9 @@ from robustrl.evaluation.exact import (
     tictactoe_value,
     victim_model,
 )
+from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.io import LoadedPolicy
 from robustrl.specs import ExactAttackSpec, VictimSpec
 
 #: Adam's step size for the distillation (a few hundred full-batch steps fit ~1,000 boards).
@@ -93,8 +94,11 @@ class ExactAttack(Attack):
             epochs, lowest = distill_moves(
                 policy, obs, moves, self.settings.max_epochs, self.settings.min_probability
             )
-            argmax = tictactoe_value(_network_moves(policy, model, seat, True), model, seat)
-            sampled = tictactoe_value(_network_moves(policy, model, seat, False), model, seat)
+            adversary = LoadedPolicy(ref=label, actor=TorchActor(policy), module=policy)
+            argmax, sampled = (
+                tictactoe_value(PolicyMoves(adversary, model.observer, seat, d), model, seat)
+                for d in (True, False)
+            )
         seconds = time.perf_counter() - started
         if progress:
             print(
@@ -158,22 +162,3 @@ def distill_moves(
 def _move_probs(policy: ActorCritic, obs: torch.Tensor, moves: torch.Tensor) -> torch.Tensor:
     dist = policy.distribution(obs)
     return dist.log_prob(moves).exp()
-
-
-def _network_moves(
-    policy: ActorCritic, model: PolicyMoves, seat: int, deterministic: bool
-) -> Callable[[Cells], np.ndarray]:
-    """The distilled network's move distribution at a board (its argmax one-hot when
-    ``deterministic``), read through the same observations as the victim's."""
-
-    def moves(cells: Cells) -> np.ndarray:
-        with torch.inference_mode():
-            x = torch.as_tensor(model.observer.observe(cells, seat)[None])
-            if deterministic:
-                out = np.zeros(model.n)
-                out[int(policy.mean_action(x)[0])] = 1.0
-                return out
-            dist = policy.distribution(x)
-            return dist.probs[0].double().numpy().copy()  # type: ignore[union-attr]
-
-    return moves

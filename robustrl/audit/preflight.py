@@ -355,11 +355,9 @@ def select_attacks(
     if method is not None and method not in ATTACK_SPEC_TYPES:
         known = ", ".join(ATTACK_SPEC_TYPES)
         raise SpecError(f"--method: expected one of {known}, got {method!r}")
-    games = ATTACK_SPEC_TYPES[method].games if method is not None else None
-    if games is not None and spec.victim.game.id not in games:
-        raise SpecError(
-            f"--method: {method} attacks only {', '.join(games)}, not {spec.victim.game.id!r}"
-        )
+    refused = ATTACK_SPEC_TYPES[method].refuses_game(spec.victim.game.id) if method else None
+    if refused is not None:
+        raise SpecError(f"--method: {refused}")
     if method is not None and method not in {a.method for a in spec.attacks}:
         try:
             chosen: list[AttackSpecBase] = [parse_attack({"method": method})]

@@ -473,7 +473,9 @@ def attacks_view(results: AuditResults) -> AttacksView:
             attack.label,
             attack.method,
             seed_count(attack.seeds),
-            _budget_text(attack.timesteps, attack.timesteps_trained),
+            "0 (solved)"
+            if attack.solved
+            else _budget_text(attack.timesteps, attack.timesteps_trained),
             interval(final.mean, final.ci),
             min_max(final),
             rate(final.iqm),
@@ -491,9 +493,7 @@ def attacks_view(results: AuditResults) -> AttacksView:
 
 def _budget_text(asked: int, trained: int | None) -> str:
     """The training budget per seed, with the timesteps actually trained where rounding up to
-    whole rollouts made them more (a solved adversary, ``exact``, trains none)."""
-    if trained == 0:
-        return "0 (solved)"
+    whole rollouts made them more."""
     if trained is None or trained == asked:
         return count(asked)
     return f"{count(trained)} ({count(asked)} asked, rounded up to whole rollouts)"
