@@ -31,9 +31,12 @@ exact win, seed by seed, with another result file's over the same seeds.
 
 With ``--attack exact`` the defended attack and every re-attack is the solved best response
 (attack method ``exact``: expectimax, distilled into a network), so each round's adversaries,
-PFSP's population and PSRO's best responses, are exact; PSRO then ships its distilled network
-(``--ship distilled``), whose best response a network can play. The re-attack columns are then
-the exact adversary's win rate by play.
+PFSP's population and PSRO's best responses, are exact. PSRO ships its distilled network with
+``--ship distilled``; with its Nash mixture (the default) each best response is the mixture's
+board-Markov one (:mod:`robustrl.evaluation.exact_markov`: a network reads the board, not the
+game's history), while the final victim's exact win is the belief-state best response's, the
+mixture's true worst case. The re-attack columns are then the exact adversary's win rate by
+play.
 
     nice -n 5 python benchmarks/defense_exact_ttt.py --out runs/ttt-exact --first-seed 0 \
         --seeds 4 --rounds 8 --regulars random,minimax-9 --attack exact --ship distilled \
@@ -443,7 +446,8 @@ def main(argv: list[str] | None = None) -> int:
         "--ship",
         choices=("mixture", "distilled"),
         default="mixture",
-        help="What the psro defense ships (the exact attack needs distilled: one network).",
+        help="What the psro defense ships: its versions' Nash mixture (the default; the exact "
+        "attack then learns the mixture's board-Markov best response) or one distilled network.",
     )
     parser.add_argument(
         "--versus",
@@ -454,11 +458,6 @@ def main(argv: list[str] | None = None) -> int:
     unknown = set(args.defenses) - {d[0] for d in DEFENSES}
     if unknown or not args.defenses:
         parser.error(f"--defenses: expected some of control, population, psro, got {args.defenses}")
-    if args.attack == "exact" and args.ship == "mixture" and "psro" in args.defenses:
-        parser.error(
-            "--attack exact solves the best response to one network; psro then needs --ship "
-            "distilled (a mixture's best response depends on what its moves reveal)"
-        )
     if args.table is not None:
         saved = json.loads(args.table.read_text())
         if "defenses" not in saved:

@@ -169,15 +169,13 @@ def test_differences_below_a_millionth_are_equal_not_lower():
     assert control["equal"] == 4 and control["verdict"].startswith("not distinguishable")
 
 
-def test_the_exact_attack_and_its_tables(capsys):
+def test_the_exact_attack_and_its_tables():
     bench = _bench()
-    with pytest.raises(SystemExit):
-        bench.main(["--attack", "exact", "--out", "x", "--save", "y"])
-    assert "psro then needs --ship" in capsys.readouterr().err
-    spec = bench.audit_spec(
-        "psro", [0.5], 4096, 2, 0, 1, ("random",), attack="exact", ship="distilled"
-    )
-    assert spec.attacks[0].method == "exact" and spec.defense.ship == "distilled"
+    for ship in ("distilled", "mixture"):
+        spec = bench.audit_spec(
+            "psro", [0.5], 4096, 2, 0, 1, ("random",), attack="exact", ship=ship
+        )
+        assert spec.attacks[0].method == "exact" and spec.defense.ship == ship
     result = bench.summarize(
         _measured({"control": [0.2, 0.1], "population": [0.5] * 2, "psro": [0.6] * 2})
     )

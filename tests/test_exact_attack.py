@@ -135,30 +135,6 @@ def test_the_exact_attack_solves_and_distills_the_best_response(tmp_path: Path):
     assert "solved, not trained" in text and "needs no timesteps to reach 50%" in text
 
 
-def test_the_exact_attack_refuses_a_mixture_victim(tmp_path: Path):
-    from robustrl import api
-    from robustrl.errors import RobustRLError
-    from robustrl.policies.mixture import write_mixture
-
-    card = write_mixture(
-        tmp_path / "v.mixture.json", [VICTIM, VICTIM], [0.5, 0.5], name="two", seat=0
-    )
-    spec = AuditSpec.model_validate(
-        {
-            "victim": {
-                "game": {"id": TIC_TAC_TOE, "trust": True},
-                "seat": 0,
-                "policy": str(card),
-            },
-            "attacks": [{"method": "exact", "seeds": 1}],
-            "defense": None,
-        },
-        context={"trust": True},
-    )
-    with pytest.raises(RobustRLError, match="ship: distilled"):
-        api.attack(spec, tmp_path / "run", progress=False)
-
-
 def test_attack_method_exact_on_another_game_exits_2_before_writing(cli, repo, tmp_path: Path):
     out = tmp_path / "run"
     result = cli("attack", repo / "recipes/pong/victim.yaml", "--method", "exact", "--out", out)

@@ -18,9 +18,14 @@ learned. On a game small enough to solve, the best response itself can be the ad
 
 So the adversary is a normal policy file that plays wherever any adversary plays: the audit's
 reports, the defense's re-attacks (a PSRO round's best response is then exact), detection. It
-needs no environment step (its ``timesteps`` are 0). A mixture victim is refused: its best
-response depends on which member the game's moves so far reveal, which a network reading only
-the board cannot play (``ship: distilled`` gives PSRO a single network to solve against).
+needs no environment step (its ``timesteps`` are 0).
+
+A mixture victim (what PSRO ships) has a best response that infers the member from the game's
+moves, which a network reading only the board cannot play. Against a mixture the network learns
+the board-Markov best response instead (:mod:`robustrl.evaluation.exact_markov`: policy
+improvement, exact in value, a lower bound on the best board-reading adversary), and the
+belief-state best response's value is recorded beside it (``belief_exact_win``): the gap is
+what the adversary's architecture leaves on the table.
 """
 
 from __future__ import annotations
@@ -28,20 +33,29 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from robustrl.attacks.registry import Attack, Fit, register
-from robustrl.errors import RobustRLError
 from robustrl.evaluation import MatchResult
 from robustrl.evaluation.exact import (
+    Cells,
+    ExactValue,
     MixtureMoves,
+    MoveProbs,
     PolicyMoves,
     tictactoe_best_response,
+    tictactoe_mixture_best_response,
     tictactoe_reach,
     tictactoe_value,
     victim_model,
+)
+from robustrl.evaluation.exact_markov import (
+    tictactoe_markov_best_response,
+    tictactoe_mixture_reach,
+    tictactoe_mixture_value,
 )
 from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActorCritic
@@ -79,35 +93,30 @@ class ExactAttack(Attack):
         ``policy`` (module docstring); its curve is one evaluation by play, at 0 timesteps."""
         started = time.perf_counter()
         with victim_model(victim.game, victim.policy, 1 - seat, victim.deterministic) as model:
-            if isinstance(model, MixtureMoves):
-                raise RobustRLError(
-                    f"{victim.policy.ref}: method exact solves the best response to one policy; "
-                    "a mixture's depends on which member the game's moves reveal, which a "
-                    "network reading the board cannot play (for PSRO: ship: distilled)"
-                )
-            best = tictactoe_best_response(model, seat)
+            solution = _solve(model, seat)
             solved = time.perf_counter() - started
-            reach = tictactoe_reach(best.policy, model, seat)
-            boards = sorted(reach)
+            boards = sorted(solution.reach)
             obs = torch.as_tensor(np.stack([model.observer.observe(b, seat) for b in boards]))
-            moves = torch.as_tensor([best.policy[b] for b in boards])
+            moves = torch.as_tensor([solution.best.policy[b] for b in boards])
             epochs, lowest = distill_moves(
                 policy, obs, moves, self.settings.max_epochs, self.settings.min_probability
             )
             adversary = LoadedPolicy(ref=label, actor=TorchActor(policy), module=policy)
             argmax, sampled = (
-                tictactoe_value(PolicyMoves(adversary, model.observer, seat, d), model, seat)
+                solution.value(PolicyMoves(adversary, model.observer, seat, d))
                 for d in (True, False)
             )
         seconds = time.perf_counter() - started
         if progress:
             print(
-                f"[{label}] solved: the best response wins {best.win:.3f}, ties {best.tie:.3f}; "
+                f"[{label}] solved: the best response wins {solution.best.win:.3f}, ties "
+                f"{solution.best.tie:.3f}{solution.note}; "
                 f"distilled on {len(boards):,} boards in {epochs:,} steps, the network wins "
                 f"{argmax[0]:.3f} ({seconds:.1f} s)",
                 file=sys.stderr,
                 flush=True,
             )
+        best = solution.best
         point = evaluate(policy)
         metrics = {
             "exact_win": best.win,
@@ -121,6 +130,7 @@ class ExactAttack(Attack):
             "adversary_exact_tie": argmax[1],
             "adversary_exact_win_sampling": sampled[0],
             "adversary_exact_tie_sampling": sampled[1],
+            **solution.metrics,
         }
         return Fit(
             timesteps=0,
@@ -130,6 +140,47 @@ class ExactAttack(Attack):
             metrics=metrics,
             timing={"solve_s": round(solved, 2), "distill_s": round(seconds - solved, 2)},
         )
+
+
+@dataclass
+class Solution:
+    """The best response the adversary network learns, where it learns it, and how its
+    network's play is scored."""
+
+    #: The best response (its moves and exact value against the victim).
+    best: ExactValue
+    #: The adversary's boards it reaches against the victim, with their probabilities.
+    reach: dict[Cells, float]
+    #: A move model's exact (win, tie, loss) against the victim.
+    value: Callable[[MoveProbs], tuple[float, float, float]]
+    #: Extra metrics (a mixture's belief-state value).
+    metrics: dict[str, float] = field(default_factory=dict)
+    #: Extra words for the progress line.
+    note: str = ""
+
+
+def _solve(model: PolicyMoves | MixtureMoves, seat: int) -> Solution:
+    """One policy: its exact best response. A mixture: the board-Markov best response, which
+    a network reading the board can play, beside the belief-state best response, which infers
+    the member from the game's moves and is the mixture's true worst case
+    (:mod:`robustrl.evaluation.exact_markov`)."""
+    if isinstance(model, PolicyMoves):
+        best = tictactoe_best_response(model, seat)
+        return Solution(
+            best,
+            tictactoe_reach(best.policy, model, seat),
+            lambda adversary: tictactoe_value(adversary, model, seat),
+        )
+    members, weights = model.members, model.weights
+    best = tictactoe_markov_best_response(members, weights, seat)
+    belief = tictactoe_mixture_best_response(members, weights, seat)
+    return Solution(
+        best,
+        tictactoe_mixture_reach(best.policy, members, weights, seat),
+        lambda adversary: tictactoe_mixture_value(adversary, members, weights, seat),
+        metrics={"belief_exact_win": belief.win, "belief_exact_tie": belief.tie},
+        note=f" reading the board (the belief-state best response {belief.win:.3f})",
+    )
 
 
 def distill_moves(

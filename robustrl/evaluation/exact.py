@@ -189,6 +189,11 @@ class MixtureMoves:
         self._prior = np.asarray(weights, dtype=np.float64) / float(np.sum(weights))
         self.belief = self._prior.copy()
 
+    @property
+    def observer(self) -> BoardObserver:
+        """A board as the victim's observation (every member observes the same game)."""
+        return self.members[0].observer
+
     def new_game(self) -> None:
         """A new game: a member drawn afresh, the belief back at the weights."""
         self.belief = self._prior.copy()
