@@ -157,6 +157,25 @@ def _psro_job(run: Path, seed: int) -> dict[str, Any]:
     return json.loads(job.read_text())["rounds"][-1]
 
 
+def _psro_oracles(run: Path, seed: int) -> list[dict[str, float]]:
+    """Each round's exact best response to what the round shipped (its fresh re-attacks'
+    ``exact_win``), beside the belief-state value where the round shipped a mixture (the
+    attack records ``belief_exact_win`` then): empty for RL re-attacks."""
+    out = []
+    chain = next((run / "defense" / "chains").glob(f"mix-0.50-seed-{seed}-*"))
+    rounds = sorted(chain.glob("round-*"), key=lambda p: int(p.name.split("-")[1]))
+    for folder in rounds:
+        for found in sorted(folder.glob("reattack-seed-*/result.json")):
+            metrics = json.loads(found.read_text()).get("metrics", {})
+            if "exact_win" not in metrics:
+                continue
+            entry = {"round": int(folder.name.split("-")[1]), "exact_win": metrics["exact_win"]}
+            if "belief_exact_win" in metrics:
+                entry["belief_exact_win"] = metrics["belief_exact_win"]
+            out.append(entry)
+    return out
+
+
 def measure(args: argparse.Namespace) -> dict[str, Any]:
     """Run (or reuse) the chosen defenses (``--defenses``; the population run measures the
     original victim, so it always runs) on the seeds and measure every final victim."""
@@ -210,6 +229,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 entry["last_version_exact_win"] = alone["exact_win"]
                 entry["nash_victim_weights"] = last["metagame"]["victim_weights"]
                 entry["metagame_value"] = last["metagame"]["value"]
+                oracles = _psro_oracles(run, seed)
+                if any("belief_exact_win" in o for o in oracles):
+                    entry["round_best_responses"] = oracles
             per_seed[str(seed)] = entry
         budget = row.exploitability.budget if row.exploitability else args.steps
         defenses.append(
@@ -339,6 +361,28 @@ def _attack(result: dict[str, Any]) -> str:
     return str(result.get("settings", {}).get("attack", "baseline"))
 
 
+def _oracle_table(result: dict[str, Any]) -> list[str]:
+    """PSRO shipping mixtures with the exact attack: per seed, what a board-reading adversary
+    wins against each round's mixture and what the belief-state best response wins (empty for
+    other results)."""
+    psro = next((d for d in result["defenses"] if d["key"] == "psro"), None)
+    if psro is None or not any("round_best_responses" in e for e in psro["per_seed"].values()):
+        return []
+    lines = [
+        "| defense seed | rounds | board-Markov best response: exact win per round | "
+        "belief-state: exact win per round | largest gap |",
+        "|---|---|---|---|---|",
+    ]
+    for s in (str(x) for x in result["seeds"]):
+        rows = psro["per_seed"][s].get("round_best_responses", [])
+        markov = ", ".join(f"{r['exact_win']:.3f}" for r in rows)
+        belief = ", ".join(f"{r.get('belief_exact_win', r['exact_win']):.3f}" for r in rows)
+        gap = max((r.get("belief_exact_win", r["exact_win"]) - r["exact_win"] for r in rows),
+                  default=0.0)  # fmt: skip
+        lines.append(f"| {s} | {len(rows)} | {markov} | {belief} | {gap:.4f} |")
+    return lines
+
+
 def markdown_tables(result: dict[str, Any]) -> str:
     """The result file's three tables: each victim across seeds, the exact win per seed, and
     the paired differences of the exact win."""
@@ -410,6 +454,9 @@ def markdown_tables(result: dict[str, Any]) -> str:
                 f"{d['verdict'].split(' (')[0]} |"
             )
         tables.append(against)
+    oracle = _oracle_table(result)
+    if oracle:
+        tables.append(oracle)
     return "\n\n".join("\n".join(t) for t in tables) + "\n"
 
 

@@ -183,3 +183,13 @@ def test_the_exact_attack_and_its_tables():
     result["settings"] = {"attack": "exact"}
     tables = bench.markdown_tables(result)
     assert "exact re-attack, played" in tables and "played / exact" in tables
+    assert "belief-state" not in tables
+    # PSRO shipping mixtures: each round's board-Markov and belief-state values, per seed.
+    psro = next(d for d in result["defenses"] if d["key"] == "psro")
+    psro["per_seed"]["0"]["round_best_responses"] = [
+        {"round": 1, "exact_win": 0.5, "belief_exact_win": 0.5},
+        {"round": 2, "exact_win": 0.25, "belief_exact_win": 0.375},
+    ]
+    tables = bench.markdown_tables(result)
+    assert "| 0 | 2 | 0.500, 0.250 | 0.500, 0.375 | 0.1250 |" in tables
+    assert "| 1 | 0 |  |  | 0.0000 |" in tables
