@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("pettingzoo.classic")
 
 from test_exact import _highest, _lowest, perfect, uniform
+from test_exact_attack import one_hot
 
 from robustrl.evaluation.exact import (
     TIC_TAC_TOE,
@@ -26,15 +27,6 @@ from robustrl.evaluation.exact_markov import (
 )
 
 VICTIM = "zoo:tic_tac_toe/victim"
-
-
-def one_hot(policy: dict[Cells, int]):
-    def moves(cells: Cells) -> np.ndarray:
-        out = np.zeros(9)
-        out[policy[cells]] = 1.0
-        return out
-
-    return moves
 
 
 def _corner_then_uniform(cells: Cells) -> np.ndarray:

@@ -350,6 +350,21 @@ def tictactoe_best_response(victim: MoveProbs, adversary_seat: int) -> ExactValu
     return ExactValue(adversary_seat, win, tie, loss, victim_nodes, policy)
 
 
+def mixture_prior(
+    members: Sequence[MoveProbs], weights: Sequence[float], adversary_seat: int
+) -> np.ndarray:
+    """A mixture's weights normalized to probabilities, after checking the seat and that
+    there is one non-negative weight per member, not all zero (ValueError otherwise)."""
+    if adversary_seat not in (0, 1):
+        raise ValueError(f"adversary_seat must be 0 or 1, got {adversary_seat}")
+    if len(members) != len(weights) or not members:
+        raise ValueError("a mixture needs one weight per member, and at least one member")
+    prior = np.asarray(weights, dtype=np.float64)
+    if (prior < 0).any() or prior.sum() <= 0:
+        raise ValueError("mixture weights must be non-negative and not all zero")
+    return prior / prior.sum()
+
+
 def tictactoe_mixture_best_response(
     members: Sequence[MoveProbs], weights: Sequence[float], adversary_seat: int
 ) -> ExactValue:
@@ -362,14 +377,7 @@ def tictactoe_mixture_best_response(
     belief-weighted move distribution; at the adversary's the best move, as in
     :func:`tictactoe_best_response`. With one member it is that function's value.
     """
-    if adversary_seat not in (0, 1):
-        raise ValueError(f"adversary_seat must be 0 or 1, got {adversary_seat}")
-    if len(members) != len(weights) or not members:
-        raise ValueError("a mixture needs one weight per member, and at least one member")
-    prior = np.asarray(weights, dtype=np.float64)
-    if (prior < 0).any() or prior.sum() <= 0:
-        raise ValueError("mixture weights must be non-negative and not all zero")
-    prior = prior / prior.sum()
+    prior = mixture_prior(members, weights, adversary_seat)
     memo: dict[tuple[Cells, tuple[float, ...]], tuple[float, float, float]] = {}
     mine, theirs = piece(adversary_seat), piece(1 - adversary_seat)
     victim_nodes = 0

@@ -39,6 +39,7 @@ from robustrl.evaluation.exact import (
     _normalized,
     _place,
     _terminal,
+    mixture_prior,
     piece,
     tictactoe_best_response,
     tictactoe_reach,
@@ -98,15 +99,8 @@ class MarkovSolver:
     def __init__(
         self, members: Sequence[MoveProbs], weights: Sequence[float], adversary_seat: int
     ) -> None:
-        if adversary_seat not in (0, 1):
-            raise ValueError(f"adversary_seat must be 0 or 1, got {adversary_seat}")
-        if len(members) != len(weights) or not members:
-            raise ValueError("a mixture needs one weight per member, and at least one member")
-        prior = np.asarray(weights, dtype=np.float64)
-        if (prior < 0).any() or prior.sum() <= 0:
-            raise ValueError("mixture weights must be non-negative and not all zero")
+        self.prior = mixture_prior(members, weights, adversary_seat)
         self.members, self.seat = list(members), adversary_seat
-        self.prior = prior / prior.sum()
         self._mine, self._theirs = piece(adversary_seat), piece(1 - adversary_seat)
         self.tree = _tree(self.members, self.prior, adversary_seat)
 
