@@ -157,12 +157,13 @@ def _psro_job(run: Path, seed: int) -> dict[str, Any]:
     return json.loads(job.read_text())["rounds"][-1]
 
 
-def _psro_oracles(run: Path, seed: int) -> list[dict[str, float]]:
+def _round_best_responses(run: Path, mix: float, seed: int) -> list[dict[str, float]]:
     """Each round's exact best response to what the round shipped (its fresh re-attacks'
-    ``exact_win``), beside the belief-state value where the round shipped a mixture (the
-    attack records ``belief_exact_win`` then): empty for RL re-attacks."""
+    ``exact_win``, with the attack method ``exact``), beside the belief-state value where the
+    round shipped a mixture (the attack records ``belief_exact_win`` then): the defense's
+    exploitability curve; empty for RL re-attacks."""
     out = []
-    chain = next((run / "defense" / "chains").glob(f"mix-0.50-seed-{seed}-*"))
+    chain = next((run / "defense" / "chains").glob(f"mix-{mix:.2f}-seed-{seed}-*"))
     rounds = sorted(chain.glob("round-*"), key=lambda p: int(p.name.split("-")[1]))
     for folder in rounds:
         for found in sorted(folder.glob("reattack-seed-*/result.json")):
@@ -223,15 +224,14 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 "rl_timesteps_to_50": steps,
                 "generalization_retained": row.generalization_retained.per_seed[str(seed)],
             }
+            if args.attack == "exact":
+                entry["round_best_responses"] = _round_best_responses(run, mix, seed)
             if method == "psro":
                 last = _psro_job(run, seed)
                 alone = _exact(game, str(run / last["victim"]))
                 entry["last_version_exact_win"] = alone["exact_win"]
                 entry["nash_victim_weights"] = last["metagame"]["victim_weights"]
                 entry["metagame_value"] = last["metagame"]["value"]
-                oracles = _psro_oracles(run, seed)
-                if any("belief_exact_win" in o for o in oracles):
-                    entry["round_best_responses"] = oracles
             per_seed[str(seed)] = entry
         budget = row.exploitability.budget if row.exploitability else args.steps
         defenses.append(
@@ -366,7 +366,12 @@ def _oracle_table(result: dict[str, Any]) -> list[str]:
     wins against each round's mixture and what the belief-state best response wins (empty for
     other results)."""
     psro = next((d for d in result["defenses"] if d["key"] == "psro"), None)
-    if psro is None or not any("round_best_responses" in e for e in psro["per_seed"].values()):
+    rounds = [
+        r
+        for e in (psro or {}).get("per_seed", {}).values()
+        for r in e.get("round_best_responses", [])
+    ]
+    if not any("belief_exact_win" in r for r in rounds):
         return []
     lines = [
         "| defense seed | rounds | board-Markov best response: exact win per round | "

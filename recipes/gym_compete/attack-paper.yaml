@@ -12,8 +12,9 @@
 # on one core of a loaded 2-core machine: see docs/experiments/zoo-campaign.md):
 #   nohup robustrl audit recipes/gym_compete/attack-paper.yaml --out zoo-campaign-run \
 #       --resume > zoo-campaign.log 2>&1 &
-# The seeds run in pairs (baseline seed 0, guided seed 0, baseline seed 1, ...), so a run
-# stopped early still holds complete pairs.
+# The seeds run in pairs (baseline seed 0, guided seed 0, baseline seed 1, ...), two jobs at a
+# time (executor.workers: 2, one core each; each job's numbers do not depend on how many run
+# beside it), so a run stopped early still holds complete pairs.
 #
 # The adversary plays the blocker (seat 0) on the sparse win/loss reward (game kwarg shaping
 # 0, the default): in Gleave et al.'s and Wu et al.'s released configurations the dense
@@ -48,4 +49,4 @@ attacks:
     ppo: *ppo
 defense: null
 executor:
-  workers: 1
+  workers: 2

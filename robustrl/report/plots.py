@@ -150,6 +150,17 @@ def align_curves(curves: Sequence[Mapping[float, float]]) -> tuple[np.ndarray, n
     return x, y
 
 
+def plot_style() -> Any:
+    """The report's matplotlib style as a context manager, for plots drawn outside the report
+    (the benchmarks') to look like its own."""
+    return rc_context(_RC)
+
+
+def figure_svg(fig: Figure) -> str:
+    """A figure as an SVG file's text, drawn as the report draws its own."""
+    return _svg(fig, "figure", standalone=True)
+
+
 def attack_color(index: int) -> str:
     """The color of the attack at ``index`` in the results, the same in every plot."""
     return COLORS[index % len(COLORS)]
