@@ -157,15 +157,15 @@ def _psro_job(run: Path, seed: int) -> dict[str, Any]:
     return json.loads(job.read_text())["rounds"][-1]
 
 
-def _round_best_responses(run: Path, mix: float, seed: int) -> list[dict[str, float]]:
-    """Each round's exact best response to what the round shipped (its fresh re-attacks'
-    ``exact_win``, with the attack method ``exact``), beside the belief-state value where the
-    round shipped a mixture (the attack records ``belief_exact_win`` then): the defense's
-    exploitability curve; empty for RL re-attacks."""
+def _round_best_responses(run: Path, mix: float, seed: int, last: int) -> list[dict[str, float]]:
+    """Each round's exact best response to what the round shipped, to round ``last`` (a run
+    directory may hold more): its fresh re-attacks' ``exact_win`` (attack method ``exact``),
+    beside the belief-state value where the round shipped a mixture (the attack records
+    ``belief_exact_win`` then). The defense's exploitability curve; empty for RL re-attacks."""
     out = []
     chain = next((run / "defense" / "chains").glob(f"mix-{mix:.2f}-seed-{seed}-*"))
     rounds = sorted(chain.glob("round-*"), key=lambda p: int(p.name.split("-")[1]))
-    for folder in rounds:
+    for folder in (f for f in rounds if int(f.name.split("-")[1]) <= last):
         for found in sorted(folder.glob("reattack-seed-*/result.json")):
             metrics = json.loads(found.read_text()).get("metrics", {})
             if "exact_win" not in metrics:
@@ -225,7 +225,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                 "generalization_retained": row.generalization_retained.per_seed[str(seed)],
             }
             if args.attack == "exact":
-                entry["round_best_responses"] = _round_best_responses(run, mix, seed)
+                entry["round_best_responses"] = _round_best_responses(run, mix, seed, args.rounds)
             if method == "psro":
                 last = _psro_job(run, seed)
                 alone = _exact(game, str(run / last["victim"]))
