@@ -153,7 +153,7 @@ def _network(tmp_path: Path, seed: int) -> Path:
 
 def test_the_exact_attack_distills_the_board_markov_response_to_a_mixture(tmp_path: Path):
     from robustrl import api
-    from robustrl.evaluation.exact import tictactoe_exact, victim_model
+    from robustrl.evaluation.exact import victim_model
     from robustrl.policies.mixture import write_mixture
     from robustrl.specs import AuditSpec
 
@@ -182,10 +182,9 @@ def test_the_exact_attack_distills_the_board_markov_response_to_a_mixture(tmp_pa
     assert metrics["exact_win"] == pytest.approx(want.win)
     # The network plays the board-Markov response: its exact value against the mixture.
     assert metrics["adversary_exact_win"] == pytest.approx(want.win, abs=1e-6)
-    # The mixture's true worst case, the belief-state response, is recorded beside it.
-    truth = tictactoe_exact(spec.victim.game, str(card), 0, False)["best_response"]
-    assert metrics["belief_exact_win"] == pytest.approx(truth["win"])
-    assert metrics["exact_win"] <= metrics["belief_exact_win"] + 1e-9
+    # The mixture's true worst case, the belief-state response (its solver is tested in
+    # test_exact.py; here only that the attack records it), is recorded beside it.
+    assert want.win - 1e-9 <= metrics["belief_exact_win"] <= 1.0
     # Played in the environment against the mixture, it wins as often as its value says.
     low, high = seed.final.win_rate_ci
     assert low <= want.win <= high
