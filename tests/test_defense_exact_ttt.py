@@ -107,6 +107,8 @@ def test_the_docs_tables_are_the_result_files():
         "ttt-exact-oracle-random-confirm.json",
         "ttt-exact-oracle-mixture.json",
         "ttt-exact-oracle-mixture-confirm.json",
+        "ttt-exact-oracle-mixture-10.json",
+        "ttt-exact-oracle-mixture-10-confirm.json",
     )
     perfect = ("seeds", "confirm", "long", "long-confirm", "8", "8-confirm", "10", "10-confirm")
     for name in (*names, *(f"ttt-perfect-{p}.json" for p in perfect)):
