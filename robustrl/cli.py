@@ -581,6 +581,13 @@ def exploit(
             f"win {best['win']:.4f}, tie {best['tie']:.4f}, loss {best['loss']:.4f}",
             markup=False,
         )
+        if "board_markov" in result:
+            board = result["board_markov"]
+            console.print(
+                f"reading only the board (what an adversary network can play): win "
+                f"{board['win']:.4f}, tie {board['tie']:.4f}, loss {board['loss']:.4f}",
+                markup=False,
+            )
     else:
         low, high = result["win_rate_ci"]
         console.print(

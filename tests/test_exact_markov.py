@@ -194,3 +194,20 @@ def test_a_one_member_mixture_is_attacked_like_its_member():
     members = [uniform]
     value = tictactoe_mixture_value(uniform, members, [1.0], 0)
     assert value == pytest.approx(tictactoe_value(uniform, uniform, 0))
+
+
+def test_exploit_reports_the_board_markov_value_of_a_mixture(cli, tmp_path: Path):
+    import json
+
+    from robustrl.policies.mixture import write_mixture
+
+    card = write_mixture(
+        tmp_path / "v.mixture.json", [VICTIM, VICTIM], [0.5, 0.5], name="two", seat=0
+    )
+    out = tmp_path / "exploit.json"
+    result = cli("exploit", str(card), "--game", TIC_TAC_TOE, "--trust", "--save", out)
+    assert result.code == 0, result.err
+    saved = json.loads(out.read_text())
+    # Two copies of one deterministic player: the board tells the adversary everything.
+    assert saved["board_markov"]["win"] == pytest.approx(saved["best_response"]["win"])
+    assert "reading only the board" in result.err

@@ -525,13 +525,22 @@ def tictactoe_exact(
     game_spec: GameSpec | str, victim: PolicyRef | str, victim_seat: int, deterministic: bool
 ) -> dict[str, Any]:
     """The exact best-response value against a tic-tac-toe victim policy, as a result dict
-    (a mixture policy's by :func:`tictactoe_mixture_best_response` over its members)."""
+    (a mixture policy's by :func:`tictactoe_mixture_best_response` over its members, with the
+    board-Markov best response's value beside it as ``board_markov``: what an adversary that
+    reads only the board can reach, :mod:`robustrl.evaluation.exact_markov`)."""
+    # exact_markov builds on this module, so it is imported where it is used.
+    from robustrl.evaluation.exact_markov import tictactoe_markov_best_response
+
     started = time.perf_counter()
+    markov: ExactValue | None = None
     with victim_model(game_spec, victim, victim_seat, deterministic) as model:
         if isinstance(model, MixtureMoves):
-            exact = tictactoe_mixture_best_response(model.members, model.weights, 1 - victim_seat)
+            members, weights = model.members, model.weights
+            exact = tictactoe_mixture_best_response(members, weights, 1 - victim_seat)
+            markov = tictactoe_markov_best_response(members, weights, 1 - victim_seat)
         else:
             exact = tictactoe_best_response(model, 1 - victim_seat)
+    extra = {} if markov is None else {"board_markov": markov.to_dict()}
     return {
         "game": TIC_TAC_TOE,
         "victim": str(victim if isinstance(victim, str) else victim.ref),
@@ -539,6 +548,7 @@ def tictactoe_exact(
         "victim_deterministic": deterministic,
         "method": "expectimax (exact)",
         "best_response": exact.to_dict(),
+        **extra,
         "seconds": round(time.perf_counter() - started, 3),
     }
 
