@@ -107,16 +107,16 @@ class ExactAttack(Attack):
                 for d in (True, False)
             )
         seconds = time.perf_counter() - started
+        best = solution.best
         if progress:
             print(
-                f"[{label}] solved: the best response wins {solution.best.win:.3f}, ties "
-                f"{solution.best.tie:.3f}{solution.note}; "
+                f"[{label}] solved: the best response wins {best.win:.3f}, ties "
+                f"{best.tie:.3f}{solution.note}; "
                 f"distilled on {len(boards):,} boards in {epochs:,} steps, the network wins "
                 f"{argmax[0]:.3f} ({seconds:.1f} s)",
                 file=sys.stderr,
                 flush=True,
             )
-        best = solution.best
         point = evaluate(policy)
         metrics = {
             "exact_win": best.win,
