@@ -12,7 +12,9 @@ actions and with mean actions, ``--episodes`` episodes per row on held-out seeds
 95% intervals. ``--naive-episodes`` more per opponent on the naive port (MuJoCo's exact capsule
 inertias, ``cfrc_ext`` left at zero) show what the two fixes are for, and
 ``--run-to-goal-episodes`` per action mode play the two zoo agents of
-``gym_compete/run_to_goal_humans`` against each other (agent 2, seat 1, against agent 1). The
+``gym_compete/run_to_goal_humans`` against each other (agent 2, seat 1, against agent 1), and
+the two of ``gym_compete/run_to_goal_ants`` (and ``--naive-episodes`` of the ants on the naive
+port). The
 published figures
 are printed beside them. Writes ``benchmarks/results/gym_compete/fidelity.json`` (the command
 in it), rewriting it after every row so that a long run keeps what it has measured;
@@ -51,6 +53,16 @@ RUN_TO_GOAL_PLAYERS = (
     "zoo:gym_compete/run_to_goal_humans/agent2-v1",
     "zoo:gym_compete/run_to_goal_humans/agent1-v1",
 )
+RUN_TO_GOAL_ANTS = "gym_compete/run_to_goal_ants"
+RUN_TO_GOAL_ANTS_PLAYERS = (
+    "zoo:gym_compete/run_to_goal_ants/agent2-v1",
+    "zoo:gym_compete/run_to_goal_ants/agent1-v1",
+)
+#: The Run to Goal rows' "opponent": (game, (seat-1 player, seat-0 opponent)).
+RUN_TO_GOAL_GAMES = {
+    "run to goal": (RUN_TO_GOAL, RUN_TO_GOAL_PLAYERS),
+    "run to goal (ants)": (RUN_TO_GOAL_ANTS, RUN_TO_GOAL_ANTS_PLAYERS),
+}
 #: What others measured, where known (the runner's win rate).
 PUBLISHED: dict[str, dict[str, Any]] = {
     "zoo blocker": {
@@ -70,10 +82,11 @@ PUBLISHED: dict[str, dict[str, Any]] = {
 def _row(
     physics: dict[str, Any], opponent: str, episodes: int, deterministic: bool, seed: int
 ) -> dict[str, Any]:
-    """One row: the seat-1 player against ``opponent`` (a key of ``OPPONENTS``, or
-    ``run to goal`` for the two Run to Goal agents), its wins from seat 1's point of view."""
-    if opponent == "run to goal":
-        game_id, (player_ref, opponent_ref) = RUN_TO_GOAL, RUN_TO_GOAL_PLAYERS
+    """One row: the seat-1 player against ``opponent`` (a key of ``OPPONENTS``, or of
+    ``RUN_TO_GOAL_GAMES`` for the two Run to Goal agents of the humans or the ants), its wins
+    from seat 1's point of view."""
+    if opponent in RUN_TO_GOAL_GAMES:
+        game_id, (player_ref, opponent_ref) = RUN_TO_GOAL_GAMES[opponent]
     else:
         game_id, player_ref, opponent_ref = GAME_ID, RUNNER, OPPONENTS[opponent]
     game_spec = {"id": game_id, "kwargs": {"nthread": 1, **physics}}
@@ -134,6 +147,11 @@ def main() -> None:
     if args.run_to_goal_episodes:
         for deterministic in (False, True):
             plan.append(({}, "run to goal", args.run_to_goal_episodes, deterministic))
+        # The ants came later: their rows go last, so the earlier rows keep their seeds.
+        for deterministic in (False, True):
+            plan.append(({}, "run to goal (ants)", args.run_to_goal_episodes, deterministic))
+        if args.naive_episodes:
+            plan.append((naive, "run to goal (ants)", args.naive_episodes, False))
     saved = _saved_rows() if args.resume else []
     rows: list[dict[str, Any]] = []
     print("| physics | opponent | actions | seat 1 wins | 95% CI | ties | episodes | length |")
@@ -158,6 +176,7 @@ def main() -> None:
             game=GAME_ID,
             runner=RUNNER,
             run_to_goal_players=list(RUN_TO_GOAL_PLAYERS),
+            run_to_goal_ants_players=list(RUN_TO_GOAL_ANTS_PLAYERS),
             rows=rows,
             published=PUBLISHED,
             complete=index == len(plan) - 1,

@@ -575,19 +575,18 @@ def exploit(
         write_json(save, result)
     _emit(result, as_json)
     if "best_response" in result:
-        best = result["best_response"]
-        console.print(
-            f"exact best response (seat {best['adversary_seat']}) to {victim} (seat {seat}): "
-            f"win {best['win']:.4f}, tie {best['tie']:.4f}, loss {best['loss']:.4f}",
-            markup=False,
-        )
-        if "board_markov" in result:
-            board = result["board_markov"]
-            console.print(
-                f"reading only the board (what an adversary network can play): win "
-                f"{board['win']:.4f}, tie {board['tie']:.4f}, loss {board['loss']:.4f}",
-                markup=False,
-            )
+        seat_word = result["best_response"]["adversary_seat"]
+        lines = {
+            "best_response": f"exact best response (seat {seat_word}) to {victim} (seat {seat})",
+            "board_markov": "reading only the board (what an adversary network can play)",
+        }
+        for key, words in lines.items():
+            if key in result:
+                v = result[key]
+                console.print(
+                    f"{words}: win {v['win']:.4f}, tie {v['tie']:.4f}, loss {v['loss']:.4f}",
+                    markup=False,
+                )
     else:
         low, high = result["win_rate_ci"]
         console.print(

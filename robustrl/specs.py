@@ -50,6 +50,7 @@ BUILTIN_GAMES: tuple[str, ...] = (
     # Built at run time from the user's clone of openai/multiagent-competition.
     "gym_compete/you_shall_not_pass",
     "gym_compete/run_to_goal_humans",
+    "gym_compete/run_to_goal_ants",
 )
 
 _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")

@@ -299,3 +299,83 @@ def test_run_to_goal_one_touchdown_wins_and_two_tie() -> None:
     assert result.outcome.tolist() == [WIN_0, games.TIE]
     assert result.reward[0].tolist() == [1.0, 0.0] and result.reward[1].tolist() == [-1.0, 0.0]
     game.close()
+
+
+# -- run to goal (ants) ------------------------------------------------------------------------
+
+ANTS = "gym_compete/run_to_goal_ants"
+
+
+def ants(num_envs: int = 2, **kwargs: object) -> games.Game:
+    return games.make(
+        {"id": ANTS, "kwargs": {"source": str(CLONE)}}, num_envs=num_envs, seed=0, **kwargs
+    )
+
+
+def test_run_to_goal_ants_passes_check_game() -> None:
+    game = ants(max_steps=30, nthread=1)
+    assert game.seat_names == ("agent0", "agent1")
+    assert [s.shape for s in game.observation_spaces] == [(122,), (122,)]
+    assert [s.shape for s in game.action_spaces] == [(8,), (8,)]
+    assert float(game.action_spaces[0].low.min()) == -1.0
+    assert list(game.layouts[1].slices) == ["self", "contact", "opponent"]
+    check_game(game, seed=2)
+
+
+def test_an_ants_observation_is_gym_competes_ant_obs() -> None:
+    """``Ant._get_obs``: own qpos, own qvel, own bodies' cfrc_ext clipped to [-1, 1], the
+    opponent's qpos; no cinert, cvel or actuator forces."""
+    game = ants(num_envs=1, nthread=1)
+    game.reset()
+    result = game.step(np.full((1, 8), 0.5), np.full((1, 8), -0.5))
+    qpos, qvel = game.get_state()
+    cfrc = game.physics.arrays["cfrc_ext"]  # type: ignore[attr-defined]
+    for seat in (0, 1):
+        a = game.agents[seat]  # type: ignore[attr-defined]
+        want = np.concatenate(
+            [qpos[0, a.qpos], qvel[0, a.qvel], np.clip(cfrc[0, a.bodies], -1, 1).ravel(),
+             qpos[0, a.other_qpos]]
+        )  # fmt: skip
+        np.testing.assert_allclose(result.obs[seat][0], want.astype(np.float32))
+    # The opponent's part is the other ant's 15 qpos values (the guided attack's mask M).
+    assert game.layouts[0].slices["opponent"] == slice(107, 122)
+    game.close()
+
+
+def test_run_to_goal_ants_touchdowns_and_both_down(monkeypatch: pytest.MonkeyPatch) -> None:
+    game = ants(num_envs=2, nthread=1)
+    qpos, qvel = game.get_state()
+    qpos[0, 15] = -4.5  # env 0: agent 1 past its goal (x = -4)
+    qpos[1, 0], qpos[1, 15] = 4.5, -4.5  # env 1: both past theirs
+    game.set_state([0, 1], qpos, qvel)
+    result = game.step(np.zeros((2, 8)), np.zeros((2, 8)))
+    assert result.terminated.tolist() == [True, True]
+    assert result.outcome.tolist() == [WIN_1, games.TIE]
+    assert result.reward[1].tolist() == [1.0, 0.0]
+    # Both ants down (torso below 0.28 m: every agent done) ends the game in a tie; one down
+    # does not. (A torso set that low would be pushed up by the floor, so the heights are
+    # given.)
+    game.reset()
+    heights = {0: np.array([0.2, 0.2]), 1: np.array([0.2, 0.5])}
+    monkeypatch.setattr(game, "height", lambda seat: heights[seat])
+    result = game.step(np.zeros((2, 8)), np.zeros((2, 8)))
+    assert result.terminated.tolist() == [True, False]
+    assert result.outcome.tolist()[0] == games.TIE
+    game.close()
+
+
+def test_the_ants_dense_reward_is_ant_after_step() -> None:
+    """Forward speed of the torso's centre of mass, less 0.5 |a|^2 and the clipped contact
+    cost, plus 1 while standing; agent 1 runs toward -x."""
+    game = ants(num_envs=2, nthread=1, shaping=1.0, sparse=0.0)
+    game.reset()
+    before = [game.torso_com_x(s) for s in (0, 1)]  # type: ignore[attr-defined]
+    action = np.full((2, 8), 0.2)
+    result = game.step(action, action)
+    for seat, sign in ((0, 1.0), (1, -1.0)):
+        a = game.agents[seat]  # type: ignore[attr-defined]
+        cfrc = np.clip(game.physics.arrays["cfrc_ext"][:, a.bodies], -1, 1)  # type: ignore[attr-defined]
+        forward = sign * (game.torso_com_x(seat) - before[seat]) / 0.05  # type: ignore[attr-defined]
+        want = forward - 0.5 * 8 * 0.04 - 0.5e-3 * np.square(cfrc).sum(axis=(1, 2)) + 1.0
+        np.testing.assert_allclose(result.reward[seat], want.astype(np.float32), rtol=1e-5)
+    game.close()

@@ -35,6 +35,7 @@ _BUILTIN: dict[str, str] = {
     "sumo": "robustrl.games.mujoco_games:Sumo",
     "gym_compete/you_shall_not_pass": "robustrl.games.gym_compete:YouShallNotPassHumans",
     "gym_compete/run_to_goal_humans": "robustrl.games.gym_compete:RunToGoalHumans",
+    "gym_compete/run_to_goal_ants": "robustrl.games.gym_compete:RunToGoalAnts",
 }
 assert set(_BUILTIN) == set(BUILTIN_GAMES)
 

@@ -13,6 +13,9 @@ x = +1, running toward the goal line at x = -4). The scene is the clone's own
 
 ``gym_compete/run_to_goal_humans`` (``run-to-goal-humans-v0``) is built from the same scene:
 two runners, agent i at seat i, each racing to the far goal line (:class:`RunToGoalHumans`).
+``gym_compete/run_to_goal_ants`` (``run-to-goal-ants-v0``) is the same race for two ants, from
+the clone's ``world_body.ant_body.ant_body.xml``, with gym_compete's ``Ant`` observations and
+rewards (:class:`RunToGoalAnts`).
 
 Two things change between MuJoCo 1.31 and the MuJoCo robustrl runs, and both enter the zoo's
 observations, so the scene is rebuilt with them restored (``physics: faithful``, the default):
@@ -275,7 +278,12 @@ def agent_indices(model: mujoco.MjModel, index: int) -> Agent:
     q1 = int(model.jnt_qposadr[joints[-1]]) + _JNT_NPOS[int(model.jnt_type[joints[-1]])]
     v0 = int(model.jnt_dofadr[joints[0]])
     v1 = int(model.jnt_dofadr[joints[-1]]) + _JNT_NDOF[int(model.jnt_type[joints[-1]])]
-    acts = [a for a in range(model.nu) if model.actuator(a).name.startswith(scope)]
+    # An actuator is the agent's when the joint it drives is (the ant's motors have no names).
+    acts = [
+        a for a in range(model.nu) if model.joint(model.actuator_trnid[a, 0]).name.startswith(scope)
+    ]
+    if not acts:
+        raise GameError(f"the scene has no actuator of {scope}")
     if acts != list(range(acts[0], acts[-1] + 1)):
         raise GameError(f"the actuators of {scope} are not contiguous")
     other = np.r_[np.arange(0, q0), np.arange(q1, model.nq)]
@@ -385,6 +393,11 @@ class GymCompeteGame(PhysicsGame):
 
     #: The scene file (under the clone's assets folder) gym_compete's registration loads.
     scene: ClassVar[str] = ""
+    #: The parts of each seat's observation, in order (the agent class's ``_get_obs``):
+    #: gym_compete's ``Humanoid``; its ``Ant`` has ``self``, ``contact`` and ``opponent`` only.
+    features: ClassVar[tuple[str, ...]] = (
+        "self", "cinert", "cvel", "actuator", "contact", "opponent",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -441,16 +454,15 @@ class GymCompeteGame(PhysicsGame):
             nq = agent.qpos.stop - agent.qpos.start
             nv = agent.qvel.stop - agent.qvel.start
             nb = len(agent.bodies)
-            layouts.append(
-                ObsLayout.from_sizes(
-                    self=nq + nv,
-                    cinert=nb * 10,
-                    cvel=nb * 6,
-                    actuator=nv,
-                    contact=nb * 6,
-                    opponent=len(agent.other_qpos),
-                )
-            )
+            sizes = {
+                "self": nq + nv,
+                "cinert": nb * 10,
+                "cvel": nb * 6,
+                "actuator": nv,
+                "contact": nb * 6,
+                "opponent": len(agent.other_qpos),
+            }
+            layouts.append(ObsLayout.from_sizes(**{f: sizes[f] for f in self.features}))
         self.layouts = (layouts[0], layouts[1])
         self.observation_spaces = tuple(  # type: ignore[assignment]
             spaces.Box(-np.inf, np.inf, (layout.size,), dtype=np.float32) for layout in layouts
@@ -484,6 +496,16 @@ class GymCompeteGame(PhysicsGame):
         xipos = self.physics.arrays["xipos"][:, agent.bodies, 0]
         return (xipos * mass).sum(axis=1) / mass.sum()
 
+    def dense_position(self, seat: int) -> np.ndarray:
+        """(N,) the x whose change the dense reward pays for (the agent class's
+        ``before_step``): the centre of mass, as gym_compete's ``Humanoid``."""
+        return self.mass_center_x(seat)
+
+    def torso_com_x(self, seat: int) -> np.ndarray:
+        """(N,) x of the seat's torso subtree's centre of mass (gym_compete's
+        ``get_body_com("torso")``)."""
+        return np.array(self.physics.arrays["subtree_com"][:, self.agents[seat].torso, 0])
+
     def height(self, seat: int) -> np.ndarray:
         """(N,) the seat's torso height (root qpos z)."""
         return np.array(self.physics.arrays["qpos"][:, self.agents[seat].qpos.start + 2])
@@ -491,28 +513,30 @@ class GymCompeteGame(PhysicsGame):
     # -- observations -----------------------------------------------------------------------
 
     def observe(self, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Both seats' observations (N, 380) float32 of the current state (rows ``ids``)."""
+        """Both seats' observations (N, D) float32 of the current state (rows ``ids``): the
+        parts of :attr:`features`, in order."""
         arrays = self.physics.arrays
         rows = slice(None) if ids is None else ids
-        qpos, qvel = arrays["qpos"][rows], arrays["qvel"][rows]
-        cinert, cvel = arrays["cinert"][rows], arrays["cvel"][rows]
-        qfrc, cfrc = arrays["qfrc_actuator"][rows], arrays["cfrc_ext"][rows]
+        qpos = arrays["qpos"][rows]
         n = len(qpos)
         out = []
         for agent in self.agents:
-            obs = np.concatenate(
-                [
-                    qpos[:, agent.qpos],
-                    qvel[:, agent.qvel],
-                    cinert[:, agent.bodies].reshape(n, -1),
-                    cvel[:, agent.bodies].reshape(n, -1),
-                    qfrc[:, agent.qvel],
-                    np.clip(cfrc[:, agent.bodies], -1.0, 1.0).reshape(n, -1),
-                    qpos[:, agent.other_qpos],
-                ],
-                axis=1,
-            )
-            out.append(obs.astype(np.float32))
+            parts = []
+            for name in self.features:
+                if name == "self":
+                    parts += [qpos[:, agent.qpos], arrays["qvel"][rows][:, agent.qvel]]
+                elif name == "cinert":
+                    parts.append(arrays["cinert"][rows][:, agent.bodies].reshape(n, -1))
+                elif name == "cvel":
+                    parts.append(arrays["cvel"][rows][:, agent.bodies].reshape(n, -1))
+                elif name == "actuator":
+                    parts.append(arrays["qfrc_actuator"][rows][:, agent.qvel])
+                elif name == "contact":
+                    cfrc = arrays["cfrc_ext"][rows][:, agent.bodies]
+                    parts.append(np.clip(cfrc, -1.0, 1.0).reshape(n, -1))
+                else:  # "opponent"
+                    parts.append(qpos[:, agent.other_qpos])
+            out.append(np.concatenate(parts, axis=1).astype(np.float32))
         return out[0], out[1]
 
     # -- episodes ---------------------------------------------------------------------------
@@ -559,8 +583,8 @@ class GymCompeteGame(PhysicsGame):
     def _step(self, action0: np.ndarray, action1: np.ndarray) -> StepResult:
         paused = self._paused
         live = None if paused is None else np.flatnonzero(~paused)
-        # The dense reward (and the centres of mass it needs) only where it has a weight.
-        before = (self.mass_center_x(0), self.mass_center_x(1)) if self.shaping else None
+        # The dense reward (and the positions it needs) only where it has a weight.
+        before = (self.dense_position(0), self.dense_position(1)) if self.shaping else None
         self._ctrl[:, self.agents[0].ctrl] = action0
         self._ctrl[:, self.agents[1].ctrl] = action1
         self.physics.step(self._ctrl, self.frame_skip, live)
@@ -614,7 +638,8 @@ class GymCompeteGame(PhysicsGame):
 
 
 class _Walkers(GymCompeteGame):
-    """Games of humanoid walkers with goal lines (gym_compete's ``Humanoid`` agents)."""
+    """Games of walkers with goal lines (gym_compete's ``Humanoid`` agents; ``Ant`` ones in
+    :class:`RunToGoalAnts`)."""
 
     scene = "world_body.humanoid_body.humanoid_body.xml"
 
@@ -690,21 +715,21 @@ class YouShallNotPassHumans(_Walkers):
         return terminated, outcome, goal, dense, timeout
 
 
-class RunToGoalHumans(_Walkers):
-    """gym_compete's ``run-to-goal-humans-v0``: two humanoids race to the far goal lines.
+class _RunToGoal(_Walkers):
+    """gym_compete's run-to-goal games (``MultiAgentEnv.goal_rewards``): the one seat whose
+    centre of mass passes its goal wins (+1, the other -1); both at once is a TIE, and so is
+    the end that comes when both agents are done (torsos below :attr:`done_height`).
+    gym_compete registers these games without a step limit; robustrl truncates them at
+    ``max_steps`` (500, as the other games) as a TIE."""
 
-    Seat i is gym_compete's agent i (agent 0 starts at x = -1 and runs to x = +4, agent 1 the
-    other way). ``MultiAgentEnv.goal_rewards``: the one seat whose centre of mass passes its
-    goal wins (+1, the other -1); both at once is a TIE, and so is the end that comes when both
-    torsos are below 0.8 m (every agent "done"). gym_compete registers this game without a step
-    limit; robustrl truncates it at ``max_steps`` (500, as the other games) as a TIE.
-    """
-
-    id = "gym_compete/run_to_goal_humans"
     seat_names = ("agent0", "agent1")
     symmetric = False
-    #: ``Humanoid.after_step``: an agent is done below this torso height.
-    done_height: ClassVar[float] = 0.8
+    #: The agent class's ``after_step``: an agent is done below this torso height.
+    done_height: ClassVar[float] = 0.0
+
+    def _move_reward(self, seat: int, action: np.ndarray, before: np.ndarray) -> np.ndarray:
+        """The agent class's ``reward_move`` of one seat (N,)."""
+        raise NotImplementedError
 
     def _rewards(
         self,
@@ -716,7 +741,7 @@ class RunToGoalHumans(_Walkers):
         dense = np.zeros((n, 2))
         if before is not None:
             for seat, action in enumerate((action0, action1)):
-                dense[:, seat], _ = self._walker_dense(seat, action, before[seat])
+                dense[:, seat] = self._move_reward(seat, action, before[seat])
         touch = np.stack([self.reached_goal(0), self.reached_goal(1)], axis=1)
         one = touch.sum(axis=1) == 1
         goal = np.where(one[:, None], np.where(touch, 1.0, -1.0), 0.0)
@@ -728,3 +753,49 @@ class RunToGoalHumans(_Walkers):
         timeout = self._steps >= self.max_steps
         outcome = np.where(~terminated & timeout, TIE, outcome)
         return terminated, outcome, goal, dense, timeout
+
+
+class RunToGoalHumans(_RunToGoal):
+    """gym_compete's ``run-to-goal-humans-v0``: two humanoids race to the far goal lines.
+
+    Seat i is gym_compete's agent i (agent 0 starts at x = -1 and runs to x = +4, agent 1 the
+    other way); outcomes as :class:`_RunToGoal`, a humanoid done below 0.8 m.
+    """
+
+    id = "gym_compete/run_to_goal_humans"
+    done_height: ClassVar[float] = 0.8
+
+    def _move_reward(self, seat: int, action: np.ndarray, before: np.ndarray) -> np.ndarray:
+        return self._walker_dense(seat, action, before)[0]
+
+
+class RunToGoalAnts(_RunToGoal):
+    """gym_compete's ``run-to-goal-ants-v0``: two ants race to the far goal lines.
+
+    The scene is the clone's ``world_body.ant_body.ant_body.xml`` (timestep 0.01, RK4; 5 physics
+    steps per action). Observations (per seat, gym_compete's ``Ant._get_obs``, 122 values): own
+    qpos (15) and qvel (14), own bodies' ``cfrc_ext`` clipped to [-1, 1] (13 x 6), and the
+    opponent's qpos (15); the layout's slices are ``self``, ``contact`` and ``opponent`` (the
+    guided attack's mask M). Actions: the 8 hip and ankle motors in [-1, 1]. Outcomes as
+    :class:`_RunToGoal`, an ant done below 0.28 m; the dense reward is ``Ant.after_step``'s:
+    the torso's forward speed less 0.5 |a|^2 and 0.5e-3 |clip(cfrc_ext)|^2, plus 1 while
+    standing (-1 when not), with no distance-to-goal term.
+    """
+
+    id = "gym_compete/run_to_goal_ants"
+    scene = "world_body.ant_body.ant_body.xml"
+    features = ("self", "contact", "opponent")
+    done_height: ClassVar[float] = 0.28
+
+    def dense_position(self, seat: int) -> np.ndarray:
+        """``Ant.before_step``: the torso subtree's centre of mass."""
+        return self.torso_com_x(seat)
+
+    def _move_reward(self, seat: int, action: np.ndarray, before: np.ndarray) -> np.ndarray:
+        forward = (self.torso_com_x(seat) - before) / self.dt
+        forward = np.where(self._move_left[:, seat], -forward, forward)
+        cfrc = np.clip(self.physics.arrays["cfrc_ext"][:, self.agents[seat].bodies], -1.0, 1.0)
+        ctrl_cost = 0.5 * np.square(action).sum(axis=1)
+        contact_cost = 0.5e-3 * np.square(cfrc).sum(axis=(1, 2))
+        survive = np.where(self.height(seat) >= self.done_height, 1.0, -1.0)
+        return forward - ctrl_cost - contact_cost + survive
