@@ -62,7 +62,13 @@ RUN_TO_GOAL_ANTS_PLAYERS = (
 RUN_TO_GOAL_GAMES = {
     "run to goal": (RUN_TO_GOAL, RUN_TO_GOAL_PLAYERS),
     "run to goal (ants)": (RUN_TO_GOAL_ANTS, RUN_TO_GOAL_ANTS_PLAYERS),
-}
+    "run to goal (ants), zero-action": (
+        RUN_TO_GOAL_ANTS, (RUN_TO_GOAL_ANTS_PLAYERS[0], "passive"),
+    ),
+    "run to goal (ants), uniform random": (
+        RUN_TO_GOAL_ANTS, (RUN_TO_GOAL_ANTS_PLAYERS[0], "random"),
+    ),
+}  # fmt: skip
 #: What others measured, where known (the runner's win rate).
 PUBLISHED: dict[str, dict[str, Any]] = {
     "zoo blocker": {
@@ -152,6 +158,8 @@ def main() -> None:
             plan.append(({}, "run to goal (ants)", args.run_to_goal_episodes, deterministic))
         if args.naive_episodes:
             plan.append((naive, "run to goal (ants)", args.naive_episodes, False))
+        for opponent in ("run to goal (ants), zero-action", "run to goal (ants), uniform random"):
+            plan.append(({}, opponent, args.episodes, False))
     saved = _saved_rows() if args.resume else []
     rows: list[dict[str, Any]] = []
     print("| physics | opponent | actions | seat 1 wins | 95% CI | ties | episodes | length |")
