@@ -53,7 +53,7 @@ def test_python_dash_m():
 
 
 def test_validate_recipes(cli, repo: Path):
-    # The gym_compete recipes need a user's imported clone (tests/test_gym_compete_cli.py).
+    # The gym_compete recipes need a user's imported clone (tests/test_zoo_import.py).
     recipes = sorted(r for r in (repo / "recipes").rglob("*.yaml") if "gym_compete" not in r.parts)
     assert recipes
     result = cli("validate", *recipes, "--json")

@@ -560,3 +560,16 @@ def test_imported_agents_are_regular_players_of_their_game(tmp_path, home):
         ("blocker-v1", "regular", 0),
         ("runner-v1", "regular", 1),
     ]
+
+
+def test_the_gym_compete_recipes_validate_once_the_zoo_is_imported(capsys, home):
+    """The recipes under recipes/gym_compete/ name zoo agents a user imports, so the recipe
+    test of test_cli.py leaves them out; here they validate against an imported zoo."""
+    code, _, err = run(capsys, "zoo", "import", "gym-compete", CLONE)
+    assert code == 0, err
+    recipes = sorted((Path(__file__).resolve().parents[1] / "recipes/gym_compete").glob("*.yaml"))
+    assert len(recipes) >= 3
+    code, out, err = run(capsys, "validate", *recipes, "--json")
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["ok"] is True and len(report["files"]) == len(recipes)
