@@ -307,7 +307,7 @@ def test_resume_reuses_every_finished_nested_job(
 
 @pytest.mark.slow  # the population run behind it, and one more round on a copy of it
 def test_a_spec_given_more_rounds_reuses_the_rounds_it_ran(
-    population_run: tuple[Path, DefenseSummary, float], tmp_path: Path
+    population_run: tuple[Path, DefenseSummary, float], tmp_path: Path, capsys
 ):
     from robustrl import api
 
@@ -317,8 +317,14 @@ def test_a_spec_given_more_rounds_reuses_the_rounds_it_ran(
     ran = sorted(run.glob("defense/chains/*/round-*/**/job.json"))
     assert len(ran) == 2 * 2 * (1 + 2)  # per mix and round: the hardening and 2 re-attacks
     stamps = {p: p.stat().st_mtime_ns for p in ran}
+    capsys.readouterr()
     longer = api.defend(_spec(rounds=3), run, progress=False, resume=True)
     assert {p: p.stat().st_mtime_ns for p in ran} == stamps  # rounds 1 and 2 reused
+    # The steps that found their round in the rounds' folder say so; round 3's do not.
+    err = capsys.readouterr().err
+    assert "reuse hardening mix 0.50 seed 0 round 2 (in the rounds' folder" in err
+    assert "reuse re-attack mix 0.00 seed 0 round 1 (in the rounds' folder" in err
+    assert "reuse hardening mix 0.50 seed 0 round 3" not in err
     for mix in ("0.00", "0.50"):
         (chain,) = (run / "defense" / "chains").glob(f"mix-{mix}-seed-0-*")
         assert (chain / "round-3" / "victim.safetensors").is_file()

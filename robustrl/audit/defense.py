@@ -26,6 +26,7 @@ re-attacks' timesteps to the threshold and final win rate, per round and for the
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +60,7 @@ from robustrl.results import (
     ReattackRecord,
 )
 from robustrl.specs import AttackSpecBase
-from robustrl.storage import inside, sha256_file
+from robustrl.storage import inside, notice, sha256_file
 
 #: Where the rounds of every (mix, seed) live, apart from the defense jobs that use them.
 CHAINS = "defense/chains"
@@ -153,12 +154,17 @@ def hardening_job(
     """The rounds of one (mix, seed) up to round ``round_index``'s hardened (and reviewed)
     victim, earlier rounds reused: a step the stage runs ahead of :func:`defense_job`; None
     when an earlier round was rolled back."""
+    started = time.time()
     ran = run_chain(
         defense_for(inputs.defense), inputs, mix, seed, chain, progress, through=round_index
     )
     if len(ran.attempted) < round_index:
         return None
-    return ran.attempted[-1].model_dump(mode="json")
+    hardened = ran.attempted[-1]
+    _say_if_reused(
+        chain, hardened.victim, f"hardening mix {mix:.2f} seed {seed} round {round_index}", started
+    )
+    return hardened.model_dump(mode="json")
 
 
 def reattack_job(
@@ -179,8 +185,20 @@ def reattack_job(
         return None
     target = chain.resolve(ran.kept[-1].shipped)
     attack_seed = method.reattack_seeds(seed, round_index)[j]
+    started = time.time()
     record = reattack(inputs, target, mix, seed, round_index, chain, progress, attack_seed)
+    what = f"re-attack mix {mix:.2f} seed {seed} round {round_index}"
+    _say_if_reused(chain, record.adversary, what, started)
     return record.model_dump(mode="json")
+
+
+def _say_if_reused(chain: JobFolder, artifact: str, what: str, started: float) -> None:
+    """Say so when a step found its work already in the rounds' folder (a resumed run, or a
+    spec given more rounds than the run that made them): its round's result predates the
+    step, which then only verified it (the stage logs it as done in about 0 s)."""
+    result = chain.resolve(artifact).parent / RESULT
+    if result.is_file() and result.stat().st_mtime < started:
+        notice(f"reuse {what} (in the rounds' folder: finished earlier, verified)")
 
 
 def _steps(
