@@ -135,7 +135,9 @@ def plot(summary: dict[str, Any], path: Path, title: str) -> None:
         label = f"{row['attack']} seed {row['seed']}" + (
             "" if row["status"] == "done" else " (running)"
         )
-        ax.plot(np.array(t) / 1e6, w, color=color, alpha=0.85, label=label)
+        # One color per attack, one line style per seed (so paired seeds read as pairs).
+        style = ("-", "--", "-.", ":")[int(row["seed"]) % 4]
+        ax.plot(np.array(t) / 1e6, w, color=color, ls=style, alpha=0.85, label=label)
     ax.axhline(summary["threshold"], color="grey", linestyle=":", linewidth=1)
     ax.set_xlabel("adversary timesteps (millions)")
     ax.set_ylabel("adversary win rate vs victim")
