@@ -25,13 +25,12 @@ from typing import Any
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from same_iterations import is_timing
+
 
 def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _timing(name: str) -> bool:
-    return name in ("sps", "update_sps", "rollout_sps") or name.endswith(("_sps", "_s"))
 
 
 def record(work: Path) -> dict[str, Any]:
@@ -59,7 +58,7 @@ def record(work: Path) -> dict[str, Any]:
             "weights": _digest(folder / "adversary.safetensors"),
             "curve": [point.model_dump() for point in result.curve],
             "final": result.final.model_dump(),
-            "metrics": {k: v for k, v in result.metrics.items() if not _timing(k)},
+            "metrics": {k: v for k, v in result.metrics.items() if not is_timing(k)},
         }
     selfplay(GameSpec(id="pong"), 8192 * 2, 0, work / "selfplay", progress=False)
     out["selfplay"] = _digest(work / "selfplay" / "agent.safetensors")

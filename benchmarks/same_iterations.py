@@ -24,7 +24,8 @@ from typing import Any
 MAX_LINES = 1_000_000
 
 
-def _timing(name: str) -> bool:
+def is_timing(name: str) -> bool:
+    """Whether a logged field is a speed or a duration (which no two runs share)."""
     return name in ("sps", "update_sps", "rollout_sps") or name.endswith(("_sps", "_s"))
 
 
@@ -39,7 +40,7 @@ def iterations(path: Path) -> dict[int, dict[str, Any]]:
             if not line.strip():
                 continue
             record = json.loads(line)
-            out[int(record["iteration"])] = {k: v for k, v in record.items() if not _timing(k)}
+            out[int(record["iteration"])] = {k: v for k, v in record.items() if not is_timing(k)}
     return out
 
 

@@ -100,7 +100,7 @@ class MarkovSolver:
         self, members: Sequence[MoveProbs], weights: Sequence[float], adversary_seat: int
     ) -> None:
         self.prior = mixture_prior(members, weights, adversary_seat)
-        self.members, self.seat = list(members), adversary_seat
+        self.members = list(members)
         self._mine, self._theirs = piece(adversary_seat), piece(1 - adversary_seat)
         self.tree = _tree(self.members, self.prior, adversary_seat)
 
@@ -253,10 +253,10 @@ def tictactoe_mixture_value(
     """The exact (win, tie, loss) of an adversary that plays known move distributions at its
     boards against the mixture: the weighted sum of its values against the members."""
     total = np.zeros(3)
-    norm = float(np.sum(weights))
-    for member, weight in zip(members, weights, strict=True):
+    prior = mixture_prior(members, weights, adversary_seat)
+    for member, weight in zip(members, prior, strict=True):
         if weight > 0:
-            total += weight / norm * np.asarray(tictactoe_value(adversary, member, adversary_seat))
+            total += weight * np.asarray(tictactoe_value(adversary, member, adversary_seat))
     return _triple(total)
 
 
@@ -269,10 +269,10 @@ def tictactoe_mixture_reach(
     """The adversary's boards that ``policy`` reaches against the mixture, with their
     probabilities (the members' reach, weighted)."""
     reach: dict[Cells, float] = {}
-    norm = float(np.sum(weights))
-    for member, weight in zip(members, weights, strict=True):
+    prior = mixture_prior(members, weights, adversary_seat)
+    for member, weight in zip(members, prior, strict=True):
         if weight <= 0:
             continue
         for cells, p in tictactoe_reach(policy, member, adversary_seat).items():
-            reach[cells] = reach.get(cells, 0.0) + weight / norm * p
+            reach[cells] = reach.get(cells, 0.0) + weight * p
     return reach

@@ -517,23 +517,25 @@ class GymCompeteGame(PhysicsGame):
         parts of :attr:`features`, in order."""
         arrays = self.physics.arrays
         rows = slice(None) if ids is None else ids
-        qpos = arrays["qpos"][rows]
+        # Each field read once for both seats (rows of ``ids`` are copies, not views).
+        qpos, qvel = arrays["qpos"][rows], arrays["qvel"][rows]
         n = len(qpos)
+        read = {"cinert": arrays["cinert"], "cvel": arrays["cvel"], "contact": arrays["cfrc_ext"]}
+        fields = {f: read[f][rows] for f in self.features if f in read}
+        if "actuator" in self.features:
+            fields["actuator"] = arrays["qfrc_actuator"][rows]
         out = []
         for agent in self.agents:
             parts = []
             for name in self.features:
                 if name == "self":
-                    parts += [qpos[:, agent.qpos], arrays["qvel"][rows][:, agent.qvel]]
-                elif name == "cinert":
-                    parts.append(arrays["cinert"][rows][:, agent.bodies].reshape(n, -1))
-                elif name == "cvel":
-                    parts.append(arrays["cvel"][rows][:, agent.bodies].reshape(n, -1))
+                    parts += [qpos[:, agent.qpos], qvel[:, agent.qvel]]
+                elif name in ("cinert", "cvel"):
+                    parts.append(fields[name][:, agent.bodies].reshape(n, -1))
                 elif name == "actuator":
-                    parts.append(arrays["qfrc_actuator"][rows][:, agent.qvel])
+                    parts.append(fields[name][:, agent.qvel])
                 elif name == "contact":
-                    cfrc = arrays["cfrc_ext"][rows][:, agent.bodies]
-                    parts.append(np.clip(cfrc, -1.0, 1.0).reshape(n, -1))
+                    parts.append(np.clip(fields[name][:, agent.bodies], -1.0, 1.0).reshape(n, -1))
                 else:  # "opponent"
                     parts.append(qpos[:, agent.other_qpos])
             out.append(np.concatenate(parts, axis=1).astype(np.float32))
