@@ -13,7 +13,8 @@
 #
 # The ants are cheap: a plain attack ran at about 2,250 env-steps/s on one core of a loaded
 # 2-core machine (65,536 steps in 29 s), so a 3M-step attack seed is about 25 minutes (the
-# guided one about 1.8 times that), and the whole audit several hours on two cores.
+# guided attack cost 1.8 times the plain one per step on the humanoids; not measured on the
+# ants), and `robustrl validate` estimates the whole audit at about 4 hours on two cores.
 victim:
   game:
     id: gym_compete/run_to_goal_ants
