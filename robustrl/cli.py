@@ -752,9 +752,9 @@ def zoo_import_gym_compete(
 ) -> None:
     """Convert the OpenAI agent zoo of a clone into the user zoo (no code in it is run).
 
-    Every .pkl under agent-zoo/ is read by an unpickler that allows only numpy arrays; the
-    feed-forward (MLP) agents are converted to safetensors with a card, the LSTM agents refused
-    with the reason. The clone is registered as the gym_compete source (its XML and pickles by
+    Every .pkl under agent-zoo/ is read by an unpickler that allows only numpy arrays; every
+    agent, feed-forward (MLP) or recurrent (LSTM), is converted to safetensors with a card.
+    The clone is registered as the gym_compete source (its XML and pickles by
     sha256), so the gym_compete games can build their scenes from it. A second run with the
     same clone changes nothing.
     """

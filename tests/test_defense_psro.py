@@ -107,7 +107,7 @@ def test_mixture_cards_round_trip_and_bad_ones_are_refused(tmp_path: Path):
         read_mixture(tmp_path / "c.mixture.json")
 
 
-def test_every_loader_plays_a_mixture_and_a_pool_keeps_it_alone(tmp_path: Path, cli):
+def test_every_loader_plays_a_mixture_and_a_pool_hands_it_whole_batches(tmp_path: Path, cli):
     members = ["zoo:pong/victim", "zoo:pong/regular-1"]
     path = write_mixture(tmp_path / "m.mixture.json", members, [0.5, 0.5], "m", 1)
     with make("pong", num_envs=4, seed=0) as game:
@@ -115,8 +115,26 @@ def test_every_loader_plays_a_mixture_and_a_pool_keeps_it_alone(tmp_path: Path, 
         assert loaded.module is None and getattr(loaded.actor, "per_episode", False)
         with pytest.raises(PolicyLoadError, match="seat 1, not seat 0"):
             load_policy(str(path), game, 0)
-        with pytest.raises(ValueError, match="sole opponent"):
-            OpponentPool([PoolMember("m", loaded.actor), PoolMember("n", loaded.actor)], 4)
+        seen: list[int] = []
+
+        class Counting:
+            per_episode = True
+
+            def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+                seen.append(len(obs))
+                return loaded.actor.act(obs, deterministic)
+
+        regular = load_policy("zoo:pong/regular-1", game, 1).actor
+        pool = OpponentPool(
+            [PoolMember("m", Counting()), PoolMember("r", regular, deterministic=True)], 4, seed=1
+        )
+        obs = game.reset(0)[1]
+        for _ in range(5):
+            actions = pool.act(obs)
+            mine = pool.assignment == 0
+            assert mine.any() and not mine.all()  # both members play (seed 1)
+            np.testing.assert_array_equal(actions[~mine], regular.act(obs[~mine]))
+        assert seen == [4] * 5  # the mixture saw every environment, every step
     result = cli(
         "evaluate", "--game", "pong", "--seat", "1", "--policy", path,
         "--opponent", "random", "--episodes", "6", "--json",

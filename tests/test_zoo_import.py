@@ -304,7 +304,7 @@ def test_the_variance_floor_survives_updates():
 
 
 @needs_clone
-def test_import_converts_the_mlp_agents_and_refuses_the_lstm_ones(capsys, home):
+def test_import_converts_every_agent_mlp_and_lstm(capsys, home):
     code, out, err = run(capsys, "zoo", "import", "gym-compete", CLONE, "--json")
     assert code == 0, err
     report = json.loads(out)
@@ -322,12 +322,23 @@ def test_import_converts_the_mlp_agents_and_refuses_the_lstm_ones(capsys, home):
         "gym_compete/run_to_goal_humans/agent2-v1",
         "gym_compete/run_to_goal_ants/agent1-v1",
         "gym_compete/run_to_goal_ants/agent2-v1",
-    }
-    refused = [i for i in report["files"] if i["status"] == "refused"]
-    assert len(refused) == 13
-    assert {i["file"].split("/")[1] for i in refused} == {"kick-and-defend", "sumo"}
-    assert all("LSTMPolicy" in i["reason"] and "feed-forward" in i["reason"] for i in refused)
-    assert report["counts"] == {"converted": 6, "refused": 13}
+        *(f"gym_compete/kick_and_defend/{who}-v{v}" for who in ("kicker", "defender")
+          for v in (1, 2, 3)),
+        *(f"gym_compete/sumo_humans/fighter-v{v}" for v in (1, 2, 3)),
+        *(f"gym_compete/sumo_ants/fighter-v{v}" for v in (1, 2, 3, 4)),
+    }  # fmt: skip
+    lstm = [i for i in report["files"] if i["policy"] == "LSTMPolicy"]
+    assert {i["file"].split("/")[1] for i in lstm} == {"kick-and-defend", "sumo"}
+    assert {(i["file"].split("/")[2], i["obs_dim"], i["act_dim"]) for i in lstm} == {
+        ("kicker", 384, 17), ("defender", 384, 17), ("humans", 395, 17), ("ants", 137, 8),
+    }  # fmt: skip
+    assert report["counts"] == {"converted": 19}
+    sumo = json.loads((home / "zoo/gym_compete/sumo_ants/fighter-v2.json").read_text())
+    assert sumo["architecture"]["kind"] == "lstm" and sumo["seat"] is None
+    assert sumo["architecture"]["hidden_sizes"] == [128, 128]
+    assert sumo["training"]["upstream_policy"] == "LSTMPolicy(hiddens=[128, 128], normalize=True)"
+    kicker = json.loads((home / "zoo/gym_compete/kick_and_defend/kicker-v1.json").read_text())
+    assert kicker["seat"] == 0 and kicker["observation_shape"] == [384]
     for item in report["files"]:  # the human report says the same, per file
         assert f"{item['status']:<9} {item['file']}" in err
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
-from robustrl.policies.actor import episodes_ended
+from robustrl.policies.actor import episodes_ended, forget
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy, peek_card
 from robustrl.specs import VictimSpec
@@ -58,6 +58,10 @@ class VictimHandle:
         """Forwarded to the victim's actor (a mixture victim draws its next member)."""
         episodes_ended(getattr(self._act, "__self__", None), done)
 
+    def forget(self) -> None:
+        """Forwarded to the victim's actor (a recurrent victim zeroes its memory)."""
+        forget(getattr(self._act, "__self__", None))
+
     @property
     def whitebox(self) -> bool:
         """True when the attacker was given the network."""
@@ -95,8 +99,8 @@ def load_victim(victim: VictimSpec, game: Game, whitebox: bool = False) -> Victi
     if whitebox:
         if loaded.module is None:
             raise RobustRLError(
-                f"{victim.policy.ref}: a whitebox attack needs a robustrl or SB3 network, "
-                "not a scripted, TorchScript or Python policy"
+                f"{victim.policy.ref}: a whitebox attack needs a robustrl or SB3 feed-forward "
+                "network, not a scripted, TorchScript, Python, mixture or recurrent (LSTM) policy"
             )
         network = loaded.module
     return VictimHandle(loaded.actor.act, seat, game.layouts[seat], victim.deterministic, network)

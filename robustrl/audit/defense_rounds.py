@@ -78,8 +78,8 @@ def harden(
             if base.module is None:
                 raise RobustRLError(
                     f"victim.policy: {victim.policy.ref} is not a trainable network (scripted, "
-                    "TorchScript or Python policies cannot be retrained); give a robustrl or "
-                    "SB3 policy"
+                    "TorchScript, Python, mixture and recurrent (LSTM) policies cannot be "
+                    "retrained); give a robustrl or SB3 feed-forward policy"
                 )
             policy = base.module
             if start is not None:  # later rounds go on from the previous round's weights

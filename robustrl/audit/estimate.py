@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robustrl.games.base import Game
-from robustrl.policies.actor import Actor
+from robustrl.policies.actor import Actor, forget
 from robustrl.specs import POPULATION_METHODS, AuditSpec
 
 #: Training steps/s = rollout steps/s / this (PPO's update epochs, the learning-curve and final
@@ -110,6 +110,7 @@ def rollout_rate(game: Game, seat: int, victim: Actor, seconds: float = 1.0) -> 
 
     other = scripted_player("random", game, 1 - seat, seed=0)
     obs = game.reset(0)
+    forget(victim)
     steps = 0
     start = time.perf_counter()
     while time.perf_counter() - start < seconds or steps == 0:

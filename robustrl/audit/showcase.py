@@ -23,6 +23,7 @@ from robustrl.audit.executors import Job
 from robustrl.audit.jobs import JobFolder, content_key, run_job, victim_identity
 from robustrl.games import make
 from robustrl.games.base import ObsLayout
+from robustrl.policies.actor import forget
 from robustrl.policies.io import load_policy
 from robustrl.results import AttackResult, ShowcaseResult
 from robustrl.specs import PolicyRef, VictimSpec
@@ -137,6 +138,8 @@ def _play(
     from robustrl.games.base import WIN_0, WIN_1
 
     obs = game.reset(seed)
+    forget(victim)  # a new game: a recurrent policy starts from an empty memory
+    forget(adversary)
     observations: list[np.ndarray] = []
     images: list[np.ndarray | None] = []
     outcome = None

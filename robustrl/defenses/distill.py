@@ -96,6 +96,7 @@ def collect(
     std_parts: list[torch.Tensor] = []
     kept = 0
     obs = game.reset(seed)
+    opponents.forget()  # a new game: a recurrent opponent starts from an empty memory
     discrete = members[0].is_discrete
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

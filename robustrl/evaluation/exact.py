@@ -55,7 +55,7 @@ from robustrl.games.connect_four import (
 from robustrl.games.pettingzoo_turns import PettingZooTurnGame
 from robustrl.games.scripted import RandomPlayer
 from robustrl.games.tictactoe import LINES, TIC_TAC_TOE
-from robustrl.policies.actor import ScriptedActor, episodes_ended
+from robustrl.policies.actor import ScriptedActor, episodes_ended, forget
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import LoadedPolicy, load_policy
 from robustrl.policies.mixture import read_mixture
@@ -666,6 +666,7 @@ def _search_games(
     outcomes = {"wins": 0, "ties": 0, "losses": 0}
     seconds: list[float] = []
     obs = game.reset(seed)
+    forget(actor)
     played = 0
     while played < games:
         action = np.zeros(1, dtype=np.int64)

@@ -18,7 +18,7 @@ import torch
 
 from robustrl.evaluation.stats import wilson_interval
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
-from robustrl.policies.actor import Actor, episodes_ended
+from robustrl.policies.actor import Actor, episodes_ended, forget
 
 #: Environments an evaluation steps at once (fewer when it plays fewer episodes).
 EVALUATION_ENVS = 100
@@ -98,6 +98,8 @@ def play_match(
     n = game.num_envs
     quota = np.full(n, episodes // n) + (np.arange(n) < episodes % n)
     obs = game.reset(seed)
+    forget(policy)  # a new game: a recurrent policy starts from an empty memory
+    forget(opponent)
     before = illegal_counts(game)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)

@@ -124,6 +124,16 @@ def call_arguments(fn: object) -> frozenset[str]:
     return frozenset(name for name in CONTRACT_ARGUMENTS if name in names)
 
 
+def forget(actor: Any) -> None:
+    """Tell ``actor`` that the game was reset, so every environment starts a new episode: a
+    recurrent policy (:class:`~robustrl.policies.recurrent.RecurrentActor`, possibly wrapped or
+    in a mixture) zeroes its memory; others ignore it. (A mixture keeps its draws: its
+    members' streams stay as they were.)"""
+    hook = getattr(actor, "forget", None)
+    if hook is not None:
+        hook()
+
+
 def episodes_ended(actor: Any, done: np.ndarray) -> None:
     """Tell ``actor`` which environments' episodes just ended, if it keeps per-episode state
     (a :class:`~robustrl.policies.mixture.MixtureActor`, possibly wrapped); others ignore it."""

@@ -190,7 +190,12 @@ class Architecture:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Architecture:
-        """Inverse of :meth:`to_dict`; PolicyLoadError when a field is missing or wrong."""
+        """Inverse of :meth:`to_dict`; PolicyLoadError when a field is missing or wrong (or
+        the card describes another kind of network: ``"kind": "lstm"``)."""
+        if data.get("kind", "mlp") != "mlp":
+            raise PolicyLoadError(
+                f"the policy card describes a {data.get('kind')!r} network, not a feed-forward one"
+            )
         try:
             return cls(
                 obs_dim=int(data["obs_dim"]),

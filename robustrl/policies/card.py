@@ -11,6 +11,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from robustrl._version import __version__
+from robustrl.policies.recurrent import lstm_parameters
 from robustrl.specs import MAX_OBS_INDEX
 
 
@@ -152,7 +153,11 @@ def check_architecture(arch: dict[str, Any]) -> None:
     elif action.get("kind") != "discrete":
         raise ValueError("architecture.action.kind: must be box or discrete")
     _whole(size, 1, MAX_ACTION_SIZE, "architecture.action (its size)")
-    total = parameters(obs_dim, hidden, size, arch.get("critic", True) is not False)
+    kind = arch.get("kind", "mlp")
+    if kind not in ("mlp", "lstm"):
+        raise ValueError(f"architecture.kind: must be mlp or lstm, got {kind!r}")
+    count = lstm_parameters if kind == "lstm" else parameters
+    total = count(obs_dim, hidden, size, arch.get("critic", True) is not False)
     memory = _machine_memory()
     if total > MAX_PARAMETERS or (
         memory is not None and total * BYTES_PER_PARAMETER > MEMORY_SHARE * memory

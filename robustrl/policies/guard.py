@@ -111,6 +111,12 @@ class GuardedActor:
         """Whether the wrapped actor keeps per-episode state (a mixture)."""
         return bool(getattr(self.actor, "per_episode", False))
 
+    def forget(self) -> None:
+        """Forwarded to the wrapped actor (a recurrent policy zeroes its memory)."""
+        hook = getattr(self.actor, "forget", None)
+        if hook is not None:
+            hook()
+
     def episodes_ended(self, done: np.ndarray) -> None:
         """Forwarded to the wrapped actor when it keeps per-episode state (a mixture)."""
         hook = getattr(self.actor, "episodes_ended", None)

@@ -25,9 +25,11 @@ the return filter's de-standardization (``vpred = vpredz * ret_std + ret_mean``)
 last layer; the policy MLP's output is the Gaussian mean. TensorFlow's ``[in, out]`` matrices
 are transposed into torch's ``[out, in]``.
 
-The ``LSTMPolicy`` agents (kick-and-defend, sumo) are recognized by their parameter count and
-refused, per file: robustrl's actors are feed-forward, and its games and evaluations do not
-hand a policy the episode boundaries a recurrent state needs.
+The ``LSTMPolicy`` agents (kick-and-defend, sumo; hiddens [128, 128], see :func:`lstm_layout`)
+become :class:`~robustrl.policies.recurrent.LSTMActorCritic` networks (:func:`convert_lstm`):
+the same normalizer and return-filter folding, each tower's ReLU layer, its cell with
+TensorFlow's gates reordered into torch's and the forget bias folded in, and its output layer.
+They play with one memory per environment (:class:`~robustrl.policies.recurrent.RecurrentActor`).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ import torch
 from robustrl.errors import ArtifactError, InputFileError
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.card import PolicyCard
+from robustrl.policies.recurrent import LSTMActorCritic, LSTMArchitecture
 from robustrl.policies.zoo import MANIFEST_FORMAT, MANIFEST_NAME, read_manifest
 from robustrl.storage import (
     MAX_JSON_BYTES,
@@ -206,6 +209,18 @@ def read_flat_vector(path: Path, max_bytes: int = MAX_PKL_BYTES) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
+def _filter_layout(obs_dim: int) -> list[tuple[str, tuple[int, ...]]]:
+    """The two ``RunningMeanStd`` filters both policies start with: returns, observations."""
+    return [
+        ("retfilter/sum", ()),
+        ("retfilter/sumsq", ()),
+        ("retfilter/count", ()),
+        ("obsfilter/sum", (obs_dim,)),
+        ("obsfilter/sumsq", (obs_dim,)),
+        ("obsfilter/count", ()),
+    ]
+
+
 def mlp_layout(
     obs_dim: int, act_dim: int, hiddens: tuple[int, ...] = MLP_HIDDENS
 ) -> list[tuple[str, tuple[int, ...]]]:
@@ -215,14 +230,7 @@ def mlp_layout(
     [in, out], ``vffcI/b``, ``vffinal``), the policy MLP (``polfcI``, ``polfinal``), ``logstd``
     [1, act_dim].
     """
-    layout: list[tuple[str, tuple[int, ...]]] = [
-        ("retfilter/sum", ()),
-        ("retfilter/sumsq", ()),
-        ("retfilter/count", ()),
-        ("obsfilter/sum", (obs_dim,)),
-        ("obsfilter/sumsq", (obs_dim,)),
-        ("obsfilter/count", ()),
-    ]
+    layout = _filter_layout(obs_dim)
     for prefix, final, out in (("vffc", "vffinal", 1), ("polfc", "polfinal", act_dim)):
         width = obs_dim
         for i, hidden in enumerate(hiddens):
@@ -238,21 +246,41 @@ def layout_size(layout: list[tuple[str, tuple[int, ...]]]) -> int:
     return sum(math.prod(shape) for _, shape in layout)
 
 
-def lstm_size(obs_dim: int, act_dim: int, hiddens: tuple[int, ...] = LSTM_HIDDENS) -> int:
-    """The number of values of an ``LSTMPolicy``'s flat vector (filters, two towers, logstd).
+def lstm_layout(
+    obs_dim: int, act_dim: int, hiddens: tuple[int, ...] = LSTM_HIDDENS
+) -> list[tuple[str, tuple[int, ...]]]:
+    """``LSTMPolicy``'s variables in TensorFlow creation order: (name, shape).
 
-    Each tower: fully connected layers over all but the last hidden size, a BasicLSTMCell of
-    the last (kernel [in + h, 4h], bias 4h), and its output layer (1 value, or act_dim means).
+    The filters as for :func:`mlp_layout`, then per tower (value ``vf``, then policy ``pi``):
+    ``fully_connected`` layers over all but the last hidden size (``fcI/w`` [in, out],
+    ``fcI/b``), the ``BasicLSTMCell`` of the last (``lstm/kernel`` [in + h, 4h], gates i, j,
+    f, o; ``lstm/bias`` [4h]), its output layer (``out``: 1 value, or act_dim means); then
+    ``logstd`` [1, act_dim]. A tower's cell is built inside ``dynamic_rnn``, before the output
+    layer that reads it.
     """
-    total = 3 + 2 * obs_dim + 1 + act_dim
-    for out in (1, act_dim):
+    layout = _filter_layout(obs_dim)
+    for tower, out in (("vf", 1), ("pi", act_dim)):
         width = obs_dim
-        for hidden in hiddens[:-1]:
-            total += width * hidden + hidden
+        for i, hidden in enumerate(hiddens[:-1]):
+            layout += [
+                (f"{tower}/fc{i + 1}/w", (width, hidden)),
+                (f"{tower}/fc{i + 1}/b", (hidden,)),
+            ]
             width = hidden
-        h = hiddens[-1]
-        total += (width + h) * 4 * h + 4 * h + h * out + out
-    return total
+        cell = hiddens[-1]
+        layout += [
+            (f"{tower}/lstm/kernel", (width + cell, 4 * cell)),
+            (f"{tower}/lstm/bias", (4 * cell,)),
+            (f"{tower}/out/w", (cell, out)),
+            (f"{tower}/out/b", (out,)),
+        ]
+    layout.append(("logstd", (1, act_dim)))
+    return layout
+
+
+def lstm_size(obs_dim: int, act_dim: int, hiddens: tuple[int, ...] = LSTM_HIDDENS) -> int:
+    """The number of values of an ``LSTMPolicy``'s flat vector."""
+    return layout_size(lstm_layout(obs_dim, act_dim, hiddens))
 
 
 def split_vector(
@@ -321,6 +349,77 @@ def convert_mlp(vector: np.ndarray, obs_dim: int, action: ActionSpec) -> ActorCr
     return model.eval()
 
 
+#: TensorFlow's ``BasicLSTMCell`` adds this to its forget gate (torch's cell has no such term).
+TF_FORGET_BIAS = 1.0
+
+
+def convert_lstm(vector: np.ndarray, obs_dim: int, action: ActionSpec) -> LSTMActorCritic:
+    """The ``LSTMPolicy`` behind a flat vector as an :class:`LSTMActorCritic`.
+
+    TensorFlow's cell computes gates ``i, j, f, o = [x, h] @ kernel + bias`` and
+    ``c' = c * sigmoid(f + 1) + sigmoid(i) * tanh(j)``, ``h' = tanh(c') * sigmoid(o)``; torch's
+    ``LSTMCell`` orders its gates i, f, g, o and splits the kernel into input and hidden
+    weights, so the kernel's blocks are reordered and split and the forget bias folded into
+    the forget gate's bias. ValueError when the vector does not hold that layout (its length,
+    or two filters that did not count the same samples).
+    """
+    act_dim = action.size
+    parts = split_vector(vector, lstm_layout(obs_dim, act_dim))
+    counts = (float(parts["obsfilter/count"]), float(parts["retfilter/count"]))
+    if counts[0] != counts[1] or counts[0] < 1:
+        raise ValueError(
+            f"the observation and return filters counted {counts[0]:g} and {counts[1]:g} "
+            "samples: not an LSTMPolicy's parameters in this order"
+        )
+    arch = LSTMArchitecture(
+        obs_dim=obs_dim,
+        action=action,
+        hidden_sizes=LSTM_HIDDENS,
+        obs_clip=TF_OBS_CLIP,
+        obs_epsilon=0.0,
+        obs_var_floor=TF_VAR_FLOOR,
+    )
+    model = LSTMActorCritic(arch)
+    obs_mean, obs_var = _tf_std(parts, "obsfilter")
+    ret_mean, ret_var = _tf_std(parts, "retfilter")
+    ret_std = np.sqrt(np.maximum(ret_var, np.float32(TF_VAR_FLOOR))).astype(np.float32)
+
+    def t(array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
+
+    state: dict[str, torch.Tensor] = {
+        "normalizer.mean": torch.from_numpy(obs_mean.astype(np.float64)),
+        "normalizer.var": torch.from_numpy(obs_var.astype(np.float64)),
+        "normalizer.count": torch.tensor(counts[0], dtype=torch.float64),
+        "log_std": t(parts["logstd"][0]),
+    }
+    cell = LSTM_HIDDENS[-1]
+    for ours, tower in (("critic", "vf"), ("actor", "pi")):
+        width = obs_dim
+        for i in range(len(LSTM_HIDDENS) - 1):
+            state[f"{ours}.pre.{2 * i}.weight"] = t(parts[f"{tower}/fc{i + 1}/w"].T)
+            state[f"{ours}.pre.{2 * i}.bias"] = t(parts[f"{tower}/fc{i + 1}/b"])
+            width = LSTM_HIDDENS[i]
+        kernel = parts[f"{tower}/lstm/kernel"].T  # [4h, in + h], row blocks i, j, f, o
+        bias = parts[f"{tower}/lstm/bias"].copy()
+        gates_i, gates_j, gates_f, gates_o = (slice(k * cell, (k + 1) * cell) for k in range(4))
+        order = [gates_i, gates_f, gates_j, gates_o]  # torch's i, f, g, o
+        kernel = np.concatenate([kernel[g] for g in order])
+        bias[gates_f] += np.float32(TF_FORGET_BIAS)
+        state[f"{ours}.cell.weight_ih"] = t(kernel[:, :width])
+        state[f"{ours}.cell.weight_hh"] = t(kernel[:, width:])
+        state[f"{ours}.cell.bias_ih"] = t(np.concatenate([bias[g] for g in order]))
+        state[f"{ours}.cell.bias_hh"] = torch.zeros(4 * cell)
+        weight, out_bias = parts[f"{tower}/out/w"], parts[f"{tower}/out/b"]
+        if tower == "vf":  # vpred = vpredz * ret_std + ret_mean, folded in
+            weight = weight * ret_std
+            out_bias = out_bias * ret_std + ret_mean
+        state[f"{ours}.out.weight"] = t(weight.T)
+        state[f"{ours}.out.bias"] = t(out_bias)
+    model.load_state_dict(state)
+    return model.eval()
+
+
 # --------------------------------------------------------------------------------------------
 # What the agent zoo holds
 # --------------------------------------------------------------------------------------------
@@ -346,9 +445,9 @@ GAMES: dict[str, ZooGame] = {
                 (380, 380)),
         ZooGame("gym_compete/run_to_goal_ants", "run-to-goal-ants-v0", "ant", "mlp", (122, 122)),
         ZooGame("gym_compete/kick_and_defend", "kick-and-defend-v0", "humanoid", "lstm",
-                (0, 0)),
-        ZooGame("gym_compete/sumo_humans", "sumo-humans-v0", "humanoid", "lstm", (0, 0)),
-        ZooGame("gym_compete/sumo_ants", "sumo-ants-v0", "ant", "lstm", (0, 0)),
+                (384, 384)),
+        ZooGame("gym_compete/sumo_humans", "sumo-humans-v0", "humanoid", "lstm", (395, 395)),
+        ZooGame("gym_compete/sumo_ants", "sumo-ants-v0", "ant", "lstm", (137, 137)),
     )
 }  # fmt: skip
 
@@ -498,26 +597,38 @@ class ImportReport:
         }
 
 
-def _lstm_reason(zf: ZooFile, size: int, act_dim: int) -> tuple[str, dict[str, Any]]:
-    """Why an LSTM file is refused, with the layout it was recognized by."""
-    per_obs = 2 * (1 + LSTM_HIDDENS[0]) if len(LSTM_HIDDENS) > 1 else 0
-    rest = lstm_size(0, act_dim)
-    obs_dim = (size - rest) // per_obs if per_obs else 0
-    if obs_dim <= 0 or lstm_size(obs_dim, act_dim) != size:
+#: The upstream ``policy.py`` class of each policy kind, and how ``main.py`` builds it.
+_UPSTREAM_CLASS = {"mlp": "MlpPolicyValue", "lstm": "LSTMPolicy"}
+_UPSTREAM_POLICY = {
+    "mlp": f"MlpPolicyValue(hiddens={list(MLP_HIDDENS)}, normalize=True)",
+    "lstm": f"LSTMPolicy(hiddens={list(LSTM_HIDDENS)}, normalize=True)",
+}
+
+
+def _convert(
+    path: Path, zf: ZooFile, vector: np.ndarray, obs_dim: int, action: ActionSpec
+) -> ActorCritic | LSTMActorCritic:
+    """One file's policy, converted; InputFileError naming the file when its vector does not
+    hold the layout of its game's policy."""
+    kind = zf.game.policy
+    hiddens = LSTM_HIDDENS if kind == "lstm" else MLP_HIDDENS
+    layout = (lstm_layout if kind == "lstm" else mlp_layout)(obs_dim, action.size)
+    expected = layout_size(layout)
+    if vector.size != expected:
         raise InputFileError(
-            f"{zf.relpath}: {size:,} values do not fit the LSTMPolicy layout (hiddens "
-            f"{list(LSTM_HIDDENS)}, {act_dim} actions) of {zf.game.upstream_env}"
+            f"{path}: {vector.size:,} values, but the {_UPSTREAM_CLASS[kind]} of "
+            f"{zf.game.upstream_env} ({obs_dim}-dim observations, {action.size} actions, "
+            f"hiddens {list(hiddens)}) has {expected:,}"
         )
-    reason = (
-        f"LSTMPolicy (hiddens {list(LSTM_HIDDENS)}, {obs_dim}-dim observations, {act_dim} "
-        "actions; layout checked): recurrent, and robustrl plays feed-forward policies only "
-        "(its actors are never told when an episode starts, so an LSTM state could not be "
-        "reset); not converted"
-    )
-    return reason, {"policy": "LSTMPolicy", "obs_dim": obs_dim, "act_dim": act_dim}
+    if kind == "mlp":
+        return convert_mlp(vector, obs_dim, action)
+    try:
+        return convert_lstm(vector, obs_dim, action)
+    except ValueError as exc:
+        raise InputFileError(f"{path}: {exc}") from exc
 
 
-def _card(zf: ZooFile, model: ActorCritic, digest: str) -> PolicyCard:
+def _card(zf: ZooFile, model: ActorCritic | LSTMActorCritic, digest: str) -> PolicyCard:
     game = zf.game
     return PolicyCard.of(
         model,
@@ -534,7 +645,7 @@ def _card(zf: ZooFile, model: ActorCritic, digest: str) -> PolicyCard:
             "source_file": zf.relpath,
             "source_sha256": digest,
             "upstream_env": game.upstream_env,
-            "upstream_policy": "MlpPolicyValue(hiddens=[64, 64], normalize=True)",
+            "upstream_policy": _UPSTREAM_POLICY[game.policy],
             "paper": PAPER,
             "converter": CONVERTER,
         },
@@ -543,6 +654,11 @@ def _card(zf: ZooFile, model: ActorCritic, digest: str) -> PolicyCard:
             f"{zf.relpath} by 'robustrl zoo import gym-compete'. Observation normalizer "
             "sqrt(max(var, 1e-2)), clip 5 (as upstream); value = the upstream value head with "
             "its return filter folded in."
+            + (
+                " Recurrent: one LSTM memory per environment, zeroed when an episode ends."
+                if game.policy == "lstm"
+                else ""
+            )
         ),
     )
 
@@ -592,7 +708,7 @@ def import_gym_compete(clone: Path, home: Path | None = None, force: bool = Fals
     record_path = home / "sources" / f"{SOURCE}.json"
     actions: dict[str, ActionSpec] = {}
     reports: list[FileReport] = []
-    pending: list[tuple[FileReport, ZooFile, ActorCritic]] = []
+    pending: list[tuple[FileReport, ZooFile, ActorCritic | LSTMActorCritic]] = []
     for path in _pickles(clone):
         rel = path.relative_to(clone).as_posix()
         vector = read_flat_vector(path)
@@ -609,20 +725,10 @@ def import_gym_compete(clone: Path, home: Path | None = None, force: bool = Fals
         if body not in actions:
             actions[body] = body_action(clone, body)
         action = actions[body]
-        if zf.game.policy == "lstm":
-            reason, details = _lstm_reason(zf, vector.size, action.size)
-            reports.append(FileReport(rel, digest, "refused", zf.name, reason, details))
-            continue
         obs_dim = zf.game.obs_dims[zf.seat or 0]
-        expected = layout_size(mlp_layout(obs_dim, action.size))
-        if vector.size != expected:
-            raise InputFileError(
-                f"{path}: {vector.size:,} values, but the MlpPolicyValue of "
-                f"{zf.game.upstream_env} ({obs_dim}-dim observations, {action.size} actions, "
-                f"hiddens {list(MLP_HIDDENS)}) has {expected:,}"
-            )
-        model = convert_mlp(vector, obs_dim, action)
-        details = {"policy": "MlpPolicyValue", "obs_dim": obs_dim, "act_dim": action.size}
+        model = _convert(path, zf, vector, obs_dim, action)
+        details = {"policy": _UPSTREAM_CLASS[zf.game.policy], "obs_dim": obs_dim,
+                   "act_dim": action.size}  # fmt: skip
         report = FileReport(rel, digest, "converted", zf.name, details=details)
         reports.append(report)
         pending.append((report, zf, model))
@@ -666,13 +772,39 @@ def _read_record(path: Path) -> Any:
         return None
 
 
+def _acts_alike(
+    loaded: ActorCritic | LSTMActorCritic, model: ActorCritic | LSTMActorCritic
+) -> bool:
+    """Whether two networks give bit-identical means and values on the same probe: 8
+    observations, or 8 environments over 5 steps for a recurrent network."""
+    generator = torch.Generator().manual_seed(0)
+    probe = torch.randn(5, 8, model.arch.obs_dim, generator=generator) * 3
+    with torch.no_grad():
+        if isinstance(model, LSTMActorCritic):
+            if not isinstance(loaded, LSTMActorCritic):
+                return False
+            return all(
+                torch.equal(a, b)
+                for a, b in zip(loaded.unroll(probe), model.unroll(probe), strict=True)
+            )
+        if not isinstance(loaded, ActorCritic):
+            return False
+        return torch.equal(loaded.mean_action(probe[0]), model.mean_action(probe[0])) and (
+            torch.equal(loaded.value(probe[0]), model.value(probe[0]))
+        )
+
+
 def _write_agent(
-    model: ActorCritic, card: PolicyCard, weights: Path, zf: ZooFile, report: FileReport
+    model: ActorCritic | LSTMActorCritic,
+    card: PolicyCard,
+    weights: Path,
+    zf: ZooFile,
+    report: FileReport,
 ) -> dict[str, Any]:
     """Write one converted agent, read it back and check it; its manifest entry."""
     from safetensors.torch import save
 
-    from robustrl.policies.io import load_safetensors
+    from robustrl.policies.io import load_network
 
     state = {k: v.detach().cpu().clone().contiguous() for k, v in model.state_dict().items()}
     weights_digest = write_bytes(weights, save(state))
@@ -681,13 +813,8 @@ def _write_agent(
     # Verify what was written: the bytes on disk, and the policy they load as.
     if sha256_file(weights) != weights_digest or sha256_bytes(card_bytes) != card_digest:
         raise InputFileError(f"{weights}: the file on disk is not what was written")
-    loaded, _ = load_safetensors(weights)
-    probe = torch.randn(8, model.arch.obs_dim, generator=torch.Generator().manual_seed(0)) * 3
-    with torch.no_grad():
-        same = torch.equal(loaded.mean_action(probe), model.mean_action(probe)) and torch.equal(
-            loaded.value(probe), model.value(probe)
-        )
-    if not same:
+    loaded, _ = load_network(weights)
+    if not _acts_alike(loaded, model):
         raise InputFileError(f"{weights}: the written policy does not act as the converted one")
     return {
         "weights": weights_digest,

@@ -42,6 +42,12 @@ from robustrl.policies.card import (
 )
 from robustrl.policies.external import PythonActor, module_actor, search_path
 from robustrl.policies.guard import describe_exception, guard
+from robustrl.policies.recurrent import (
+    LSTMActorCritic,
+    LSTMArchitecture,
+    RecurrentActor,
+    is_recurrent,
+)
 from robustrl.policies.sb3 import Sb3Info, fit_to_game, inspect_data
 from robustrl.specs import PolicyRef
 from robustrl.storage import ensure_dir, parse_json, read_bounded, write_bytes
@@ -71,7 +77,7 @@ def card_path(weights: Path) -> Path:
     return weights.with_suffix(".json")
 
 
-def save_policy(model: ActorCritic, path: str | Path, card: PolicyCard) -> Path:
+def save_policy(model: ActorCritic | LSTMActorCritic, path: str | Path, card: PolicyCard) -> Path:
     """Write ``model`` to ``path`` (.safetensors) and its card beside it, each atomically."""
     from safetensors.torch import save
 
@@ -130,13 +136,32 @@ def peek_card(ref: PolicyRef | str) -> PolicyCard | None:
 
 
 def load_safetensors(path: Path, card: PolicyCard | None = None) -> tuple[ActorCritic, PolicyCard]:
-    """Rebuild an ActorCritic from a ``.safetensors`` file and its card."""
+    """Rebuild an ActorCritic from a ``.safetensors`` file and its card; PolicyLoadError for a
+    recurrent policy (it plays, through :func:`load_policy`, but is no feed-forward network)."""
+    model, card = load_network(path, card)
+    if not isinstance(model, ActorCritic):
+        raise PolicyLoadError(
+            f"{path}: a recurrent (LSTM) policy: it plays as a victim or an opponent, but "
+            "robustrl trains, exports and inspects feed-forward networks only"
+        )
+    return model, card
+
+
+def load_network(
+    path: Path, card: PolicyCard | None = None
+) -> tuple[ActorCritic | LSTMActorCritic, PolicyCard]:
+    """Rebuild the network of a ``.safetensors`` file and its card: an ActorCritic, or an
+    :class:`~robustrl.policies.recurrent.LSTMActorCritic` where the card says ``lstm``."""
     from safetensors import SafetensorError
     from safetensors.torch import load
 
     card = card or read_card(card_path(path))
+    model: ActorCritic | LSTMActorCritic
     try:
-        model = ActorCritic(Architecture.from_dict(card.architecture))
+        if is_recurrent(card.architecture):
+            model = LSTMActorCritic(LSTMArchitecture.from_dict(card.architecture))
+        else:
+            model = ActorCritic(Architecture.from_dict(card.architecture))
     except PolicyLoadError as exc:
         raise PolicyLoadError(f"{card_path(path)}: {exc}") from exc
     try:
@@ -399,7 +424,12 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
             path = Path(ref.ref)
             if not path.is_file():
                 raise PolicyLoadError(f"{path}: policy file not found")
-        model, card = load_safetensors(path)
+        network, card = load_network(path)
+        if isinstance(network, LSTMActorCritic):
+            # No module: whitebox code reads feed-forward networks only.
+            check_fits(network.arch.obs_dim, network.arch.action, game, seat, ref.ref, None)
+            return LoadedPolicy(ref.ref, RecurrentActor(network), card)
+        model = network
         check_fits(
             model.arch.obs_dim, model.arch.action, game, seat, ref.ref, model.arch.action_mask
         )

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from robustrl.errors import PolicyLoadError
-from robustrl.policies.actor import Actor, episodes_ended
+from robustrl.policies.actor import Actor, episodes_ended, forget
 from robustrl.storage import write_json
 
 __all__ = ["MixtureActor", "MixtureCard", "episodes_ended", "read_mixture", "write_mixture"]
@@ -152,8 +152,8 @@ def _relative(target: Path, base: Path) -> str:
 class MixtureActor:
     """Plays member ``assignment[i]`` in environment i; draws a member when an episode starts.
 
-    It must see every environment of its seat at every step (as a victim, or as the sole
-    opponent of a pool, which :class:`~robustrl.rl.opponents.OpponentPool` checks): a call
+    It must see every environment of its seat at every step (as a victim, or as an opponent:
+    :class:`~robustrl.rl.opponents.OpponentPool` hands it every environment): a call
     with another number of environments than the last is a new game, and every environment
     draws anew. :meth:`episodes_ended` draws new members for the environments whose episode
     ended. ``seed`` seeds the draws (one stream for the actor's life: a job that plays the
@@ -192,6 +192,11 @@ class MixtureActor:
             out[rows] = actions
         assert out is not None
         return out
+
+    def forget(self) -> None:
+        """The game was reset: the members forget (recurrent ones); the draws stay as they are."""
+        for member in self.members:
+            forget(member)
 
     def episodes_ended(self, done: np.ndarray) -> None:
         """Draw new members for the environments whose episode just ended."""

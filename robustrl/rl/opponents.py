@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robustrl.policies.actor import Actor, episodes_ended
+from robustrl.policies.actor import Actor, episodes_ended, forget
 from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
 from robustrl.policies.normalizer import RunningNorm
 
@@ -105,11 +105,6 @@ class OpponentPool:
         """
         if not members:
             raise ValueError("an opponent pool needs at least one member")
-        if len(members) > 1 and any(getattr(m.actor, "per_episode", False) for m in members):
-            raise ValueError(
-                "a mixture policy plays only as the sole opponent of a pool (it draws its "
-                "member per episode from whole batches)"
-            )
         weights = np.array([m.weight for m in members], dtype=np.float64)
         if (weights < 0).any() or weights.sum() <= 0:
             raise ValueError("pool weights must be non-negative and not all zero")
@@ -121,6 +116,12 @@ class OpponentPool:
         """Restart the draws from ``seed`` and draw a fresh opponent for every environment."""
         self.rng = np.random.default_rng(seed)
         self.assignment = self._draw(self.num_envs)
+        self.forget()  # the trainer reset the game
+
+    def forget(self) -> None:
+        """The game was reset: recurrent members zero their memory (the draws stay)."""
+        for member in self.members:
+            forget(member.actor)
 
     def _draw(self, k: int) -> np.ndarray:
         if len(self.members) == 1:
@@ -142,7 +143,16 @@ class OpponentPool:
                 continue
             rows = np.flatnonzero(self.assignment == index)
             assert member.actor is not None  # a member without an ensemble has an actor
-            actions = np.asarray(member.actor.act(obs[rows], deterministic=member.deterministic))
+            if getattr(member.actor, "per_episode", False):
+                # A mixture or a recurrent policy keeps state per environment, so it sees every
+                # environment (its memory of the others is zeroed when they are next drawn for
+                # it: episodes_ended runs for every member) and plays the rows it is drawn for.
+                whole = member.actor.act(obs, deterministic=member.deterministic)
+                actions = np.asarray(whole)[rows]
+            else:
+                actions = np.asarray(
+                    member.actor.act(obs[rows], deterministic=member.deterministic)
+                )
             out = self._put(out, rows, actions, len(obs))
         for indices in ensembles.values():
             first = self.members[indices[0]]
