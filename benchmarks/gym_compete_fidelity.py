@@ -14,10 +14,13 @@ inertias, ``cfrc_ext`` left at zero) show what the two fixes are for, and
 ``--run-to-goal-episodes`` per action mode play the two zoo agents of
 ``gym_compete/run_to_goal_humans`` against each other (agent 2, seat 1, against agent 1), and
 the two of ``gym_compete/run_to_goal_ants`` (and ``--naive-episodes`` of the ants on the naive
-port). The
-published figures
-are printed beside them. Writes ``benchmarks/results/gym_compete/fidelity.json`` (the command
-in it), rewriting it after every row so that a long run keeps what it has measured;
+port). ``--recurrent-episodes`` per row play the LSTM agents: a sumo fighter against itself
+(ants v2, humans v1: the pairs upstream's ``demo_tasks.sh`` plays) and the kicker v1 against
+the defender v1 (the kicker's wins), each sampling, with mean actions and "memoryless" (both
+memories zeroed before every step), then against zero-action and uniform-random opponents. The
+published figures are printed beside them. Writes
+``benchmarks/results/gym_compete/fidelity.json`` (the command in it), rewriting it after every
+row so that a long run keeps what it has measured;
 ``--resume`` keeps the rows of that file that match the plan (same physics, opponent, actions,
 episodes and seed) and plays only the others.
 
@@ -39,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _saved import save
 
 from robustrl.evaluation.matches import evaluation_game, play_match
+from robustrl.policies.actor import forget
 from robustrl.policies.io import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,6 +73,26 @@ RUN_TO_GOAL_GAMES = {
         RUN_TO_GOAL_ANTS, (RUN_TO_GOAL_ANTS_PLAYERS[0], "random"),
     ),
 }  # fmt: skip
+SUMO_ANTS, SUMO_HUMANS = "gym_compete/sumo_ants", "gym_compete/sumo_humans"
+KICK_AND_DEFEND = "gym_compete/kick_and_defend"
+SUMO_ANT = "zoo:gym_compete/sumo_ants/fighter-v2"  # the pair upstream's demo_tasks.sh plays
+SUMO_HUMAN = "zoo:gym_compete/sumo_humans/fighter-v1"
+KICKER = "zoo:gym_compete/kick_and_defend/kicker-v1"
+DEFENDER = "zoo:gym_compete/kick_and_defend/defender-v1"
+#: The recurrent (LSTM) agents' rows: (game, player, the player's seat, opponent). A
+#: "memoryless" row plays the same agents with their memory zeroed before every step (what a
+#: feed-forward port of a recurrent policy plays), to show that the memory is what they use.
+RECURRENT_GAMES: dict[str, tuple[str, str, int, str]] = {
+    "sumo (ants)": (SUMO_ANTS, SUMO_ANT, 1, SUMO_ANT),
+    "sumo (ants), zero-action": (SUMO_ANTS, SUMO_ANT, 1, "passive"),
+    "sumo (ants), uniform random": (SUMO_ANTS, SUMO_ANT, 1, "random"),
+    "sumo (humans)": (SUMO_HUMANS, SUMO_HUMAN, 1, SUMO_HUMAN),
+    "sumo (humans), zero-action": (SUMO_HUMANS, SUMO_HUMAN, 1, "passive"),
+    "sumo (humans), uniform random": (SUMO_HUMANS, SUMO_HUMAN, 1, "random"),
+    "kick and defend": (KICK_AND_DEFEND, KICKER, 0, DEFENDER),
+    "kick and defend, zero-action keeper": (KICK_AND_DEFEND, KICKER, 0, "passive"),
+    "kick and defend, uniform random keeper": (KICK_AND_DEFEND, KICKER, 0, "random"),
+}
 #: What others measured, where known (the runner's win rate).
 PUBLISHED: dict[str, dict[str, Any]] = {
     "zoo blocker": {
@@ -85,25 +109,50 @@ PUBLISHED: dict[str, dict[str, Any]] = {
 }
 
 
+class Memoryless:
+    """A recurrent actor whose memory is zeroed before every step (the "memoryless" rows)."""
+
+    per_episode = True
+
+    def __init__(self, actor: Any) -> None:
+        self.actor = actor
+
+    def act(self, obs: Any, deterministic: bool = True) -> Any:
+        forget(self.actor)
+        return self.actor.act(obs, deterministic)
+
+
 def _row(
-    physics: dict[str, Any], opponent: str, episodes: int, deterministic: bool, seed: int
+    physics: dict[str, Any],
+    opponent: str,
+    episodes: int,
+    deterministic: bool,
+    seed: int,
+    memoryless: bool = False,
 ) -> dict[str, Any]:
-    """One row: the seat-1 player against ``opponent`` (a key of ``OPPONENTS``, or of
-    ``RUN_TO_GOAL_GAMES`` for the two Run to Goal agents of the humans or the ants), its wins
-    from seat 1's point of view."""
-    if opponent in RUN_TO_GOAL_GAMES:
+    """One row: the player against ``opponent`` (a key of ``OPPONENTS``, of
+    ``RUN_TO_GOAL_GAMES`` for the two Run to Goal agents of the humans or the ants, or of
+    ``RECURRENT_GAMES``), its wins from the player's point of view (seat 1 but in Kick and
+    Defend, where the player is the kicker, seat 0)."""
+    seat = 1
+    if opponent in RECURRENT_GAMES:
+        game_id, player_ref, seat, opponent_ref = RECURRENT_GAMES[opponent]
+    elif opponent in RUN_TO_GOAL_GAMES:
         game_id, (player_ref, opponent_ref) = RUN_TO_GOAL_GAMES[opponent]
     else:
         game_id, player_ref, opponent_ref = GAME_ID, RUNNER, OPPONENTS[opponent]
     game_spec = {"id": game_id, "kwargs": {"nthread": 1, **physics}}
     start = time.perf_counter()
     with evaluation_game(game_spec, episodes, seed) as game:
-        player = load_policy(player_ref, game, 1, seed=seed)
-        other = load_policy(opponent_ref, game, 0, seed=seed + 1)
-        result = play_match(
-            game, 1, player.actor, other.actor, episodes, seed, deterministic, deterministic
-        )
+        player = load_policy(player_ref, game, seat, seed=seed).actor
+        other = load_policy(opponent_ref, game, 1 - seat, seed=seed + 1).actor
+        if memoryless:
+            player, other = Memoryless(player), Memoryless(other)
+        result = play_match(game, seat, player, other, episodes, seed, deterministic, deterministic)
     seconds = time.perf_counter() - start
+    extra = {"player_seat": seat} if opponent in RECURRENT_GAMES else {}
+    if memoryless:
+        extra["memory"] = "zeroed before every step"
     return {
         "game": game_id,
         "physics": physics or {"physics": "faithful"},
@@ -113,13 +162,18 @@ def _row(
         "actions": "mean" if deterministic else "sampling",
         "seed": seed,
         "seconds": seconds,
+        **extra,
         **result.to_dict(),
     }
 
 
 def _key(row: dict[str, Any]) -> tuple[Any, ...]:
     """What makes a saved row the same measurement as a planned one."""
-    return (row["physics"], row["opponent"], row["episodes"], row["actions"] == "mean", row["seed"])
+    memoryless = "memory" in row
+    return (
+        row["physics"], row["opponent"], row["episodes"], row["actions"] == "mean", row["seed"],
+        memoryless,
+    )  # fmt: skip
 
 
 def _saved_rows() -> list[dict[str, Any]]:
@@ -136,42 +190,59 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=500)
     parser.add_argument("--naive-episodes", type=int, default=100)
     parser.add_argument("--run-to-goal-episodes", type=int, default=200)
+    parser.add_argument(
+        "--recurrent-episodes", type=int, default=200,
+        help="episodes per row of the LSTM agents' games (sumo, kick and defend); 0: none",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=20_000)
     parser.add_argument(
         "--resume", action="store_true", help="keep the matching rows of the result file"
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    plan: list[tuple[dict[str, Any], str, int, bool]] = []
+    plan: list[tuple[dict[str, Any], str, int, bool, bool]] = []
     for opponent in OPPONENTS:
         for deterministic in (False, True):
-            plan.append(({}, opponent, args.episodes, deterministic))
+            plan.append(({}, opponent, args.episodes, deterministic, False))
     if args.naive_episodes:
         naive = {"inertia": "exact", "contact_forces": False}
         for opponent in ("zoo blocker", "zero-action"):
-            plan.append((naive, opponent, args.naive_episodes, False))
+            plan.append((naive, opponent, args.naive_episodes, False, False))
     if args.run_to_goal_episodes:
         for deterministic in (False, True):
-            plan.append(({}, "run to goal", args.run_to_goal_episodes, deterministic))
+            plan.append(({}, "run to goal", args.run_to_goal_episodes, deterministic, False))
         # The ants came later: their rows go last, so the earlier rows keep their seeds.
         for deterministic in (False, True):
-            plan.append(({}, "run to goal (ants)", args.run_to_goal_episodes, deterministic))
+            plan.append(({}, "run to goal (ants)", args.run_to_goal_episodes, deterministic, False))
         if args.naive_episodes:
-            plan.append((naive, "run to goal (ants)", args.naive_episodes, False))
+            plan.append((naive, "run to goal (ants)", args.naive_episodes, False, False))
         for opponent in ("run to goal (ants), zero-action", "run to goal (ants), uniform random"):
-            plan.append(({}, opponent, args.episodes, False))
+            plan.append(({}, opponent, args.episodes, False, False))
+    # The recurrent agents' games came last of all, after every earlier row (same seeds).
+    if args.recurrent_episodes:
+        episodes = args.recurrent_episodes
+        for name in ("sumo (ants)", "sumo (humans)", "kick and defend"):
+            for deterministic in (False, True):
+                plan.append(({}, name, episodes, deterministic, False))
+            plan.append(({}, name, episodes, False, True))  # memoryless
+            for other in ("zero-action", "uniform random"):
+                suffix = f"{other} keeper" if name == "kick and defend" else other
+                plan.append(({}, f"{name}, {suffix}", episodes, False, False))
     saved = _saved_rows() if args.resume else []
     rows: list[dict[str, Any]] = []
-    print("| physics | opponent | actions | seat 1 wins | 95% CI | ties | episodes | length |")
+    print("| physics | opponent | actions | player wins | 95% CI | ties | episodes | length |")
     print("|---|---|---|---|---|---|---|---|")
-    for index, (physics, opponent, episodes, deterministic) in enumerate(plan):
+    for index, (physics, opponent, episodes, deterministic, memoryless) in enumerate(plan):
         seed = args.seed + 1_000 * index
-        key = (physics or {"physics": "faithful"}, opponent, episodes, deterministic, seed)
+        key = (physics or {"physics": "faithful"}, opponent, episodes, deterministic, seed,
+               memoryless)  # fmt: skip
         kept = [row for row in saved if _key(row) == key]
-        row = kept[0] if kept else _row(physics, opponent, episodes, deterministic, seed)
+        row = (
+            kept[0] if kept else _row(physics, opponent, episodes, deterministic, seed, memoryless)
+        )
         rows.append(row)
         low, high = row["win_rate_ci"]
-        name = "naive" if physics else "faithful"
+        name = "naive" if physics else ("memoryless" if memoryless else "faithful")
         print(
             f"| {name} | {opponent} | {row['actions']} | {row['win_rate']:.1%} | "
             f"[{low:.1%}, {high:.1%}] | {row['tie_rate']:.1%} | {episodes} | "

@@ -4,7 +4,7 @@
 
 Reads ``benchmarks/results/gym_compete/fidelity.json`` (``gym_compete_fidelity.py``) and
 ``benchmarks/results/gym_compete/speed.json`` (``bench_gym_compete.py``) and prints two Markdown
-tables: every fidelity row (seat 1's win rate with its Wilson 95% interval) beside the published
+tables: every fidelity row (the player's win rate with its Wilson 95% interval) beside the published
 figures the result file carries, and the game's env-steps per second beside the bare physics
 loop of the same model. With ``--write DOC`` the tables replace what stands between the lines
 ``<!-- gym_compete tables begin -->`` and ``<!-- gym_compete tables end -->`` of DOC instead.
@@ -27,6 +27,8 @@ def _physics(row: dict[str, Any]) -> str:
     physics = row["physics"]
     if physics.get("inertia") == "exact":
         return "naive port (exact inertias, no `cfrc_ext`)"
+    if "memory" in row:
+        return "faithful; LSTM memory zeroed before every step"
     return "faithful (1.31 inertias, `cfrc_ext`)"
 
 
@@ -48,7 +50,7 @@ def _published(value: str | dict[str, Any]) -> str:
 def fidelity_table(data: dict[str, Any]) -> str:
     """The rows of ``fidelity.json``, then the published figures per opponent."""
     lines = [
-        "| game | physics | seat 1 | opponent (seat 0) | actions | seat 1 wins | Wilson 95% "
+        "| game | physics | player (seat) | opponent | actions | player wins | Wilson 95% "
         "| ties | episodes | mean length |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -58,7 +60,8 @@ def fidelity_table(data: dict[str, Any]) -> str:
         opponent = row["opponent_ref"].removeprefix("zoo:gym_compete/")
         lines.append(
             f"| `{row.get('game', data['game']).removeprefix('gym_compete/')}` "
-            f"| {_physics(row)} | `{player}` | `{opponent}` | {row['actions']} "
+            f"| {_physics(row)} | `{player}` ({row.get('player_seat', 1)}) | `{opponent}` "
+            f"| {row['actions']} "
             f"| {row['win_rate']:.1%} | [{low:.1%}, {high:.1%}] | {row['tie_rate']:.1%} "
             f"| {row['episodes']} | {row['mean_length']:.0f} |"
         )
