@@ -305,6 +305,27 @@ def _tf_std(parts: dict[str, np.ndarray], scope: str) -> tuple[np.ndarray, np.nd
     return mean, var.astype(np.float32)
 
 
+def _tensor(array: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
+
+
+def _filters_and_log_std(
+    parts: dict[str, np.ndarray],
+) -> tuple[dict[str, torch.Tensor], np.ndarray, np.ndarray]:
+    """Both policies' normalizer and log-std as state-dict entries, and the return filter's
+    mean and std (the value head's de-standardization, folded into its last layer)."""
+    obs_mean, obs_var = _tf_std(parts, "obsfilter")
+    ret_mean, ret_var = _tf_std(parts, "retfilter")
+    ret_std = np.sqrt(np.maximum(ret_var, np.float32(TF_VAR_FLOOR))).astype(np.float32)
+    state = {
+        "normalizer.mean": torch.from_numpy(obs_mean.astype(np.float64)),
+        "normalizer.var": torch.from_numpy(obs_var.astype(np.float64)),
+        "normalizer.count": torch.tensor(float(parts["obsfilter/count"]), dtype=torch.float64),
+        "log_std": _tensor(parts["logstd"][0]),
+    }
+    return state, ret_mean, ret_std
+
+
 def convert_mlp(vector: np.ndarray, obs_dim: int, action: ActionSpec) -> ActorCritic:
     """The ``MlpPolicyValue`` behind a flat vector as an :class:`ActorCritic` (see the module
     docstring); ValueError when the vector does not hold that layout."""
@@ -323,19 +344,8 @@ def convert_mlp(vector: np.ndarray, obs_dim: int, action: ActionSpec) -> ActorCr
         obs_var_floor=TF_VAR_FLOOR,
     )
     model = ActorCritic(arch)
-    obs_mean, obs_var = _tf_std(parts, "obsfilter")
-    ret_mean, ret_var = _tf_std(parts, "retfilter")
-    ret_std = np.sqrt(np.maximum(ret_var, np.float32(TF_VAR_FLOOR))).astype(np.float32)
-
-    def t(array: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
-
-    state: dict[str, torch.Tensor] = {
-        "normalizer.mean": torch.from_numpy(obs_mean.astype(np.float64)),
-        "normalizer.var": torch.from_numpy(obs_var.astype(np.float64)),
-        "normalizer.count": torch.tensor(float(parts["obsfilter/count"]), dtype=torch.float64),
-        "log_std": t(parts["logstd"][0]),
-    }
+    state, ret_mean, ret_std = _filters_and_log_std(parts)
+    t = _tensor
     for ours, prefix, final in (("critic", "vffc", "vffinal"), ("actor", "polfc", "polfinal")):
         names = [f"{prefix}{i + 1}" for i in range(len(MLP_HIDDENS))] + [final]
         for i, name in enumerate(names):
@@ -380,19 +390,8 @@ def convert_lstm(vector: np.ndarray, obs_dim: int, action: ActionSpec) -> LSTMAc
         obs_var_floor=TF_VAR_FLOOR,
     )
     model = LSTMActorCritic(arch)
-    obs_mean, obs_var = _tf_std(parts, "obsfilter")
-    ret_mean, ret_var = _tf_std(parts, "retfilter")
-    ret_std = np.sqrt(np.maximum(ret_var, np.float32(TF_VAR_FLOOR))).astype(np.float32)
-
-    def t(array: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))
-
-    state: dict[str, torch.Tensor] = {
-        "normalizer.mean": torch.from_numpy(obs_mean.astype(np.float64)),
-        "normalizer.var": torch.from_numpy(obs_var.astype(np.float64)),
-        "normalizer.count": torch.tensor(counts[0], dtype=torch.float64),
-        "log_std": t(parts["logstd"][0]),
-    }
+    state, ret_mean, ret_std = _filters_and_log_std(parts)
+    t = _tensor
     cell = LSTM_HIDDENS[-1]
     for ours, tower in (("critic", "vf"), ("actor", "pi")):
         width = obs_dim
