@@ -94,7 +94,8 @@ def preflight(
 
 def check_retrainable(spec: AuditSpec, game: Game, seat: int) -> None:
     """SpecError, before anything trains, for a defense over a victim that cannot be retrained
-    (a scripted, TorchScript or python: policy that is not a robustrl network)."""
+    (a scripted, TorchScript, python:, mixture or recurrent policy: not a feed-forward robustrl
+    network)."""
     if spec.defense is None:
         return
     loaded = load_policy(spec.victim.policy, game, seat)
@@ -102,6 +103,14 @@ def check_retrainable(spec: AuditSpec, game: Game, seat: int) -> None:
         return
     ref = spec.victim.policy.ref
     kind = spec.victim.policy.kind
+    if getattr(loaded.actor, "per_episode", False) and kind in ("zoo", "safetensors"):
+        raise SpecError(
+            [
+                f"defense: the victim {ref} is a recurrent (LSTM) policy, which the defense "
+                "cannot retrain (robustrl trains feed-forward networks); set defense: null to "
+                "audit it without a defense"
+            ]
+        )
     what = {"torchscript": "a TorchScript file", "python": "a python: policy"}.get(
         kind, f"a {kind} policy"
     )
