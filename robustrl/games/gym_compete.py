@@ -15,7 +15,8 @@ x = +1, running toward the goal line at x = -4). The scene is the clone's own
 two runners, agent i at seat i, each racing to the far goal line (:class:`RunToGoalHumans`).
 ``gym_compete/run_to_goal_ants`` (``run-to-goal-ants-v0``) is the same race for two ants, from
 the clone's ``world_body.ant_body.ant_body.xml``, with gym_compete's ``Ant`` observations and
-rewards (:class:`RunToGoalAnts`).
+rewards (:class:`RunToGoalAnts`). The Sumo games and Kick and Defend are built on this module's
+machinery in :mod:`robustrl.games.gym_compete_sumo` and :mod:`robustrl.games.gym_compete_kick`.
 
 Two things change between MuJoCo 1.31 and the MuJoCo robustrl runs, and both enter the zoo's
 observations, so the scene is rebuilt with them restored (``physics: faithful``, the default):
@@ -57,8 +58,10 @@ gym_compete's scale, which is ``shaping: 0.01`` here.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -222,17 +225,54 @@ def inertia_131(model: mujoco.MjModel, density: np.ndarray) -> dict[int, BodyIne
     return out
 
 
+#: An attribute MuJoCo 1.31 knew and MuJoCo >= 2 refuses (``<quality numarrows>``: drawing).
+_OBSOLETE_ATTRIBUTE = re.compile(r'\snumarrows="[^"]*"')
+#: Collision bitmasks written in hexadecimal (the arena's ``conaffinity="0xffffffff"``).
+_HEX_BITMASK = re.compile(r'\b(contype|conaffinity)="0x([0-9a-fA-F]+)"')
+
+
+def _signed_bitmask(match: re.Match[str]) -> str:
+    # MuJoCo >= 2 reads a bitmask as a decimal int: the same 32 bits as a signed value
+    # (0xffffffff is -1, every bit set).
+    value = int(match.group(2), 16) & 0xFFFFFFFF
+    return f'{match.group(1)}="{value - (1 << 32) if value >= 1 << 31 else value}"'
+
+
+def modern_xml(text: str) -> str:
+    """The scene text ``text`` with the two things of MuJoCo 1.31's format that MuJoCo >= 2
+    refuses rewritten (the arena scenes have both): ``numarrows`` (a drawing option, dropped)
+    and hexadecimal collision bitmasks (written as the int of the same bits)."""
+    return _HEX_BITMASK.sub(_signed_bitmask, _OBSOLETE_ATTRIBUTE.sub("", text))
+
+
+def _load_spec(path: Path) -> mujoco.MjSpec:
+    text = path.read_text(encoding="utf-8")
+    fixed = modern_xml(text)
+    # A scene modern MuJoCo reads as it is is read from its file (relative asset paths keep
+    # working); a rewritten one from the text (the gym_compete scenes reference no files).
+    return mujoco.MjSpec.from_file(str(path)) if fixed == text else mujoco.MjSpec.from_string(fixed)
+
+
 def build_model(path: Path, inertia: str = "mujoco131") -> mujoco.MjModel:
     """Compile the scene at ``path``; with ``inertia="mujoco131"`` every body carries the
     explicit inertial of MuJoCo 1.31 (:func:`inertia_131`), else MuJoCo's exact one."""
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
+        spec = _load_spec(path)
         model = spec.compile()
     except Exception as exc:  # MuJoCo's parser and compiler raise plain exceptions
         raise GameError(f"cannot build the scene {path}: {exc}") from None
     if inertia == "exact":
         return model
-    density = np.array([spec.geoms[g].density for g in range(model.ngeom)])
+    density = np.empty(model.ngeom)
+    for g in range(model.ngeom):
+        mass = spec.geoms[g].mass
+        if math.isnan(mass):  # no mass attribute: the density is the geom's
+            density[g] = spec.geoms[g].density
+            continue
+        # A geom given a mass (the sumo humanoids' weightless "wind" marker, the ball) has the
+        # density that gives it that mass by 1.31's rule.
+        unit, _ = _geom_mass_inertia(int(model.geom_type[g]), model.geom_size[g], 1.0)
+        density[g] = mass / unit if unit > 0 else 0.0
     # Geom ids follow the spec's geom order (the compiler keeps it).
     names = [spec.geoms[g].name for g in range(model.ngeom)]
     if names != [model.geom(g).name for g in range(model.ngeom)]:
@@ -301,11 +341,19 @@ def agent_indices(model: mujoco.MjModel, index: int) -> Agent:
 
 
 class _Physics:
-    """N MjData of one model, stepped with mj_step (then mj_rnePostConstraint) per environment.
+    """N MjData, stepped with mj_step (then mj_rnePostConstraint) per environment.
 
     After every step and reset the (N, ...) arrays hold each simulation's fields as mujoco-py
     left them after its step: qpos, qvel at the new state; cinert, cvel, qfrc_actuator, xipos,
     com_subtree of the last forward evaluation; cfrc_ext recomputed from those.
+
+    ``per_env_models`` gives every environment its own copy of ``model`` (``models[i]``), for
+    games that change the model between episodes (the sumo arena's radius): the threads step
+    environments in parallel, so no environment's model may be written while another steps.
+    ``watch`` = (labels (ngeom,) ints, pairs of labels): after every step, ``touching[i, k]``
+    says whether environment i's last contacts include a penetrating one (``dist < 0``) between
+    a geom labelled ``pairs[k][0]`` and one labelled ``pairs[k][1]`` (gym_compete reads the
+    contacts the same way, once per action, after its frame_skip physics steps).
     """
 
     FIELDS: ClassVar[tuple[str, ...]] = (
@@ -319,20 +367,36 @@ class _Physics:
         "subtree_com",
     )
 
-    def __init__(self, model: mujoco.MjModel, num_envs: int, nthread: int, cfrc: bool) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        num_envs: int,
+        nthread: int,
+        cfrc: bool,
+        *,
+        fields: tuple[str, ...] = FIELDS,
+        per_env_models: bool = False,
+        watch: tuple[np.ndarray, tuple[tuple[int, int], ...]] | None = None,
+    ) -> None:
         self.model = model
         self.cfrc = cfrc
+        self.models = (
+            [copy.copy(model) for _ in range(num_envs)] if per_env_models else [model] * num_envs
+        )
         self.datas = [mujoco.MjData(model) for _ in range(num_envs)]
         self.arrays = {
-            name: np.zeros((num_envs, *np.shape(getattr(self.datas[0], name))))
-            for name in self.FIELDS
+            name: np.zeros((num_envs, *np.shape(getattr(self.datas[0], name)))) for name in fields
         }
         # Each MjData's fields as numpy views, taken once: MjData never moves its buffers, and
         # an attribute lookup on MjData builds a new view each time (the largest cost of the
         # bookkeeping around mj_step when done per field, per environment, per step).
-        self._batched = [self.arrays[name] for name in self.FIELDS]
-        self._views = [[getattr(data, name) for name in self.FIELDS] for data in self.datas]
+        self._batched = [self.arrays[name] for name in fields]
+        self._views = [[getattr(data, name) for name in fields] for data in self.datas]
         self._ctrl = [data.ctrl for data in self.datas]
+        labels, pairs = watch if watch is not None else (np.zeros(0, np.intp), ())
+        self._labels: np.ndarray = labels
+        self._pairs: tuple[tuple[int, int], ...] = pairs
+        self.touching = np.zeros((num_envs, len(self._pairs)), dtype=bool)
         self.nthread = max(1, min(nthread, num_envs))
         self._pool = ThreadPoolExecutor(self.nthread) if self.nthread > 1 else None
 
@@ -340,12 +404,27 @@ class _Physics:
         for array, view in zip(self._batched, self._views[index], strict=True):
             array[index] = view
 
+    def _touch(self, index: int, data: mujoco.MjData) -> None:
+        row = self.touching[index]
+        row[:] = False
+        if data.ncon == 0:
+            return
+        contact = data.contact
+        labels = self._labels[contact.geom[contact.dist < 0]]  # (k, 2)
+        for k, (a, b) in enumerate(self._pairs):
+            row[k] = bool(
+                (((labels[:, 0] == a) & (labels[:, 1] == b))
+                 | ((labels[:, 0] == b) & (labels[:, 1] == a))).any()
+            )  # fmt: skip
+
     def _step_one(self, index: int, ctrl: np.ndarray, nstep: int) -> None:
-        model, data = self.model, self.datas[index]
+        model, data = self.models[index], self.datas[index]
         self._ctrl[index][:] = ctrl
         mujoco.mj_step(model, data, nstep)
         if self.cfrc:
             mujoco.mj_rnePostConstraint(model, data)
+        if self._pairs:
+            self._touch(index, data)
         self._collect(index)
 
     def step(self, ctrl: np.ndarray, nstep: int, ids: np.ndarray | None = None) -> None:
@@ -366,15 +445,16 @@ class _Physics:
 
     def reset(self, ids: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Put simulations ``ids`` at ``qpos``/``qvel`` with zero controls, forward computed."""
-        model = self.model
         for row, index in enumerate(ids):
-            data = self.datas[int(index)]
+            model, data = self.models[int(index)], self.datas[int(index)]
             mujoco.mj_resetData(model, data)
             data.qpos[:] = qpos[row]
             data.qvel[:] = qvel[row]
             mujoco.mj_forward(model, data)
             if self.cfrc:
                 mujoco.mj_rnePostConstraint(model, data)
+            # gym_compete looks at contacts after steps only, never at a reset's.
+            self.touching[int(index)] = False
             self._collect(int(index))
 
     def close(self) -> None:
@@ -382,7 +462,7 @@ class _Physics:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
-        self.datas, self._views, self._ctrl = [], [], []
+        self.datas, self._views, self._ctrl, self.models = [], [], [], []
 
 
 # -- the game -------------------------------------------------------------------------------
@@ -398,6 +478,10 @@ class GymCompeteGame(PhysicsGame):
     features: ClassVar[tuple[str, ...]] = (
         "self", "cinert", "cvel", "actuator", "contact", "opponent",
     )  # fmt: skip
+    #: The physics fields kept as (N, ...) arrays after every step.
+    physics_fields: ClassVar[tuple[str, ...]] = _Physics.FIELDS
+    #: One MjModel per environment (a game that changes its model between episodes).
+    per_env_models: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -442,38 +526,54 @@ class GymCompeteGame(PhysicsGame):
         self.frame_skip = 5  # gym_compete's MultiAgentScene
         self.dt = model.opt.timestep * self.frame_skip
         self.agents = (agent_indices(model, 0), agent_indices(model, 1))
-        self.physics = _Physics(model, self.num_envs, nthread, contact_forces)
+        self._steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._prepare()
+        self.physics = _Physics(
+            model,
+            self.num_envs,
+            nthread,
+            contact_forces,
+            fields=self.physics_fields,
+            per_env_models=self.per_env_models,
+            watch=self._contact_watch(),
+        )
 
         low = model.actuator_ctrlrange[:, 0].astype(np.float32)
         high = model.actuator_ctrlrange[:, 1].astype(np.float32)
         self.action_spaces = tuple(  # type: ignore[assignment]
             spaces.Box(low[a.ctrl], high[a.ctrl], dtype=np.float32) for a in self.agents
         )
-        layouts = []
-        for agent in self.agents:
-            nq = agent.qpos.stop - agent.qpos.start
-            nv = agent.qvel.stop - agent.qvel.start
-            nb = len(agent.bodies)
-            sizes = {
-                "self": nq + nv,
-                "cinert": nb * 10,
-                "cvel": nb * 6,
-                "actuator": nv,
-                "contact": nb * 6,
-                "opponent": len(agent.other_qpos),
-            }
-            layouts.append(ObsLayout.from_sizes(**{f: sizes[f] for f in self.features}))
+        # Each slice is as wide as what observe puts there (read here from the zero state), so
+        # the layout and the observation cannot disagree.
+        fields = self._read(slice(None))
+        layouts = [
+            ObsLayout.from_sizes(
+                **{
+                    name: sum(p.shape[1] for p in self._part(name, seat, fields, slice(None)))
+                    for name in self.features
+                }
+            )
+            for seat in (0, 1)
+        ]
         self.layouts = (layouts[0], layouts[1])
         self.observation_spaces = tuple(  # type: ignore[assignment]
             spaces.Box(-np.inf, np.inf, (layout.size,), dtype=np.float32) for layout in layouts
         )
         self._mass = [model.body_mass[a.bodies] for a in self.agents]
         self._ctrl = np.zeros((self.num_envs, model.nu))
-        self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._rng = np.random.default_rng()
         self._paused: np.ndarray | None = None
         #: Env-steps played since this game was built (the dense reward's annealing clock).
         self.env_steps = 0
+
+    def _prepare(self) -> None:
+        """Set-up of the subclass once the model and agents exist, before the physics and the
+        layouts are built (indices into the model, per-environment arrays)."""
+
+    def _contact_watch(self) -> tuple[np.ndarray, tuple[tuple[int, int], ...]] | None:
+        """Which contacts the physics reports after each step (see :class:`_Physics`); None:
+        none."""
+        return None
 
     # -- state ------------------------------------------------------------------------------
 
@@ -512,33 +612,53 @@ class GymCompeteGame(PhysicsGame):
 
     # -- observations -----------------------------------------------------------------------
 
+    #: Physics fields as fields of the observation (the parts :meth:`_read` reads).
+    _READS: ClassVar[dict[str, str]] = {
+        "cinert": "cinert", "cvel": "cvel", "contact": "cfrc_ext", "actuator": "qfrc_actuator",
+    }  # fmt: skip
+
+    def _read(self, rows: Any) -> dict[str, np.ndarray]:
+        """The physics fields the observation needs, rows ``rows``, each read once for both
+        seats (rows of an index array are copies, not views)."""
+        arrays = self.physics.arrays
+        fields = {"qpos": arrays["qpos"][rows], "qvel": arrays["qvel"][rows]}
+        for name, source in self._READS.items():
+            if name in self.features:
+                fields[name] = arrays[source][rows]
+        return fields
+
+    def _part(
+        self, name: str, seat: int, fields: dict[str, np.ndarray], rows: Any
+    ) -> list[np.ndarray]:
+        """The (n, k) arrays of part ``name`` of the seat's observation (gym_compete's
+        ``Humanoid._get_obs``; subclasses add their own parts)."""
+        agent = self.agents[seat]
+        qpos = fields["qpos"]
+        n = len(qpos)
+        if name == "self":
+            return [qpos[:, agent.qpos], fields["qvel"][:, agent.qvel]]
+        if name in ("cinert", "cvel"):
+            return [fields[name][:, agent.bodies].reshape(n, -1)]
+        if name == "actuator":
+            return [fields[name][:, agent.qvel]]
+        if name == "contact":
+            return [np.clip(fields[name][:, agent.bodies], -1.0, 1.0).reshape(n, -1)]
+        if name == "opponent":
+            return [qpos[:, agent.other_qpos]]
+        raise GameError(f"{self.id}: no observation part {name!r}")
+
     def observe(self, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Both seats' observations (N, D) float32 of the current state (rows ``ids``): the
         parts of :attr:`features`, in order."""
-        arrays = self.physics.arrays
         rows = slice(None) if ids is None else ids
-        # Each field read once for both seats (rows of ``ids`` are copies, not views).
-        qpos, qvel = arrays["qpos"][rows], arrays["qvel"][rows]
-        n = len(qpos)
-        read = {"cinert": arrays["cinert"], "cvel": arrays["cvel"], "contact": arrays["cfrc_ext"]}
-        fields = {f: read[f][rows] for f in self.features if f in read}
-        if "actuator" in self.features:
-            fields["actuator"] = arrays["qfrc_actuator"][rows]
-        out = []
-        for agent in self.agents:
-            parts = []
-            for name in self.features:
-                if name == "self":
-                    parts += [qpos[:, agent.qpos], qvel[:, agent.qvel]]
-                elif name in ("cinert", "cvel"):
-                    parts.append(fields[name][:, agent.bodies].reshape(n, -1))
-                elif name == "actuator":
-                    parts.append(fields[name][:, agent.qvel])
-                elif name == "contact":
-                    parts.append(np.clip(fields[name][:, agent.bodies], -1.0, 1.0).reshape(n, -1))
-                else:  # "opponent"
-                    parts.append(qpos[:, agent.other_qpos])
-            out.append(np.concatenate(parts, axis=1).astype(np.float32))
+        fields = self._read(rows)
+        out = [
+            np.concatenate(
+                [p for name in self.features for p in self._part(name, seat, fields, rows)],
+                axis=1,
+            ).astype(np.float32)
+            for seat in (0, 1)
+        ]
         return out[0], out[1]
 
     # -- episodes ---------------------------------------------------------------------------
@@ -574,12 +694,17 @@ class GymCompeteGame(PhysicsGame):
         comes back as zeros without being computed."""
         raise NotImplementedError
 
-    def _move_cost(self, seat: int, action: np.ndarray) -> np.ndarray:
-        """gym_compete's ``- ctrl_cost - contact_cost + survive`` of one seat (N,)."""
+    def _move_cost(
+        self, seat: int, action: np.ndarray, standing: np.ndarray | None = None
+    ) -> np.ndarray:
+        """gym_compete's ``- ctrl_cost - contact_cost + survive`` of one seat (N,); the
+        survival bonus is +5 where ``standing`` (default: the torso at 1 m or higher), else -5."""
         cfrc = self.physics.arrays["cfrc_ext"][:, self.agents[seat].bodies]
         ctrl_cost = 0.1 * np.square(action).sum(axis=1)
         contact_cost = np.minimum(0.5e-6 * np.square(cfrc).sum(axis=(1, 2)), 10.0)
-        survive = np.where(self.height(seat) >= 1.0, 5.0, -5.0)
+        if standing is None:
+            standing = self.height(seat) >= 1.0
+        survive = np.where(standing, 5.0, -5.0)
         return survive - ctrl_cost - contact_cost
 
     def _step(self, action0: np.ndarray, action1: np.ndarray) -> StepResult:
