@@ -51,6 +51,8 @@ BUILTIN_GAMES: tuple[str, ...] = (
     "gym_compete/you_shall_not_pass",
     "gym_compete/run_to_goal_humans",
     "gym_compete/run_to_goal_ants",
+    "gym_compete/sumo_humans",
+    "gym_compete/sumo_ants",
 )
 
 _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")

@@ -36,6 +36,8 @@ _BUILTIN: dict[str, str] = {
     "gym_compete/you_shall_not_pass": "robustrl.games.gym_compete:YouShallNotPassHumans",
     "gym_compete/run_to_goal_humans": "robustrl.games.gym_compete:RunToGoalHumans",
     "gym_compete/run_to_goal_ants": "robustrl.games.gym_compete:RunToGoalAnts",
+    "gym_compete/sumo_humans": "robustrl.games.gym_compete_sumo:SumoHumans",
+    "gym_compete/sumo_ants": "robustrl.games.gym_compete_sumo:SumoAnts",
 }
 assert set(_BUILTIN) == set(BUILTIN_GAMES)
 
