@@ -53,6 +53,7 @@ BUILTIN_GAMES: tuple[str, ...] = (
     "gym_compete/run_to_goal_ants",
     "gym_compete/sumo_humans",
     "gym_compete/sumo_ants",
+    "gym_compete/kick_and_defend",
 )
 
 _IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*")

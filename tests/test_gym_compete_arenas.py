@@ -1,4 +1,4 @@
-"""The gym_compete Sumo games, built from a clone of
+"""The gym_compete Sumo and Kick and Defend games, built from a clone of
 openai/multiagent-competition.
 
 They read the snapshot in ``../shared/reference/multiagent-competition`` and skip without it
@@ -29,7 +29,11 @@ CLONE = Path(__file__).resolve().parents[1].parent / "shared/reference/multiagen
 pytestmark = pytest.mark.skipif(
     not (CLONE / ASSETS).is_dir(), reason=f"no clone of openai/multiagent-competition at {CLONE}"
 )
-HUMANS, ANTS = "gym_compete/sumo_humans", "gym_compete/sumo_ants"
+HUMANS, ANTS, KICK = (
+    "gym_compete/sumo_humans",
+    "gym_compete/sumo_ants",
+    "gym_compete/kick_and_defend",
+)
 ARENA = 0.5  # the arena cylinder's height (size 0.25 is its half-height)
 
 
@@ -353,6 +357,179 @@ def test_sumo_radius_kwargs_are_checked() -> None:
         make(HUMANS, min_radius="big")
 
 
+# -- kick and defend -------------------------------------------------------------------------------
+
+
+def test_kick_and_defend_passes_check_game() -> None:
+    game = make(KICK, max_steps=30)
+    assert game.seat_names == ("kicker", "goalkeeper") and not game.symmetric
+    check_game(game, seed=2)
+
+
+def test_kick_and_defend_spaces_and_layout() -> None:
+    game = make(KICK)
+    assert game.max_steps == 500
+    sizes = {"self": 45, "cinert": 130, "cvel": 78, "actuator": 23, "contact": 78,
+             "opponent": 24, "ball": 3, "goal": 3}  # fmt: skip
+    for seat in range(2):
+        # The zoo's kicker and defender LSTMs read 384 values.
+        assert game.observation_spaces[seat].shape == (384,)
+        assert game.action_spaces[seat].shape == (17,)
+        layout = game.layouts[seat]
+        assert {k: v.stop - v.start for k, v in layout.slices.items()} == sizes
+        assert np.flatnonzero(layout.mask("opponent")).tolist() == list(range(354, 378))
+    game.close()
+
+
+def test_kick_and_defend_observation_is_the_kickers_get_obs() -> None:
+    """``_get_obs_relative`` (own qpos without xy, qvel, cinert, cvel, qfrc_actuator, clipped
+    cfrc_ext, the other's relative xy and the rest of its qpos), then the ball's relative xy
+    and height and 4 - x, 3 - y, -3 - y of the ball, for both seats."""
+    game = make(KICK, seed=1)
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        result = game.step(rng.uniform(-0.4, 0.4, (2, 17)), rng.uniform(-0.4, 0.4, (2, 17)))
+    assert not result.done[1]
+    data, model = game.physics.datas[1], game.model
+    ball = data.qpos[0:3]  # the ball's free joint comes first in the scene
+    roots = (7, 31)
+    for seat in range(2):
+        me, other = roots[seat], roots[1 - seat]
+        dofs = slice(6 + 23 * seat, 6 + 23 * seat + 23)
+        bodies = agent_bodies(model, seat)
+        expected = np.concatenate(
+            [
+                data.qpos[me + 2 : me + 24],
+                data.qvel[dofs],
+                data.cinert[bodies].ravel(),
+                data.cvel[bodies].ravel(),
+                data.qfrc_actuator[dofs],
+                np.clip(data.cfrc_ext[bodies], -1, 1).ravel(),
+                data.qpos[other : other + 2] - data.qpos[me : me + 2],
+                data.qpos[other + 2 : other + 24],
+                ball[:2] - data.qpos[me : me + 2],
+                [ball[2], 4 - ball[0], 3 - ball[1], -3 - ball[1]],
+            ]
+        )
+        np.testing.assert_allclose(result.obs[seat][1], expected.astype(np.float32), rtol=1e-6)
+    game.close()
+
+
+def test_kick_and_defend_starts() -> None:
+    game = make(KICK, num_envs=8, seed=2)
+    qpos, qvel = game.get_state()
+    assert ((qpos[:, 7] >= -3.5) & (qpos[:, 7] <= -0.5)).all()
+    assert ((qpos[:, 31] >= 1.6) & (qpos[:, 31] <= 3.5)).all()
+    assert (np.abs(qpos[:, [8, 32]]) <= 2).all()
+    assert ((qpos[:, 0] >= -2) & (qpos[:, 0] <= 1)).all() and (np.abs(qpos[:, 1]) <= 4).all()
+    assert (qpos[:, 2] == 0.35).all()
+    # A ball drawn moving toward -x is sent off at (0.1, 0.1, 0.1) instead.
+    assert (qvel[:, 0] >= 0).all() and (qvel[:, 0] == 0.1).any()
+    fixed = make(KICK, num_envs=2, seed=2, randomize_ball=False)
+    assert (np.abs(fixed.get_state()[0][:, 0:2]) <= 0.1).all()
+    with pytest.raises(GameError, match="randomize_ball must be true or false"):
+        make(KICK, randomize_ball="yes")
+    game.close()
+    fixed.close()
+
+
+def _ball(game: Any, env: int, xyz: list[float], vel: list[float]) -> None:
+    qpos, qvel = game.get_state()
+    qpos[env, 0:3] = xyz
+    qvel[env, 0:3] = vel
+    game.set_state([env], qpos[env], qvel[env])
+
+
+def test_a_goal_wins_for_the_kicker_and_a_miss_or_a_stop_for_the_keeper() -> None:
+    zero = np.zeros((4, 17))
+    game = make(KICK, num_envs=4)
+    _ball(game, 0, [4.3, 0.0, 0.15], [1.0, 0, 0])  # in the goal
+    _ball(game, 1, [4.3, 3.6, 0.15], [1.0, 0, 0])  # wide of the post at y = 3
+    _ball(game, 2, [0.0, 0.0, 0.15], [-2.0, 0, 0])  # moving back, faster than 1 m/s
+    result = game.step(zero, zero)
+    assert result.terminated.tolist() == [True, True, True, False]
+    assert result.outcome.tolist()[:3] == [WIN_0, WIN_1, WIN_1]
+    # The keeper (in the air at 1.5 m, so standing) gets +1 and the 0.5 standing bonus.
+    assert result.reward[0].tolist() == [1.0, -1.0, -1.0, 0.0]
+    assert result.reward[1].tolist() == [-1.0, 1.5, 1.5, 0.0]
+    game.close()
+
+
+def test_a_keeper_far_from_its_goal_fouls_and_nobody_wins() -> None:
+    game = make(KICK, num_envs=1)
+    qpos, qvel = game.get_state()
+    qpos[0, 31] = 1.2  # |4 - 1.2| > 2.5
+    game.set_state([0], qpos[0], qvel[0])
+    result = game.step(np.zeros((1, 17)), np.zeros((1, 17)))
+    assert result.terminated[0] and result.outcome[0] == TIE
+    assert result.reward[0][0] == 0.0 and result.reward[1][0] == -1.0
+    game.close()
+
+
+def test_both_down_and_the_timeout_are_the_keepers_and_a_touch_pays_a_bonus() -> None:
+    zero = np.zeros((1, 17))
+    game = make(KICK, num_envs=1)
+    qpos, qvel = game.get_state()
+    lying(qpos[0], 7, 0.12)
+    lying(qpos[0], 31, 0.12)
+    game.set_state([0], qpos[0], qvel[0])
+    result = game.step(zero, zero)
+    # Both down: the keeper wins, without the standing bonus.
+    assert result.terminated[0] and result.outcome[0] == WIN_1
+    assert result.reward[0][0] == -1.0 and result.reward[1][0] == 1.0
+    game.close()
+
+    game = make(KICK, num_envs=1, max_steps=3)
+    qpos, _ = game.get_state()
+    keeper = qpos[0, 31:34]
+    # The ball into the keeper's torso from the +x side (pushed on toward +x, not back).
+    _ball(game, 0, [keeper[0] + 0.12, keeper[1], keeper[2]], [0, 0, 0])
+    result = game.step(zero, zero)
+    assert game.physics.touching[0, 0] and not result.done[0]
+    game.step(zero, zero)
+    result = game.step(zero, zero)
+    assert result.truncated[0] and not result.terminated[0] and result.outcome[0] == WIN_1
+    assert result.reward[0][0] == -1.0 and result.reward[1][0] == 2.0  # 1 + touch + standing
+    game.close()
+
+
+def test_the_kick_and_defend_dense_reward() -> None:
+    game = make(KICK, num_envs=2, seed=7, shaping=1.0, sparse=0.0)
+    model = game.model
+    bodies = [agent_bodies(model, seat) for seat in range(2)]
+    mass = model.body_mass[bodies[0]]
+
+    def centre(env: int) -> float:
+        xipos = game.physics.datas[env].xipos[bodies[0], 0]
+        return float((xipos * mass).sum() / mass.sum())
+
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        before = [centre(env) for env in range(2)]
+        actions = rng.uniform(-0.4, 0.4, (2, 2, 17))
+        result = game.step(*actions)
+        assert not result.done.any()
+    for env in range(2):
+        data = game.physics.datas[env]
+        ball = data.qpos[0:3]
+        kicker, keeper = data.qpos[7:10], data.qpos[31:34]
+        costs = [
+            0.1 * np.square(actions[seat][env]).sum()
+            + min(0.5e-6 * np.square(data.cfrc_ext[bodies[seat]]).sum(), 10.0)
+            for seat in range(2)
+        ]
+        forward = 0.25 * (centre(env) - before[env]) / 0.003
+        kick = (
+            forward - costs[0] + (5.0 if kicker[2] >= 1.0 else -5.0)
+            - math.hypot(*(kicker[:2] - ball[:2])) - abs(ball[0] - 4)
+        )  # fmt: skip
+        at_goal = keeper[0] <= 4.05 and abs(keeper[1]) <= 3 and keeper[2] >= 1.0
+        keep = -costs[1] + (5.0 if at_goal else -5.0) + abs(ball[0] - 4)
+        assert result.reward[0][env] == pytest.approx(kick, rel=1e-5)
+        assert result.reward[1][env] == pytest.approx(keep, rel=1e-5)
+    game.close()
+
+
 def _zoo_filter(rel: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard deviation of the observation filter of a zoo LSTM (its flat vector
     starts with the return filter's 3 values, then the observation filter's sum, sum of
@@ -372,7 +549,8 @@ def _zoo_filter(rel: str, dim: int) -> tuple[np.ndarray, np.ndarray]:
 def test_the_zoo_lstms_statistics_fit_the_layouts() -> None:
     """What the zoo's fighters and footballers saw in training, feature by feature, sits where
     the layouts put it: the sumo arena part last (the radius in its range, the distances to the
-    edge inside it, the steps left)."""
+    edge inside it, the steps left); the ball's two distances to the posts 6 m apart at the
+    end of Kick and Defend's."""
     for game_id, rel, dim in (
         (HUMANS, "sumo/humans/agent_parameters-v1.pkl", 395),
         (ANTS, "sumo/ants/agent_parameters-v1.pkl", 137),
@@ -385,6 +563,12 @@ def test_the_zoo_lstms_statistics_fit_the_layouts() -> None:
         assert game.min_radius < radius < game.max_radius
         assert 0 < mine < radius and 0 < theirs < radius
         game.close()
+    for rel in ("kick-and-defend/kicker/agent1_parameters-v1.pkl",
+                "kick-and-defend/defender/agent2_parameters-v1.pkl"):  # fmt: skip
+        mean, std = _zoo_filter(rel, 384)
+        assert mean[-2] - mean[-1] == pytest.approx(6.0, abs=1e-3)
+        assert std[-2] == pytest.approx(std[-1], rel=1e-3)
+        assert 0.1 < mean[-4] < 0.4  # the ball's height (radius 0.15)
 
 
 # -- shared ----------------------------------------------------------------------------------------
@@ -392,7 +576,7 @@ def test_the_zoo_lstms_statistics_fit_the_layouts() -> None:
 
 @pytest.mark.parametrize(
     ("game_id", "agents"),
-    [(HUMANS, ["agent0", "agent1"])],
+    [(HUMANS, ["agent0", "agent1"]), (KICK, ["kicker", "goalkeeper"])],
 )
 def test_pettingzoo_views_pass_the_parallel_api_test(game_id: str, agents: list[str]) -> None:
     from pettingzoo.test import parallel_api_test

@@ -38,6 +38,7 @@ _BUILTIN: dict[str, str] = {
     "gym_compete/run_to_goal_ants": "robustrl.games.gym_compete:RunToGoalAnts",
     "gym_compete/sumo_humans": "robustrl.games.gym_compete_sumo:SumoHumans",
     "gym_compete/sumo_ants": "robustrl.games.gym_compete_sumo:SumoAnts",
+    "gym_compete/kick_and_defend": "robustrl.games.gym_compete_kick:KickAndDefend",
 }
 assert set(_BUILTIN) == set(BUILTIN_GAMES)
 
