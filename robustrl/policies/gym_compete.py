@@ -346,9 +346,9 @@ GAMES: dict[str, ZooGame] = {
                 (380, 380)),
         ZooGame("gym_compete/run_to_goal_ants", "run-to-goal-ants-v0", "ant", "mlp", (122, 122)),
         ZooGame("gym_compete/kick_and_defend", "kick-and-defend-v0", "humanoid", "lstm",
-                (0, 0)),
-        ZooGame("gym_compete/sumo_humans", "sumo-humans-v0", "humanoid", "lstm", (0, 0)),
-        ZooGame("gym_compete/sumo_ants", "sumo-ants-v0", "ant", "lstm", (0, 0)),
+                (384, 384)),
+        ZooGame("gym_compete/sumo_humans", "sumo-humans-v0", "humanoid", "lstm", (395, 395)),
+        ZooGame("gym_compete/sumo_ants", "sumo-ants-v0", "ant", "lstm", (137, 137)),
     )
 }  # fmt: skip
 
