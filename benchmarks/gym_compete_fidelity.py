@@ -191,7 +191,7 @@ def main() -> None:
     parser.add_argument("--naive-episodes", type=int, default=100)
     parser.add_argument("--run-to-goal-episodes", type=int, default=200)
     parser.add_argument(
-        "--recurrent-episodes", type=int, default=200,
+        "--recurrent-episodes", type=int, default=500,
         help="episodes per row of the LSTM agents' games (sumo, kick and defend); 0: none",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=20_000)
