@@ -575,6 +575,13 @@ class GymCompeteGame(PhysicsGame):
         none."""
         return None
 
+    def _watch_pair(self, first: str, second: str) -> tuple[np.ndarray, tuple[tuple[int, int]]]:
+        """A contact watch for one pair: geoms whose name holds ``first`` (label 0) against
+        geoms whose name holds ``second`` (label 1), as gym_compete matches geoms by name."""
+        names = [self.model.geom(g).name for g in range(self.model.ngeom)]
+        labels = [0 if first in n else 1 if second in n else -1 for n in names]
+        return np.array(labels, dtype=np.intp), ((0, 1),)
+
     # -- state ------------------------------------------------------------------------------
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:

@@ -104,11 +104,7 @@ class KickAndDefend(GymCompeteGame):
         # gym_compete asks for the ball as the contact's first geom; MuJoCo puts the ball (a
         # sphere, and the scene's first body) first in every contact with a humanoid's geom,
         # so the order is not checked.
-        names = [self.model.geom(g).name for g in range(self.model.ngeom)]
-        labels = np.array(
-            [0 if "ball" in n else 1 if "agent1" in n else -1 for n in names], dtype=np.intp
-        )
-        return labels, ((0, 1),)
+        return self._watch_pair("ball", "agent1")
 
     def describe(self) -> dict[str, Any]:
         """The gym_compete settings, plus whether the ball's start is drawn."""

@@ -112,11 +112,7 @@ class _Sumo(GymCompeteGame):
 
     def _contact_watch(self) -> tuple[np.ndarray, tuple[tuple[int, int], ...]]:
         # SumoEnv.get_agent_contacts: by geom name, a geom of agent0 against one of agent1.
-        names = [self.model.geom(g).name for g in range(self.model.ngeom)]
-        labels = np.array(
-            [0 if "agent0" in n else 1 if "agent1" in n else -1 for n in names], dtype=np.intp
-        )
-        return labels, ((0, 1),)
+        return self._watch_pair("agent0", "agent1")
 
     def describe(self) -> dict[str, Any]:
         """The gym_compete settings, plus the arena's radius range."""
