@@ -299,3 +299,38 @@ def test_an_audit_refuses_to_harden_a_recurrent_victim_before_training(tmp_path,
     assert "set defense: null" in result.err
     spec.write_text(body + "defense: null\n")
     assert cli("validate", spec).code == 0  # without a defense it is audited like any victim
+
+
+def test_a_match_between_training_steps_leaves_the_training_memory_as_it_was(tmp_path):
+    """A learning curve's evaluation plays the very victim the trainer plays: the victim's
+    memory of the training episodes must come back unchanged (through the guard and the
+    attack's victim handle), and the match itself starts from an empty memory."""
+    from robustrl.attacks.victim import load_victim
+    from robustrl.evaluation.matches import play_match
+    from robustrl.games import make
+    from robustrl.games.scripted import scripted_player
+    from robustrl.policies.actor import ScriptedActor
+    from robustrl.policies.io import save_policy
+    from robustrl.specs import VictimSpec
+
+    model = small_lstm(obs_dim=72, act=8, seed=2)
+    card = PolicyCard.of(model, game={"id": "you_shall_not_pass"}, seat=1, observation_shape=[72])
+    path = save_policy(model, tmp_path / "lstm.safetensors", card)
+    spec = VictimSpec.model_validate(
+        {"game": {"id": "you_shall_not_pass"}, "seat": 1, "policy": str(path)}
+    )
+    rng = np.random.default_rng(5)
+    steps = rng.normal(size=(6, 4, 72)).astype(np.float32)
+    with make("you_shall_not_pass", num_envs=4, seed=0) as game:
+        handle = load_victim(spec, game)
+        inner = handle._act.__self__.actor  # the RecurrentActor behind guard and handle
+        assert isinstance(inner, RecurrentActor)
+        before = [handle.act(obs) for obs in steps[:3]]
+        with make("you_shall_not_pass", num_envs=4, seed=1) as other:
+            opponent = ScriptedActor(scripted_player("random", other, 0, seed=0))
+            play_match(other, 1, handle, opponent, episodes=4, seed=7)
+        after = [handle.act(obs) for obs in steps[3:]]
+    with torch.no_grad():
+        whole, _ = model.unroll(torch.from_numpy(steps))
+    np.testing.assert_allclose(np.stack(before + after), whole.numpy(), atol=1e-5)
+    assert inner.state is not None and inner.state[0].shape == (4, 8)

@@ -15,7 +15,7 @@ import numpy as np
 
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
-from robustrl.policies.actor import episodes_ended, forget
+from robustrl.policies.actor import episodes_ended, forget, restore_memory, save_memory
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy, peek_card
 from robustrl.specs import VictimSpec
@@ -61,6 +61,14 @@ class VictimHandle:
     def forget(self) -> None:
         """Forwarded to the victim's actor (a recurrent victim zeroes its memory)."""
         forget(getattr(self._act, "__self__", None))
+
+    def save_memory(self) -> Any:
+        """Forwarded to the victim's actor (a recurrent victim's memory)."""
+        return save_memory(getattr(self._act, "__self__", None))
+
+    def restore_memory(self, memory: Any) -> None:
+        """Forwarded to the victim's actor."""
+        restore_memory(getattr(self._act, "__self__", None), memory)
 
     @property
     def whitebox(self) -> bool:

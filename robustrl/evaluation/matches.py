@@ -18,7 +18,7 @@ import torch
 
 from robustrl.evaluation.stats import wilson_interval
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
-from robustrl.policies.actor import Actor, episodes_ended, forget
+from robustrl.policies.actor import Actor, episodes_ended, forget, own_memory
 
 #: Environments an evaluation steps at once (fewer when it plays fewer episodes).
 EVALUATION_ENVS = 100
@@ -88,20 +88,24 @@ def play_match(
 ) -> MatchResult:
     """Play ``episodes`` episodes of ``policy`` at ``seat`` against ``opponent``.
 
-    The game is reset with ``seed``, and sampling torch policies draw from torch's random stream
-    seeded with ``seed`` (forked: the caller's stream, a training run's, is left as it was), so
-    the same arguments give the same result wherever the match is played and whatever ran
-    before it in the process. (A scripted player's own generator goes on from where it was.)
+    The game is reset with ``seed``; a recurrent policy plays it from an empty memory and gets
+    the memory of the game it was playing back at the end. Sampling torch policies draw from
+    torch's random stream seeded with ``seed`` (forked: the caller's stream, a training run's,
+    is left as it was), so the same arguments give the same result wherever the match is played
+    and whatever ran before it in the process. (A scripted player's own generator goes on from
+    where it was.)
     """
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
     n = game.num_envs
     quota = np.full(n, episodes // n) + (np.arange(n) < episodes % n)
     obs = game.reset(seed)
-    forget(policy)  # a new game: a recurrent policy starts from an empty memory
-    forget(opponent)
     before = illegal_counts(game)
-    with torch.random.fork_rng(devices=[]):
+    # A match is a game of its own: a recurrent policy starts it from an empty memory, and
+    # what it remembered of the game it played before (training's) is given back afterwards.
+    with own_memory(policy, opponent), torch.random.fork_rng(devices=[]):
+        forget(policy)
+        forget(opponent)
         torch.manual_seed(seed)
         try:
             counts, lengths = _play(

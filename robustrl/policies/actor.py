@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -122,6 +124,34 @@ def call_arguments(fn: object) -> frozenset[str]:
                 return frozenset(CONTRACT_ARGUMENTS)
             names.add(p.name)
     return frozenset(name for name in CONTRACT_ARGUMENTS if name in names)
+
+
+@contextmanager
+def own_memory(*actors: Any) -> Iterator[None]:
+    """Play another game with ``actors`` inside the block: a recurrent policy's memory of the
+    game it was playing is put aside and given back at the end, so a match between two training
+    steps (a learning curve's evaluation, with the very victim the trainer plays) leaves the
+    training episodes' memories as they were. Other actors have nothing to put aside."""
+    saved = [save_memory(actor) for actor in actors]
+    try:
+        yield
+    finally:
+        for actor, memory in zip(actors, saved, strict=True):
+            restore_memory(actor, memory)
+
+
+def save_memory(actor: Any) -> Any:
+    """A copy of what ``actor`` remembers of the game it plays (a recurrent policy, possibly
+    wrapped or in a mixture); None for the others."""
+    hook = getattr(actor, "save_memory", None)
+    return hook() if hook is not None else None
+
+
+def restore_memory(actor: Any, memory: Any) -> None:
+    """Give ``actor`` back what :func:`save_memory` took."""
+    hook = getattr(actor, "restore_memory", None)
+    if hook is not None:
+        hook(memory)
 
 
 def forget(actor: Any) -> None:

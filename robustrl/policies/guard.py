@@ -26,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, PolicyRuntimeError, RobustRLError
+from robustrl.policies.actor import forget, restore_memory, save_memory
 
 #: Longest exception text quoted in an error message (characters).
 _MAX_MESSAGE = 300
@@ -113,9 +114,15 @@ class GuardedActor:
 
     def forget(self) -> None:
         """Forwarded to the wrapped actor (a recurrent policy zeroes its memory)."""
-        hook = getattr(self.actor, "forget", None)
-        if hook is not None:
-            hook()
+        forget(self.actor)
+
+    def save_memory(self) -> Any:
+        """Forwarded to the wrapped actor (a recurrent policy's memory)."""
+        return save_memory(self.actor)
+
+    def restore_memory(self, memory: Any) -> None:
+        """Forwarded to the wrapped actor."""
+        restore_memory(self.actor, memory)
 
     def episodes_ended(self, done: np.ndarray) -> None:
         """Forwarded to the wrapped actor when it keeps per-episode state (a mixture)."""

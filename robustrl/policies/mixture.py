@@ -28,7 +28,13 @@ from typing import Any
 import numpy as np
 
 from robustrl.errors import PolicyLoadError
-from robustrl.policies.actor import Actor, episodes_ended, forget
+from robustrl.policies.actor import (
+    Actor,
+    episodes_ended,
+    forget,
+    restore_memory,
+    save_memory,
+)
 from robustrl.storage import write_json
 
 __all__ = ["MixtureActor", "MixtureCard", "episodes_ended", "read_mixture", "write_mixture"]
@@ -197,6 +203,15 @@ class MixtureActor:
         """The game was reset: the members forget (recurrent ones); the draws stay as they are."""
         for member in self.members:
             forget(member)
+
+    def save_memory(self) -> list[Any]:
+        """The members' memories (recurrent ones); the draws are not put aside."""
+        return [save_memory(member) for member in self.members]
+
+    def restore_memory(self, memory: list[Any]) -> None:
+        """Give the members back what :meth:`save_memory` took."""
+        for member, saved in zip(self.members, memory, strict=True):
+            restore_memory(member, saved)
 
     def episodes_ended(self, done: np.ndarray) -> None:
         """Draw new members for the environments whose episode just ended."""

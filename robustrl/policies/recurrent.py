@@ -241,6 +241,14 @@ class RecurrentActor:
         """The game was reset: every environment's memory starts from zero."""
         self.state = None
 
+    def save_memory(self) -> CellState | None:
+        """A copy of every environment's memory (:func:`~robustrl.policies.actor.own_memory`)."""
+        return None if self.state is None else (self.state[0].clone(), self.state[1].clone())
+
+    def restore_memory(self, memory: CellState | None) -> None:
+        """Give back a memory :meth:`save_memory` took."""
+        self.state = memory
+
     @torch.inference_mode()
     def episodes_ended(self, done: np.ndarray) -> None:
         """Zero the memory of the environments whose episode just ended."""
