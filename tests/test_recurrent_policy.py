@@ -142,7 +142,7 @@ def test_a_vector_whose_filters_disagree_is_refused_naming_the_file(tmp_path, mo
         _convert(CLONE / SUMO_ANT, zf, flat, 137, box(8))
     with pytest.raises(InputFileError, match=r"299,942 values, but the LSTMPolicy of sumo-ants"):
         _convert(CLONE / SUMO_ANT, zf, flat[:-1], 137, box(8))
-    assert gym_compete.lstm_size(137, 8) == 299_943
+    assert gym_compete.layout_size(gym_compete.lstm_layout(137, 8)) == 299_943
 
 
 # --------------------------------------------------------------------------------------------

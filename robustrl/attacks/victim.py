@@ -50,25 +50,30 @@ class VictimHandle:
         return self._act(obs, deterministic=self.deterministic)
 
     @property
+    def _actor(self) -> Any:
+        """The actor ``act`` is bound to (the guarded policy), where the hooks go."""
+        return getattr(self._act, "__self__", None)
+
+    @property
     def per_episode(self) -> bool:
-        """Whether the victim keeps per-episode state (a mixture)."""
-        return bool(getattr(getattr(self._act, "__self__", None), "per_episode", False))
+        """Whether the victim keeps per-episode state (a mixture, a recurrent policy)."""
+        return bool(getattr(self._actor, "per_episode", False))
 
     def episodes_ended(self, done: np.ndarray) -> None:
         """Forwarded to the victim's actor (a mixture victim draws its next member)."""
-        episodes_ended(getattr(self._act, "__self__", None), done)
+        episodes_ended(self._actor, done)
 
     def forget(self) -> None:
         """Forwarded to the victim's actor (a recurrent victim zeroes its memory)."""
-        forget(getattr(self._act, "__self__", None))
+        forget(self._actor)
 
     def save_memory(self) -> Any:
         """Forwarded to the victim's actor (a recurrent victim's memory)."""
-        return save_memory(getattr(self._act, "__self__", None))
+        return save_memory(self._actor)
 
     def restore_memory(self, memory: Any) -> None:
         """Forwarded to the victim's actor."""
-        restore_memory(getattr(self._act, "__self__", None), memory)
+        restore_memory(self._actor, memory)
 
     @property
     def whitebox(self) -> bool:

@@ -24,6 +24,7 @@ from robustrl.games import make
 from robustrl.games.base import Game
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import load_policy
+from robustrl.policies.recurrent import is_recurrent
 from robustrl.specs import (
     ATTACK_SPEC_TYPES,
     EXPLAINERS_NEEDING_MASK,
@@ -103,7 +104,7 @@ def check_retrainable(spec: AuditSpec, game: Game, seat: int) -> None:
         return
     ref = spec.victim.policy.ref
     kind = spec.victim.policy.kind
-    if getattr(loaded.actor, "per_episode", False) and kind in ("zoo", "safetensors"):
+    if loaded.card is not None and is_recurrent(loaded.card.architecture):
         raise SpecError(
             [
                 f"defense: the victim {ref} is a recurrent (LSTM) policy, which the defense "

@@ -25,9 +25,8 @@ from typing import Any
 from robustrl.errors import PolicyLoadError, SpecError
 from robustrl.games import make
 from robustrl.games.base import Game, action_mask_slice
-from robustrl.policies.actor_critic import Architecture
 from robustrl.policies.io import LoadedPolicy, check_fits, load_policy
-from robustrl.policies.recurrent import LSTMArchitecture, is_recurrent
+from robustrl.policies.recurrent import architecture_from_card
 from robustrl.specs import AuditSpec, GameSpec, PolicyRef
 
 #: Built-in game kwargs that do not change the game an agent plays: the dense reward-shaping
@@ -105,13 +104,8 @@ def zoo_regulars(game: GameSpec, seat: int, instance: Game | None = None) -> lis
 def _fits(card: dict[str, Any], game: Game, seat: int, name: str) -> bool:
     """True when the architecture on a zoo card takes ``seat``'s observations and actions."""
     try:
-        described = card["architecture"]
-        if is_recurrent(described):  # a recurrent regular plays in pools too (whole batches)
-            lstm = LSTMArchitecture.from_dict(described)
-            check_fits(lstm.obs_dim, lstm.action, game, seat, f"zoo:{name}", None)
-        else:
-            arch = Architecture.from_dict(described)
-            check_fits(arch.obs_dim, arch.action, game, seat, f"zoo:{name}", arch.action_mask)
+        arch = architecture_from_card(card["architecture"])  # a recurrent regular plays too
+        check_fits(arch.obs_dim, arch.action, game, seat, f"zoo:{name}", arch.action_mask)
     except PolicyLoadError:
         return False
     except (KeyError, TypeError, ValueError):

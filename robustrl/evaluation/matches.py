@@ -18,7 +18,7 @@ import torch
 
 from robustrl.evaluation.stats import wilson_interval
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
-from robustrl.policies.actor import Actor, episodes_ended, forget, own_memory
+from robustrl.policies.actor import Actor, episodes_ended, own_memory
 
 #: Environments an evaluation steps at once (fewer when it plays fewer episodes).
 EVALUATION_ENVS = 100
@@ -104,8 +104,6 @@ def play_match(
     # A match is a game of its own: a recurrent policy starts it from an empty memory, and
     # what it remembered of the game it played before (training's) is given back afterwards.
     with own_memory(policy, opponent), torch.random.fork_rng(devices=[]):
-        forget(policy)
-        forget(opponent)
         torch.manual_seed(seed)
         try:
             counts, lengths = _play(

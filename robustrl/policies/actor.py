@@ -128,11 +128,14 @@ def call_arguments(fn: object) -> frozenset[str]:
 
 @contextmanager
 def own_memory(*actors: Any) -> Iterator[None]:
-    """Play another game with ``actors`` inside the block: a recurrent policy's memory of the
-    game it was playing is put aside and given back at the end, so a match between two training
-    steps (a learning curve's evaluation, with the very victim the trainer plays) leaves the
-    training episodes' memories as they were. Other actors have nothing to put aside."""
+    """Play a game of its own with ``actors`` inside the block: a recurrent policy's memory of
+    the game it was playing is put aside, the block starts from an empty memory, and the memory
+    is given back at the end, so a match between two training steps (a learning curve's
+    evaluation, with the very victim the trainer plays) leaves the training episodes' memories
+    as they were. Other actors have nothing to put aside."""
     saved = [save_memory(actor) for actor in actors]
+    for actor in actors:
+        forget(actor)
     try:
         yield
     finally:

@@ -207,7 +207,7 @@ class Architecture:
                 log_std_init=float(data.get("log_std_init", 0.0)),
                 action_mask=_mask_range(data.get("action_mask")),
                 **{
-                    key: _finite(data.get(key, default), key)
+                    key: finite_number(data.get(key, default), key)
                     for key, default in _NORMALIZER_DEFAULTS.items()
                 },
                 input_index=_index(data.get("input_index")),
@@ -224,7 +224,7 @@ _NORMALIZER_DEFAULTS: dict[str, float] = {
 }
 
 
-def _finite(value: Any, key: str) -> float:
+def finite_number(value: Any, key: str) -> float:
     """A card's number as a finite float; ValueError naming ``key`` otherwise."""
     if isinstance(value, bool):
         raise ValueError(f"{key} must be a number, not {value!r}")

@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, PolicyRuntimeError, RobustRLError
-from robustrl.policies.actor import forget, restore_memory, save_memory
+from robustrl.policies.actor import episodes_ended, forget, restore_memory, save_memory
 
 #: Longest exception text quoted in an error message (characters).
 _MAX_MESSAGE = 300
@@ -126,9 +126,7 @@ class GuardedActor:
 
     def episodes_ended(self, done: np.ndarray) -> None:
         """Forwarded to the wrapped actor when it keeps per-episode state (a mixture)."""
-        hook = getattr(self.actor, "episodes_ended", None)
-        if hook is not None:
-            hook(done)
+        episodes_ended(self.actor, done)
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The policy's actions for ``obs`` (N rows), checked; PolicyRuntimeError otherwise."""

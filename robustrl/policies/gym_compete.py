@@ -278,11 +278,6 @@ def lstm_layout(
     return layout
 
 
-def lstm_size(obs_dim: int, act_dim: int, hiddens: tuple[int, ...] = LSTM_HIDDENS) -> int:
-    """The number of values of an ``LSTMPolicy``'s flat vector."""
-    return layout_size(lstm_layout(obs_dim, act_dim, hiddens))
-
-
 def split_vector(
     vector: np.ndarray, layout: list[tuple[str, tuple[int, ...]]]
 ) -> dict[str, np.ndarray]:
@@ -596,11 +591,25 @@ class ImportReport:
         }
 
 
-#: The upstream ``policy.py`` class of each policy kind, and how ``main.py`` builds it.
-_UPSTREAM_CLASS = {"mlp": "MlpPolicyValue", "lstm": "LSTMPolicy"}
-_UPSTREAM_POLICY = {
-    "mlp": f"MlpPolicyValue(hiddens={list(MLP_HIDDENS)}, normalize=True)",
-    "lstm": f"LSTMPolicy(hiddens={list(LSTM_HIDDENS)}, normalize=True)",
+@dataclass(frozen=True)
+class _UpstreamPolicy:
+    """One of ``policy.py``'s classes as ``main.py`` builds it: its layout and converter."""
+
+    name: str
+    hiddens: tuple[int, ...]
+    layout: Callable[[int, int], list[tuple[str, tuple[int, ...]]]]
+    convert: Callable[[np.ndarray, int, ActionSpec], ActorCritic | LSTMActorCritic]
+
+    @property
+    def built(self) -> str:
+        """How ``main.py`` builds it, for the card."""
+        return f"{self.name}(hiddens={list(self.hiddens)}, normalize=True)"
+
+
+#: The upstream policy of each ``ZooGame.policy`` kind.
+_UPSTREAM = {
+    "mlp": _UpstreamPolicy("MlpPolicyValue", MLP_HIDDENS, mlp_layout, convert_mlp),
+    "lstm": _UpstreamPolicy("LSTMPolicy", LSTM_HIDDENS, lstm_layout, convert_lstm),
 }
 
 
@@ -609,20 +618,16 @@ def _convert(
 ) -> ActorCritic | LSTMActorCritic:
     """One file's policy, converted; InputFileError naming the file when its vector does not
     hold the layout of its game's policy."""
-    kind = zf.game.policy
-    hiddens = LSTM_HIDDENS if kind == "lstm" else MLP_HIDDENS
-    layout = (lstm_layout if kind == "lstm" else mlp_layout)(obs_dim, action.size)
-    expected = layout_size(layout)
+    policy = _UPSTREAM[zf.game.policy]
+    expected = layout_size(policy.layout(obs_dim, action.size))
     if vector.size != expected:
         raise InputFileError(
-            f"{path}: {vector.size:,} values, but the {_UPSTREAM_CLASS[kind]} of "
+            f"{path}: {vector.size:,} values, but the {policy.name} of "
             f"{zf.game.upstream_env} ({obs_dim}-dim observations, {action.size} actions, "
-            f"hiddens {list(hiddens)}) has {expected:,}"
+            f"hiddens {list(policy.hiddens)}) has {expected:,}"
         )
-    if kind == "mlp":
-        return convert_mlp(vector, obs_dim, action)
     try:
-        return convert_lstm(vector, obs_dim, action)
+        return policy.convert(vector, obs_dim, action)
     except ValueError as exc:
         raise InputFileError(f"{path}: {exc}") from exc
 
@@ -644,7 +649,7 @@ def _card(zf: ZooFile, model: ActorCritic | LSTMActorCritic, digest: str) -> Pol
             "source_file": zf.relpath,
             "source_sha256": digest,
             "upstream_env": game.upstream_env,
-            "upstream_policy": _UPSTREAM_POLICY[game.policy],
+            "upstream_policy": _UPSTREAM[game.policy].built,
             "paper": PAPER,
             "converter": CONVERTER,
         },
@@ -726,7 +731,7 @@ def import_gym_compete(clone: Path, home: Path | None = None, force: bool = Fals
         action = actions[body]
         obs_dim = zf.game.obs_dims[zf.seat or 0]
         model = _convert(path, zf, vector, obs_dim, action)
-        details = {"policy": _UPSTREAM_CLASS[zf.game.policy], "obs_dim": obs_dim,
+        details = {"policy": _UPSTREAM[zf.game.policy].name, "obs_dim": obs_dim,
                    "act_dim": action.size}  # fmt: skip
         report = FileReport(rel, digest, "converted", zf.name, details=details)
         reports.append(report)

@@ -44,9 +44,9 @@ from robustrl.policies.external import PythonActor, module_actor, search_path
 from robustrl.policies.guard import describe_exception, guard
 from robustrl.policies.recurrent import (
     LSTMActorCritic,
-    LSTMArchitecture,
     RecurrentActor,
-    is_recurrent,
+    architecture_from_card,
+    build_network,
 )
 from robustrl.policies.sb3 import Sb3Info, fit_to_game, inspect_data
 from robustrl.specs import PolicyRef
@@ -156,12 +156,8 @@ def load_network(
     from safetensors.torch import load
 
     card = card or read_card(card_path(path))
-    model: ActorCritic | LSTMActorCritic
     try:
-        if is_recurrent(card.architecture):
-            model = LSTMActorCritic(LSTMArchitecture.from_dict(card.architecture))
-        else:
-            model = ActorCritic(Architecture.from_dict(card.architecture))
+        model = build_network(architecture_from_card(card.architecture))
     except PolicyLoadError as exc:
         raise PolicyLoadError(f"{card_path(path)}: {exc}") from exc
     try:
@@ -424,15 +420,12 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
             path = Path(ref.ref)
             if not path.is_file():
                 raise PolicyLoadError(f"{path}: policy file not found")
-        network, card = load_network(path)
-        if isinstance(network, LSTMActorCritic):
+        model, card = load_network(path)
+        arch = model.arch
+        check_fits(arch.obs_dim, arch.action, game, seat, ref.ref, arch.action_mask)
+        if isinstance(model, LSTMActorCritic):
             # No module: whitebox code reads feed-forward networks only.
-            check_fits(network.arch.obs_dim, network.arch.action, game, seat, ref.ref, None)
-            return LoadedPolicy(ref.ref, RecurrentActor(network), card)
-        model = network
-        check_fits(
-            model.arch.obs_dim, model.arch.action, game, seat, ref.ref, model.arch.action_mask
-        )
+            return LoadedPolicy(ref.ref, RecurrentActor(model), card)
         return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), card, model)
     if kind == "mixture":
         return _load_mixture(ref, game, seat, seed)

@@ -21,7 +21,6 @@ victim's critic); those say so. Its card's architecture carries ``"kind": "lstm"
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +29,7 @@ import torch
 from torch import nn
 
 from robustrl.errors import PolicyLoadError
-from robustrl.policies.actor_critic import ActionSpec
+from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture, finite_number
 from robustrl.policies.normalizer import RunningNorm
 
 #: The ``kind`` of an LSTM policy's architecture on its card (feed-forward cards have none).
@@ -74,6 +73,11 @@ class LSTMArchitecture:
             )
 
     @property
+    def action_mask(self) -> None:
+        """No legal-move mask: an LSTM policy has Box actions (as :class:`Architecture`'s)."""
+        return None
+
+    @property
     def cell_size(self) -> int:
         """The LSTM cell's size (the last of ``hidden_sizes``)."""
         return self.hidden_sizes[-1]
@@ -100,12 +104,10 @@ class LSTMArchitecture:
                 raise ValueError(f"kind is {data.get('kind')!r}, not {KIND!r}")
             if data.get("activation", "relu") != "relu":
                 raise ValueError("an LSTM policy's layers before the cell are ReLU")
-            numbers = {}
-            for key in ("obs_clip", "obs_epsilon", "obs_var_floor"):
-                value = float(data[key])
-                if not math.isfinite(value):
-                    raise ValueError(f"{key} must be finite")
-                numbers[key] = value
+            numbers = {
+                key: finite_number(data[key], key)
+                for key in ("obs_clip", "obs_epsilon", "obs_var_floor")
+            }
             return cls(
                 obs_dim=int(data["obs_dim"]),
                 action=ActionSpec.from_dict(data["action"]),
@@ -122,6 +124,17 @@ class LSTMArchitecture:
 def is_recurrent(architecture: dict[str, Any]) -> bool:
     """Whether a card's architecture describes an LSTM policy."""
     return architecture.get("kind") == KIND
+
+
+def architecture_from_card(data: dict[str, Any]) -> Architecture | LSTMArchitecture:
+    """The architecture a card's ``architecture`` describes: an LSTM one where its ``kind``
+    says ``lstm``, else a feed-forward one; PolicyLoadError when it is incomplete."""
+    return LSTMArchitecture.from_dict(data) if is_recurrent(data) else Architecture.from_dict(data)
+
+
+def build_network(arch: Architecture | LSTMArchitecture) -> ActorCritic | LSTMActorCritic:
+    """The (untrained) network of an architecture, ready for its weights."""
+    return LSTMActorCritic(arch) if isinstance(arch, LSTMArchitecture) else ActorCritic(arch)
 
 
 def lstm_parameters(obs_dim: int, hidden: list[int], action: int, critic: bool) -> int:
