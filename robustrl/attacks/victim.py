@@ -15,7 +15,13 @@ import numpy as np
 
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
-from robustrl.policies.actor import episodes_ended, forget, restore_memory, save_memory
+from robustrl.policies.actor import (
+    episodes_ended,
+    forget,
+    reseed,
+    restore_memory,
+    save_memory,
+)
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy, peek_card
 from robustrl.specs import VictimSpec
@@ -66,6 +72,10 @@ class VictimHandle:
     def forget(self) -> None:
         """Forwarded to the victim's actor (a recurrent victim zeroes its memory)."""
         forget(self._actor)
+
+    def reseed(self, seed: int) -> None:
+        """Forwarded to the wrapped actor (a mixture restarts its draws)."""
+        reseed(self._actor, seed)
 
     def save_memory(self) -> Any:
         """Forwarded to the victim's actor (a recurrent victim's memory)."""

@@ -71,6 +71,10 @@ class RandomPlayer(ScriptedPlayer):
         super().__init__(game, seat)
         self.rng = np.random.default_rng(seed)
 
+    def reseed(self, seed: int) -> None:
+        """Restart the draws from ``seed`` (a trainer does where it resets the game)."""
+        self.rng = np.random.default_rng(seed)
+
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = len(obs)
         space = self.space
@@ -217,6 +221,11 @@ class MinimaxPlayer(ScriptedPlayer):
         self._mine, self._theirs = layout.index("self"), layout.index("opponent")
         self.depth = depth
         self.name = f"minimax-{depth}"
+        self.rng = np.random.default_rng(seed)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the tie-breaks' draws from ``seed`` (a trainer does where it resets the
+        game)."""
         self.rng = np.random.default_rng(seed)
 
     def act(self, obs: np.ndarray) -> np.ndarray:

@@ -99,6 +99,10 @@ class ScriptedActor:
         """The scripted player's actions."""
         return self.player.act(obs)
 
+    def reseed(self, seed: int) -> None:
+        """Forwarded to the player where it draws at random (random, minimax's tie-breaks)."""
+        reseed(self.player, seed)
+
 
 #: The optional arguments a policy module's ``forward`` (or a ``python:`` policy's ``act``) may
 #: take, by name.
@@ -144,8 +148,9 @@ def own_memory(*actors: Any) -> Iterator[None]:
 
 
 def save_memory(actor: Any) -> Any:
-    """A copy of what ``actor`` remembers of the game it plays (a recurrent policy, possibly
-    wrapped or in a mixture); None for the others."""
+    """What ``actor`` remembers of the game it plays, put aside for :func:`restore_memory`: a
+    recurrent policy's memory (a copy), a mixture's draws (taken: the mixture draws afresh for
+    the next game), possibly wrapped; None for the others."""
     hook = getattr(actor, "save_memory", None)
     return hook() if hook is not None else None
 
@@ -165,6 +170,17 @@ def forget(actor: Any) -> None:
     hook = getattr(actor, "forget", None)
     if hook is not None:
         hook()
+
+
+def reseed(actor: Any, seed: int) -> None:
+    """Restart ``actor``'s own random draws from ``seed`` where it keeps any (a
+    :class:`~robustrl.policies.mixture.MixtureActor`, possibly wrapped, which then draws every
+    environment's member afresh; a random or minimax scripted player); others ignore it. A
+    trainer calls it where it resets the game, so a resumed run draws what an uninterrupted one
+    draws."""
+    hook = getattr(actor, "reseed", None)
+    if hook is not None:
+        hook(seed)
 
 
 def episodes_ended(actor: Any, done: np.ndarray) -> None:

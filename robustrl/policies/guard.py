@@ -26,7 +26,13 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, PolicyRuntimeError, RobustRLError
-from robustrl.policies.actor import episodes_ended, forget, restore_memory, save_memory
+from robustrl.policies.actor import (
+    episodes_ended,
+    forget,
+    reseed,
+    restore_memory,
+    save_memory,
+)
 
 #: Longest exception text quoted in an error message (characters).
 _MAX_MESSAGE = 300
@@ -115,6 +121,10 @@ class GuardedActor:
     def forget(self) -> None:
         """Forwarded to the wrapped actor (a recurrent policy zeroes its memory)."""
         forget(self.actor)
+
+    def reseed(self, seed: int) -> None:
+        """Forwarded to the wrapped actor (a mixture restarts its draws)."""
+        reseed(self.actor, seed)
 
     def save_memory(self) -> Any:
         """Forwarded to the wrapped actor (a recurrent policy's memory)."""

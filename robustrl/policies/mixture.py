@@ -204,13 +204,26 @@ class MixtureActor:
         for member in self.members:
             forget(member)
 
-    def save_memory(self) -> list[Any]:
-        """The members' memories (recurrent ones); the draws are not put aside."""
-        return [save_memory(member) for member in self.members]
+    def reseed(self, seed: int) -> None:
+        """Restart the draws from ``seed``: every environment draws its member afresh at the
+        next step (a trainer resets the game here, so every episode is new)."""
+        self.rng = np.random.default_rng(seed)
+        self.assignment = None
 
-    def restore_memory(self, memory: list[Any]) -> None:
-        """Give the members back what :meth:`save_memory` took."""
-        for member, saved in zip(self.members, memory, strict=True):
+    def save_memory(self) -> tuple[list[Any], np.ndarray | None]:
+        """The game in progress, put aside: the members' memories and every environment's
+        draw. The draws are taken, so a match played before :meth:`restore_memory` draws its
+        members afresh; it must: the members of episodes in progress are not drawn with the
+        weights (long episodes are more often in progress than short ones)."""
+        saved = ([save_memory(member) for member in self.members], self.assignment)
+        self.assignment = None
+        return saved
+
+    def restore_memory(self, memory: tuple[list[Any], np.ndarray | None]) -> None:
+        """Give back what :meth:`save_memory` took: the game in progress goes on with the same
+        member in every environment."""
+        members, self.assignment = memory
+        for member, saved in zip(self.members, members, strict=True):
             restore_memory(member, saved)
 
     def episodes_ended(self, done: np.ndarray) -> None:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robustrl.policies.actor import Actor, episodes_ended, forget
+from robustrl.policies.actor import Actor, episodes_ended, forget, reseed
 from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
 from robustrl.policies.normalizer import RunningNorm
 
@@ -113,9 +113,16 @@ class OpponentPool:
         self.assignment = self._draw(self.num_envs)
 
     def reseed(self, seed: int) -> None:
-        """Restart the draws from ``seed`` and draw a fresh opponent for every environment."""
+        """Restart the draws from ``seed`` and draw a fresh opponent for every environment; a
+        member that draws on its own (a mixture) restarts its draws from a seed derived from
+        ``seed`` and its place in the pool, so a resumed run draws what an uninterrupted one
+        does."""
         self.rng = np.random.default_rng(seed)
         self.assignment = self._draw(self.num_envs)
+        children = np.random.SeedSequence(seed).spawn(len(self.members))
+        for member, child in zip(self.members, children, strict=True):
+            if member.actor is not None:
+                reseed(member.actor, int(child.generate_state(1)[0]))
         self.forget()  # the trainer reset the game
 
     def forget(self) -> None:

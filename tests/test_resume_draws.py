@@ -1,0 +1,153 @@
+"""Opponents that draw at random on their own (a mixture's members, a random or minimax
+scripted player): a match between training steps leaves a mixture's draws as they were, and a
+resumed run draws what an uninterrupted one draws."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robustrl.policies.actor import ScriptedActor, own_memory
+from robustrl.policies.mixture import MixtureActor
+
+
+class _Constant:
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        return np.full(len(obs), self.action, dtype=np.int64)
+
+
+def test_a_game_of_its_own_draws_a_mixtures_members_afresh_and_gives_the_draws_back():
+    """The members of episodes in progress are not drawn with the weights (long episodes are
+    in progress more often): a match in between draws its own, and the training episodes go
+    on with the members they had."""
+    actor = MixtureActor([_Constant(0), _Constant(1)], [0.5, 0.5], "m", seed=0)
+    obs = np.zeros((64, 3), dtype=np.float32)
+    actor.act(obs)
+    assert actor.assignment is not None
+    actor.assignment[:] = 0  # every episode in progress happens to play member 0
+    with own_memory(actor):
+        first = actor.act(obs)
+        assert 0.2 < first.mean() < 0.8  # the match's own draws, with the weights
+        actor.episodes_ended(np.ones(64, dtype=bool))
+        actor.act(obs)
+    assert np.array_equal(actor.assignment, np.zeros(64))
+    assert np.array_equal(actor.act(obs), np.zeros(64))
+
+
+def test_a_learning_curves_match_leaves_a_mixture_victims_draws_as_they_were(tmp_path: Path):
+    """Through the loader, the guard and the attack's victim handle, as a learning curve's
+    evaluation plays the very victim the trainer plays."""
+    from robustrl.attacks.victim import load_victim
+    from robustrl.evaluation.matches import play_match
+    from robustrl.games import make
+    from robustrl.games.scripted import scripted_player
+    from robustrl.policies.mixture import write_mixture
+    from robustrl.specs import VictimSpec
+
+    card = write_mixture(
+        tmp_path / "v.mixture.json",
+        ["zoo:pong/victim", "zoo:pong/victim-strong"],
+        [0.5, 0.5],
+        "v",
+        seat=1,
+    )
+    spec = VictimSpec.model_validate({"game": {"id": "pong"}, "seat": 1, "policy": str(card)})
+    with make("pong", num_envs=16, seed=0) as game:
+        handle = load_victim(spec, game)
+        mixture = handle._actor.actor  # the MixtureActor behind the guard
+        assert isinstance(mixture, MixtureActor)
+        obs = game.reset(0)
+        handle.act(obs[1])
+        assert mixture.assignment is not None
+        before = mixture.assignment.copy()
+        with make("pong", num_envs=16, seed=1) as other:
+            opponent = ScriptedActor(scripted_player("tracker", other, 0))
+            play_match(other, 1, handle, opponent, episodes=40, seed=7)
+        assert np.array_equal(mixture.assignment, before)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _mixture_victim(game, cfg):
+    from robustrl.policies.actor import TorchActor
+    from robustrl.policies.actor_critic import ActorCritic, architecture_for
+
+    members = []
+    for seed in (11, 12):
+        torch.manual_seed(seed)
+        arch = architecture_for(game.observation_spaces[0], game.action_spaces[0], cfg)
+        members.append(TorchActor(ActorCritic(arch), discrete=True))
+    return MixtureActor(members, [0.5, 0.5], "m", seed=0)
+
+
+def _random_victim(game, cfg):
+    from robustrl.games.scripted import scripted_player
+
+    return ScriptedActor(scripted_player("random", game, 0, seed=5))
+
+
+def _attack_trainer(run_dir, resume: bool, victim_of):
+    """A small PPO attack on pong against a victim built afresh, as a new process builds it."""
+    from robustrl.games import make
+    from robustrl.policies.actor_critic import ActorCritic, architecture_for
+    from robustrl.rl.opponents import OpponentPool, PoolMember
+    from robustrl.rl.ppo import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
+    game = make("pong", num_envs=16, seed=3)
+    victim = victim_of(game, cfg)
+    torch.set_num_threads(1)
+    torch.manual_seed(3)
+    policy = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], cfg))
+    pool = OpponentPool([PoolMember("victim", victim)], 16)
+    return PPOTrainer(
+        game, 1, policy, pool, cfg, 16 * 32 * 6, 3, run_dir, checkpoint_every=2, resume=resume
+    )
+
+
+def _weights(trainer) -> torch.Tensor:
+    return torch.cat([p.detach().flatten() for p in trainer.policy.state_dict().values()])
+
+
+@pytest.mark.parametrize(
+    ("victim_of", "hooked"),
+    [(_mixture_victim, MixtureActor), (_random_victim, None)],
+    ids=["mixture", "random"],
+)
+def test_a_resumed_attack_draws_what_an_uninterrupted_one_draws(
+    tmp_path, monkeypatch, victim_of, hooked
+):
+    """The trainer reseeds every stream at a checkpoint boundary, the victim's own draws too
+    (OpponentPool.reseed): a run stopped after a checkpoint and resumed with a fresh victim
+    trains the same adversary as one that never stopped."""
+    from robustrl.games.scripted import RandomPlayer
+
+    def stop_at_3(metrics, trainer):
+        if metrics["iteration"] == 3:  # after the checkpoint at iteration 2
+            raise _Stop
+
+    def resumed_weights(run) -> torch.Tensor:
+        first = _attack_trainer(run, True, victim_of)
+        with pytest.raises(_Stop):
+            first.train(stop_at_3)
+        second = _attack_trainer(run, True, victim_of)
+        second.train()
+        return _weights(second)
+
+    reference = _attack_trainer(None, False, victim_of)
+    reference.train()
+    assert torch.equal(resumed_weights(tmp_path / "run"), _weights(reference))
+    # Without the reseed the uninterrupted run's victim draws on from where it was and the
+    # resumed one's from its start, so the two adversaries differ.
+    monkeypatch.setattr(hooked or RandomPlayer, "reseed", lambda self, seed: None)
+    unseeded = _attack_trainer(None, False, victim_of)
+    unseeded.train()
+    assert not torch.equal(resumed_weights(tmp_path / "run-unseeded"), _weights(unseeded))
