@@ -162,8 +162,10 @@ class MixtureActor:
     :class:`~robustrl.rl.opponents.OpponentPool` hands it every environment): a call
     with another number of environments than the last is a new game, and every environment
     draws anew. :meth:`episodes_ended` draws new members for the environments whose episode
-    ended. ``seed`` seeds the draws (one stream for the actor's life: a job that plays the
-    same matches in the same order draws the same members).
+    ended. ``seed`` seeds the draws (one stream until :meth:`reseed`, which a trainer calls
+    where it resets the game: a job that plays the same matches in the same order draws the
+    same members, and a resumed one too). A match played between training steps draws its own
+    members (:func:`~robustrl.policies.actor.own_memory`).
     """
 
     #: Keeps per-episode state: it must see whole batches, and be told where episodes end.
