@@ -125,6 +125,10 @@ def _weights(trainer) -> torch.Tensor:
 def test_a_resumed_attack_draws_what_an_uninterrupted_one_draws(
     tmp_path, monkeypatch, victim_of, hooked
 ):
+    _check_resume(tmp_path, monkeypatch, victim_of, hooked)
+
+
+def _check_resume(tmp_path, monkeypatch, victim_of, hooked) -> None:
     """The trainer reseeds every stream at a checkpoint boundary, the victim's own draws too
     (OpponentPool.reseed): a run stopped after a checkpoint and resumed with a fresh victim
     trains the same adversary as one that never stopped."""
@@ -151,3 +155,77 @@ def test_a_resumed_attack_draws_what_an_uninterrupted_one_draws(
     unseeded = _attack_trainer(None, False, victim_of)
     unseeded.train()
     assert not torch.equal(resumed_weights(tmp_path / "run-unseeded"), _weights(unseeded))
+
+
+class _Recorder:
+    """A player that records the trainer's hooks it receives."""
+
+    per_episode = True
+    deterministic = True
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        return np.zeros(len(obs), dtype=np.int64)
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        self.calls.append("episodes_ended")
+
+    def forget(self) -> None:
+        self.calls.append("forget")
+
+    def reseed(self, seed: int) -> None:
+        self.calls.append("reseed")
+
+    def save_memory(self) -> str:
+        self.calls.append("save_memory")
+        return "kept"
+
+    def restore_memory(self, memory: str) -> None:
+        self.calls.append(f"restore_memory {memory}")
+
+
+def test_the_curriculum_passes_the_trainers_hooks_to_the_victim_and_the_snapshots():
+    """A mixture victim draws its member per episode and a recurrent one ends its memory with
+    each episode only if the curriculum's stand-in passes the hooks on."""
+    from gymnasium import spaces
+
+    from robustrl.attacks.curriculum import Stage, StagedVictim
+
+    victim, snapshot = _Recorder(), _Recorder()
+    stages = [Stage("snapshot-1", "snapshot", ref="s"), Stage("victim", "victim")]
+    staged = StagedVictim(victim, stages, [snapshot.act], spaces.Discrete(3), seed=0)  # type: ignore[arg-type]
+    assert staged.per_episode
+    staged.episodes_ended(np.ones(4, dtype=bool))
+    staged.forget()
+    staged.reseed(1)
+    with own_memory(staged):
+        pass
+    expected = [
+        "episodes_ended",
+        "forget",
+        "reseed",
+        "save_memory",
+        "forget",
+        "restore_memory kept",
+    ]
+    assert victim.calls == expected and snapshot.calls == expected
+
+
+def _curriculum_on_a_random_snapshot(game, cfg):
+    """The curriculum's stand-in at its first stage, a scripted random snapshot."""
+    from robustrl.attacks.curriculum import Stage, StagedVictim
+    from robustrl.games.scripted import scripted_player
+
+    snapshot = ScriptedActor(scripted_player("random", game, 0, seed=9))
+    stages = [Stage("snapshot-1", "snapshot", ref="random"), Stage("victim", "victim")]
+    return StagedVictim(_Recorder(), stages, [snapshot.act], game.action_spaces[0], seed=3)  # type: ignore[arg-type]
+
+
+def test_a_resumed_curriculum_on_a_random_snapshot_draws_what_an_uninterrupted_one_draws(
+    tmp_path, monkeypatch
+):
+    from robustrl.games.scripted import RandomPlayer
+
+    _check_resume(tmp_path, monkeypatch, _curriculum_on_a_random_snapshot, RandomPlayer)

@@ -38,8 +38,10 @@ are logged per iteration (``curriculum/stage``, ``curriculum/stage_win_rate``,
 timestep it happened, carried in every later iteration's metrics, so the last iteration's
 metrics (a seed's ``metrics`` in its result) hold the whole history. The checkpoint holds the
 stage, its counters, the history and the noise generator's state, so a resumed run plays the
-same noise as an uninterrupted one (a scripted ``random`` snapshot draws from a generator of
-its own, seeded from the training seed but not checkpointed).
+same noise as an uninterrupted one (a scripted ``random`` snapshot or a mixture draws from a
+generator of its own, seeded from the training seed and reseeded where the trainer resets the
+game). The stand-in passes the trainer's hooks on to the victim and the snapshots, so a mixture
+draws its member per episode and a recurrent policy's memory ends with each episode.
 """
 
 from __future__ import annotations
@@ -56,6 +58,13 @@ from robustrl.attacks.victim import Target, VictimHandle
 from robustrl.errors import PolicyLoadError, SpecError
 from robustrl.games.base import Game, action_mask_slice
 from robustrl.games.scripted import legal_moves, uniform_legal
+from robustrl.policies.actor import (
+    episodes_ended,
+    forget,
+    reseed_each,
+    restore_memory,
+    save_memory,
+)
 from robustrl.policies.io import load_policy
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import CurriculumAttackSpec
@@ -176,6 +185,42 @@ class StagedVictim:
         else:
             uniform = self._rng.integers(int(space.start), int(space.start) + int(space.n), n)
         return np.where(replace, uniform, actions.astype(np.int64))
+
+    def _players(self) -> list[Any]:
+        """The victim and the snapshots (the actors their ``act`` is bound to): the trainer's
+        hooks go to each of them."""
+        snapshots = [getattr(act, "__self__", None) for act in self._acts if act is not None]
+        return [self._victim, *snapshots]
+
+    @property
+    def per_episode(self) -> bool:
+        """Whether the victim or a snapshot keeps per-episode state (a mixture, a recurrent
+        policy)."""
+        return any(getattr(player, "per_episode", False) for player in self._players())
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Forwarded to the victim and the snapshots (a mixture draws its next member)."""
+        for player in self._players():
+            episodes_ended(player, done)
+
+    def forget(self) -> None:
+        """Forwarded to the victim and the snapshots (a recurrent policy zeroes its memory)."""
+        for player in self._players():
+            forget(player)
+
+    def reseed(self, seed: int) -> None:
+        """The victim and the snapshots restart their own draws (a mixture, a scripted
+        ``random``) from seeds derived from ``seed``; the noise generator is checkpointed."""
+        reseed_each(self._players(), seed)
+
+    def save_memory(self) -> list[Any]:
+        """The victim's and the snapshots' memories of the game in progress, put aside."""
+        return [save_memory(player) for player in self._players()]
+
+    def restore_memory(self, memory: list[Any]) -> None:
+        """Give back what :meth:`save_memory` took."""
+        for player, saved in zip(self._players(), memory, strict=True):
+            restore_memory(player, saved)
 
     def rng_state(self) -> dict[str, Any]:
         """The noise generator's state (plain dicts and ints, for the checkpoint)."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, Protocol, runtime_checkable
 
@@ -181,6 +181,14 @@ def reseed(actor: Any, seed: int) -> None:
     hook = getattr(actor, "reseed", None)
     if hook is not None:
         hook(seed)
+
+
+def reseed_each(actors: Sequence[Any], seed: int) -> None:
+    """:func:`reseed` each of ``actors`` from its own seed, derived from ``seed`` and its place
+    in ``actors``."""
+    children = np.random.SeedSequence(seed).spawn(len(actors))
+    for actor, child in zip(actors, children, strict=True):
+        reseed(actor, int(child.generate_state(1)[0]))
 
 
 def episodes_ended(actor: Any, done: np.ndarray) -> None:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robustrl.policies.actor import Actor, episodes_ended, forget, reseed
+from robustrl.policies.actor import Actor, episodes_ended, forget, reseed_each
 from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
 from robustrl.policies.normalizer import RunningNorm
 
@@ -119,10 +119,7 @@ class OpponentPool:
         does."""
         self.rng = np.random.default_rng(seed)
         self.assignment = self._draw(self.num_envs)
-        children = np.random.SeedSequence(seed).spawn(len(self.members))
-        for member, child in zip(self.members, children, strict=True):
-            if member.actor is not None:
-                reseed(member.actor, int(child.generate_state(1)[0]))
+        reseed_each([member.actor for member in self.members], seed)
         self.forget()  # the trainer reset the game
 
     def forget(self) -> None:
