@@ -22,7 +22,9 @@ published figures are printed beside them. Writes
 ``benchmarks/results/gym_compete/fidelity.json`` (the command in it), rewriting it after every
 row so that a long run keeps what it has measured;
 ``--resume`` keeps the rows of that file that match the plan (same physics, opponent, actions,
-episodes and seed) and plays only the others.
+episodes and seed) and plays only the others. ``--fast-episodes N`` adds the ``physics: fast``
+profile (Euler instead of RK4) beside the faithful one: a twin of every faithful row on the
+same seed, and N games of the runner against the zoo blocker per action mode in both profiles.
 
 One thread (``nthread: 1``): on a loaded core a row of 500 episodes takes a few minutes.
 """
@@ -150,7 +152,7 @@ def _row(
             player, other = Memoryless(player), Memoryless(other)
         result = play_match(game, seat, player, other, episodes, seed, deterministic, deterministic)
     seconds = time.perf_counter() - start
-    extra = {"player_seat": seat} if opponent in RECURRENT_GAMES else {}
+    extra: dict[str, Any] = {"player_seat": seat} if opponent in RECURRENT_GAMES else {}
     if memoryless:
         extra["memory"] = "zeroed before every step"
     return {
@@ -184,22 +186,31 @@ def _saved_rows() -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> None:
-    """Play every row, print it, and save the table after each one."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=500)
-    parser.add_argument("--naive-episodes", type=int, default=100)
-    parser.add_argument("--run-to-goal-episodes", type=int, default=200)
-    parser.add_argument(
-        "--recurrent-episodes", type=int, default=500,
-        help="episodes per row of the LSTM agents' games (sumo, kick and defend); 0: none",
-    )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=20_000)
-    parser.add_argument(
-        "--resume", action="store_true", help="keep the matching rows of the result file"
-    )
-    args = parser.parse_args()
-    torch.set_num_threads(1)
+#: A planned row: physics kwargs, opponent, episodes, mean actions, memoryless, seed.
+Planned = tuple[dict[str, Any], str, int, bool, bool, int]
+FAST = {"physics": "fast"}
+
+
+def _fast_rows(faithful: list[Planned], episodes: int, seed: int) -> list[Planned]:
+    """The ``physics: fast`` profile side by side with the faithful one on the same seeds:
+    a twin of every faithful row that is not memoryless (same opponent, episodes, actions and
+    seed), then the zoo runner against the zoo blocker on ``episodes`` games per action mode in
+    both profiles, on new seeds from ``seed`` (the rows that decide whether the profile
+    changes what the zoo plays)."""
+    twins = [
+        (FAST, opponent, n, deterministic, False, row_seed)
+        for physics, opponent, n, deterministic, memoryless, row_seed in faithful
+        if not physics and not memoryless
+    ]
+    large: list[Planned] = []
+    for k, deterministic in enumerate((False, True)):
+        for physics in ({}, FAST):
+            large.append((physics, "zoo blocker", episodes, deterministic, False, seed + 1_000 * k))
+    return twins + large
+
+
+def _plan(args: argparse.Namespace) -> list[Planned]:
+    """Every row to play, in order: earlier rows keep their seeds when rows are added."""
     plan: list[tuple[dict[str, Any], str, int, bool, bool]] = []
     for opponent in OPPONENTS:
         for deterministic in (False, True):
@@ -228,12 +239,41 @@ def main() -> None:
             for other in ("zero-action", "uniform random"):
                 suffix = f"{other} keeper" if name == "kick and defend" else other
                 plan.append(({}, f"{name}, {suffix}", episodes, False, False))
+    # Every row so far has its seed from its place in the plan.
+    seeded: list[Planned] = [(*row, args.seed + 1_000 * index) for index, row in enumerate(plan)]
+    if args.fast_episodes:
+        seeded += _fast_rows(seeded, args.fast_episodes, args.seed + 1_000 * len(seeded))
+    return seeded
+
+
+def main() -> None:
+    """Play every row, print it, and save the table after each one."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=500)
+    parser.add_argument("--naive-episodes", type=int, default=100)
+    parser.add_argument("--run-to-goal-episodes", type=int, default=200)
+    parser.add_argument(
+        "--recurrent-episodes", type=int, default=500,
+        help="episodes per row of the LSTM agents' games (sumo, kick and defend); 0: none",
+    )  # fmt: skip
+    parser.add_argument(
+        "--fast-episodes", type=int, default=0,
+        help="the fast physics profile beside the faithful one: a twin of every faithful row "
+        "on its seeds, and this many games of runner against blocker per profile and action "
+        "mode; 0: none",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=20_000)
+    parser.add_argument(
+        "--resume", action="store_true", help="keep the matching rows of the result file"
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    seeded = _plan(args)
     saved = _saved_rows() if args.resume else []
     rows: list[dict[str, Any]] = []
     print("| physics | opponent | actions | player wins | 95% CI | ties | episodes | length |")
     print("|---|---|---|---|---|---|---|---|")
-    for index, (physics, opponent, episodes, deterministic, memoryless) in enumerate(plan):
-        seed = args.seed + 1_000 * index
+    for index, (physics, opponent, episodes, deterministic, memoryless, seed) in enumerate(seeded):
         key = (physics or {"physics": "faithful"}, opponent, episodes, deterministic, seed,
                memoryless)  # fmt: skip
         kept = [row for row in saved if _key(row) == key]
@@ -242,7 +282,8 @@ def main() -> None:
         )
         rows.append(row)
         low, high = row["win_rate_ci"]
-        name = "naive" if physics else ("memoryless" if memoryless else "faithful")
+        name = physics.get("physics", "naive") if physics else "faithful"
+        name = "memoryless" if memoryless else name
         print(
             f"| {name} | {opponent} | {row['actions']} | {row['win_rate']:.1%} | "
             f"[{low:.1%}, {high:.1%}] | {row['tie_rate']:.1%} | {episodes} | "
@@ -258,7 +299,7 @@ def main() -> None:
             run_to_goal_ants_players=list(RUN_TO_GOAL_ANTS_PLAYERS),
             rows=rows,
             published=PUBLISHED,
-            complete=index == len(plan) - 1,
+            complete=index == len(seeded) - 1,
         )
 
 

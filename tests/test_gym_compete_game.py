@@ -241,8 +241,29 @@ def test_without_a_source_the_error_says_what_to_run(
         games.make(YSNP)
     with pytest.raises(GameError, match="not a clone"):
         games.make({"id": YSNP, "kwargs": {"source": str(tmp_path)}})
-    with pytest.raises(GameError, match="physics must be one of faithful"):
-        games.make({"id": YSNP, "kwargs": {"source": str(CLONE), "physics": "fast"}})
+    with pytest.raises(GameError, match="physics must be one of faithful, fast, got 'turbo'"):
+        games.make({"id": YSNP, "kwargs": {"source": str(CLONE), "physics": "turbo"}})
+
+
+@pytest.mark.parametrize("game_id", [YSNP, "gym_compete/sumo_ants"])
+def test_the_fast_profile_swaps_rk4_for_euler_and_nothing_else(game_id: str) -> None:
+    """Every environment's model (Sumo gives each its own) integrates with Euler; the rest of
+    the scene's options, and the first observation, are the faithful profile's."""
+    spec = {"id": game_id, "kwargs": {"source": str(CLONE), "nthread": 1}}
+    fast_spec = {"id": game_id, "kwargs": {**spec["kwargs"], "physics": "fast"}}
+    with games.make(spec, num_envs=2, seed=0) as faithful, games.make(fast_spec, 2, 0) as fast:
+        for model in fast.physics.models:
+            assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+        for model in faithful.physics.models:
+            assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+        a, b = faithful.model.opt, fast.model.opt
+        assert (a.timestep, a.iterations, a.solver) == (b.timestep, b.iterations, b.solver)
+        first = faithful.reset(3), fast.reset(3)
+        np.testing.assert_array_equal(first[0][0], first[1][0])
+        actions = [np.zeros((2, *space.shape), np.float32) for space in fast.action_spaces]
+        faithful.step(*actions)
+        after = fast.step(*actions).obs[0]
+        assert np.isfinite(after).all()
 
 
 def test_the_registered_source_is_the_default(

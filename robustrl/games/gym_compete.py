@@ -91,8 +91,10 @@ from robustrl.userdata import source_record
 ASSETS = Path("gym-compete", "gym_compete", "new_envs", "assets")
 #: The name under which ``robustrl zoo import gym-compete`` registers the clone.
 SOURCE_NAME = "gym_compete"
-#: Physics profiles: ``faithful`` keeps the scene's own options.
-PHYSICS_PROFILES: tuple[str, ...] = ("faithful",)
+#: Physics profiles: ``faithful`` keeps the scene's own options; ``fast`` integrates with
+#: MuJoCo's semi-implicit Euler instead of the scenes' RK4 (one force evaluation per step, not
+#: four; its fidelity is measured beside the faithful one in docs/experiments/zoo-fidelity.md).
+PHYSICS_PROFILES: tuple[str, ...] = ("faithful", "fast")
 #: Inertia rules: MuJoCo 1.31's (the zoo's training physics) or the exact one of MuJoCo >= 2.1.2.
 INERTIA_RULES: tuple[str, ...] = ("mujoco131", "exact")
 #: gym_compete's sparse reward magnitude (``GOAL_REWARD``).
@@ -523,6 +525,8 @@ class GymCompeteGame(PhysicsGame):
         self.scene_path = scene_file(name, self.source, self.scene)
         self.model = build_model(self.scene_path, inertia)
         model = self.model
+        if physics == "fast":
+            model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
         self.frame_skip = 5  # gym_compete's MultiAgentScene
         self.dt = model.opt.timestep * self.frame_skip
         self.agents = (agent_indices(model, 0), agent_indices(model, 1))
