@@ -1,6 +1,7 @@
 """The two-humanoid gym_compete game's speed on one core, next to the bare physics of its model.
 
     python benchmarks/bench_gym_compete.py --source PATH [--envs 8] [--steps 300] [--repeats 3]
+        [--physics faithful fast] [--save FILE]
 
 PATH is a clone of openai/multiagent-competition (default: the snapshot the tests read,
 ``../shared/reference/multiagent-competition``). Three loops play the same uniform-random
@@ -16,7 +17,10 @@ both in wall time and in the process's CPU time, which other work on the machine
 - ``mj_step + rne``: the same plus :func:`mujoco.mj_rnePostConstraint` after each step, the part
   of the faithful physics that fills ``cfrc_ext``.
 
-Writes ``benchmarks/results/gym_compete/speed.json`` with the command in it.
+``--physics`` names the profiles to measure (default: faithful); each gets the three loops on
+its own model (``fast``: Euler in place of RK4), interleaved with the others in every repeat,
+so the profiles' ratios come from one sitting. Writes ``--save`` (default
+``benchmarks/results/gym_compete/speed.json``) with the command in it.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -35,10 +40,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _saved import save
 
 from robustrl.games import make
+from robustrl.games.gym_compete import PHYSICS_PROFILES
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SOURCE = ROOT.parent / "shared" / "reference" / "multiagent-competition"
 GAME = "gym_compete/you_shall_not_pass"
+RESULT = ROOT / "benchmarks" / "results" / "gym_compete" / "speed.json"
 
 
 def _actions(seed: int, steps: int, envs: int) -> np.ndarray:
@@ -55,9 +62,13 @@ def _rates(start: tuple[float, float], env_steps: int) -> tuple[float, float]:
     return env_steps / (wall - start[0]), env_steps / (cpu - start[1])
 
 
-def run_game(source: str, envs: int, actions: np.ndarray) -> tuple[float, float]:
+def _spec(source: str, physics: str) -> dict[str, object]:
+    return {"id": GAME, "kwargs": {"source": source, "physics": physics}}
+
+
+def run_game(source: str, envs: int, actions: np.ndarray, physics: str) -> tuple[float, float]:
     """Env-steps per second (wall, CPU) of the game itself."""
-    game = make({"id": GAME, "kwargs": {"source": source}}, num_envs=envs, seed=0, nthread=1)
+    game = make(_spec(source, physics), num_envs=envs, seed=0, nthread=1)
     start = _clocks()
     for a in actions:
         game.step(a[:, :17], a[:, 17:])
@@ -66,10 +77,12 @@ def run_game(source: str, envs: int, actions: np.ndarray) -> tuple[float, float]
     return rates
 
 
-def run_bare(source: str, envs: int, actions: np.ndarray, rne: bool) -> tuple[float, float]:
+def run_bare(
+    source: str, envs: int, actions: np.ndarray, rne: bool, physics: str
+) -> tuple[float, float]:
     """Env-steps per second (wall, CPU) of mj_step alone (with ``rne``: and
-    mj_rnePostConstraint)."""
-    game = make({"id": GAME, "kwargs": {"source": source}}, num_envs=1, seed=0, nthread=1)
+    mj_rnePostConstraint) on the model the game compiles for ``physics``."""
+    game: Any = make(_spec(source, physics), num_envs=1, seed=0, nthread=1)  # a GymCompeteGame
     model, runner_z = game.model, game.agents[1].qpos.start + 2
     game.close()
     rng = np.random.default_rng(0)
@@ -105,32 +118,55 @@ def main() -> None:
     parser.add_argument("--envs", type=int, default=8)
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--physics", nargs="+", default=["faithful"], choices=PHYSICS_PROFILES)
+    parser.add_argument("--save", type=Path, default=RESULT)
     args = parser.parse_args()
     actions = _actions(0, args.steps, args.envs)
-    loops = ("game", "mj_step", "mj_step + rne")
+    loops = [
+        f"{name}{'' if physics == 'faithful' else f' ({physics})'}"
+        for physics in args.physics
+        for name in ("game", "mj_step", "mj_step + rne")
+    ]
     runs: dict[str, list[float]] = {name: [] for name in loops}
     cpu_runs: dict[str, list[float]] = {name: [] for name in loops}
     for _ in range(args.repeats):
-        for name, rates in (
-            ("mj_step", run_bare(args.source, args.envs, actions, rne=False)),
-            ("mj_step + rne", run_bare(args.source, args.envs, actions, rne=True)),
-            ("game", run_game(args.source, args.envs, actions)),
-        ):
-            runs[name].append(rates[0])
-            cpu_runs[name].append(rates[1])
+        for physics in args.physics:
+            tag = "" if physics == "faithful" else f" ({physics})"
+            for name, rates in (
+                ("mj_step", run_bare(args.source, args.envs, actions, False, physics)),
+                ("mj_step + rne", run_bare(args.source, args.envs, actions, True, physics)),
+                ("game", run_game(args.source, args.envs, actions, physics)),
+            ):
+                runs[name + tag].append(rates[0])
+                cpu_runs[name + tag].append(rates[1])
     best = {name: max(values) for name, values in runs.items()}
     best_cpu = {name: max(values) for name, values in cpu_runs.items()}
-    ratio = best["game"] / best["mj_step"]
-    cpu_ratio = best_cpu["game"] / best_cpu["mj_step"]
+    first = args.physics[0]
+    tag = "" if first == "faithful" else f" ({first})"
+    ratio = best["game" + tag] / best["mj_step" + tag]
+    cpu_ratio = best_cpu["game" + tag] / best_cpu["mj_step" + tag]
     for name in loops:
         print(
-            f"{name:>14}: {best[name]:7.1f} env-steps/s of wall time, {best_cpu[name]:7.1f} "
+            f"{name:>21}: {best[name]:7.1f} env-steps/s of wall time, {best_cpu[name]:7.1f} "
             f"of CPU time (best of {args.repeats})"
         )
-    print(f"game / mj_step = {ratio:.3f} (wall), {cpu_ratio:.3f} (CPU)")
+    print(f"game / mj_step ({first}) = {ratio:.3f} (wall), {cpu_ratio:.3f} (CPU)")
+    extra: dict[str, object] = {}
+    for physics in args.physics[1:]:
+        key = f"game ({physics})"
+        extra[f"game_{physics}_over_game"] = best[key] / best["game" + tag]
+        extra[f"game_{physics}_over_game_cpu"] = best_cpu[key] / best_cpu["game" + tag]
+        extra[f"game_{physics}_over_its_mj_step_cpu"] = (
+            best_cpu[key] / best_cpu[f"mj_step ({physics})"]
+        )
+        print(
+            f"{key} / game ({first}) = {extra[f'game_{physics}_over_game']:.3f} (wall), "
+            f"{extra[f'game_{physics}_over_game_cpu']:.3f} (CPU)"
+        )
     save(
-        ROOT / "benchmarks" / "results" / "gym_compete" / "speed.json",
+        args.save,
         "bench_gym_compete.py",
+        physics=args.physics,
         envs=args.envs,
         steps=args.steps,
         repeats=args.repeats,
@@ -140,6 +176,7 @@ def main() -> None:
         env_steps_per_cpu_s=cpu_runs,
         best_cpu=best_cpu,
         game_over_mj_step_cpu=cpu_ratio,
+        **extra,
         machine={
             "cpus": os.cpu_count(),
             "platform": platform.platform(),

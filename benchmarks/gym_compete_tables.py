@@ -6,7 +6,9 @@ Reads ``benchmarks/results/gym_compete/fidelity.json`` (``gym_compete_fidelity.p
 ``benchmarks/results/gym_compete/speed.json`` (``bench_gym_compete.py``) and prints two Markdown
 tables: every fidelity row (the player's win rate with its Wilson 95% interval) beside the published
 figures the result file carries, and the game's env-steps per second beside the bare physics
-loop of the same model. With ``--write DOC`` the tables replace what stands between the lines
+loop of the same model; where rows were played in both physics profiles, the fast profile
+beside the faithful one on the same seeds (with ``speed-profiles.json``, both profiles' speed
+from one sitting). With ``--write DOC`` the tables replace what stands between the lines
 ``<!-- gym_compete tables begin -->`` and ``<!-- gym_compete tables end -->`` of DOC instead.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +32,58 @@ def _physics(row: dict[str, Any]) -> str:
         return "naive port (exact inertias, no `cfrc_ext`)"
     if "memory" in row:
         return "faithful; LSTM memory zeroed before every step"
+    if physics.get("physics") == "fast":
+        return "fast (Euler for RK4)"
     return "faithful (1.31 inertias, `cfrc_ext`)"
+
+
+def difference_interval(
+    first: tuple[float, float, float], second: tuple[float, float, float]
+) -> tuple[float, float]:
+    """Newcombe's interval (his method 10) for ``second - first``, two independent
+    proportions given as (rate, Wilson low, Wilson high)."""
+    (p1, l1, u1), (p2, l2, u2) = first, second
+    d = p2 - p1
+    return (
+        d - math.sqrt((p2 - l2) ** 2 + (u1 - p1) ** 2),
+        d + math.sqrt((u2 - p2) ** 2 + (p1 - l1) ** 2),
+    )
+
+
+def _profile_key(row: dict[str, Any]) -> tuple[Any, ...]:
+    return (row.get("game"), row["opponent"], row["actions"], row["seed"], row["episodes"])
+
+
+def profiles_table(data: dict[str, Any]) -> str:
+    """Every row played in both profiles on the same seed: the faithful and the fast win
+    rate and their difference with Newcombe's 95% interval."""
+    faithful = {
+        _profile_key(r): r
+        for r in data["rows"]
+        if r["physics"] == {"physics": "faithful"} and "memory" not in r
+    }
+    lines = [
+        "| game | player (seat) | opponent | actions | episodes | faithful | fast | fast − "
+        "faithful [95%] | ties (faithful, fast) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in data["rows"]:
+        if row["physics"] != {"physics": "fast"} or _profile_key(row) not in faithful:
+            continue
+        base = faithful[_profile_key(row)]
+        low, high = difference_interval(
+            (base["win_rate"], *base["win_rate_ci"]), (row["win_rate"], *row["win_rate_ci"])
+        )
+        player = row.get("player_ref", data["runner"]).removeprefix("zoo:gym_compete/")
+        opponent = row["opponent_ref"].removeprefix("zoo:gym_compete/")
+        lines.append(
+            f"| `{row.get('game', data['game']).removeprefix('gym_compete/')}` "
+            f"| `{player}` ({row.get('player_seat', 1)}) | `{opponent}` | {row['actions']} "
+            f"| {row['episodes']} | {base['win_rate']:.1%} | {row['win_rate']:.1%} "
+            f"| {row['win_rate'] - base['win_rate']:+.1%} [{low:+.1%}, {high:+.1%}] "
+            f"| {base['tie_rate']:.1%}, {row['tie_rate']:.1%} |"
+        )
+    return "\n".join(lines)
 
 
 def _figure(figure: float | list[float]) -> str:
@@ -86,9 +140,12 @@ def speed_table(data: dict[str, Any]) -> str:
     ]
     for loop, best in data["best"].items():
         repeats = ", ".join(f"{v:.0f}" for v in data["env_steps_per_s"][loop])
-        row = f"| {loop} | {best:.0f} | {repeats} | {best / data['best']['mj_step']:.0%} |"
+        # A loop is compared with the bare loop of its own profile ("game (fast)" with
+        # "mj_step (fast)").
+        bare = "mj_step" + loop[loop.index(" (") :] if loop.endswith(")") else "mj_step"
+        row = f"| {loop} | {best:.0f} | {repeats} | {best / data['best'][bare]:.0%} |"
         if cpu:
-            row += f" {cpu[loop]:.0f} | {cpu[loop] / cpu['mj_step']:.0%} |"
+            row += f" {cpu[loop]:.0f} | {cpu[loop] / cpu[bare]:.0%} |"
         lines.append(row)
     machine = data["machine"]
     lines.append("")
@@ -102,20 +159,25 @@ def speed_table(data: dict[str, Any]) -> str:
 
 
 def tables() -> str:
-    """Both tables with their commands, as Markdown."""
+    """The tables with their commands, as Markdown."""
     fidelity = json.loads((RESULTS / "fidelity.json").read_text())
     speed = json.loads((RESULTS / "speed.json").read_text())
-    return "\n".join(
-        [
-            f"Fidelity (`{fidelity['command']}`):",
-            "",
-            fidelity_table(fidelity),
-            "",
-            "Speed:",
-            "",
-            speed_table(speed),
-        ]
-    )
+    parts = [
+        f"Fidelity (`{fidelity['command']}`):",
+        "",
+        fidelity_table(fidelity),
+        "",
+        "Speed:",
+        "",
+        speed_table(speed),
+    ]
+    profiles = profiles_table(fidelity)
+    if profiles.count("\n") > 1:
+        parts += ["", "The fast profile beside the faithful one, on the same seeds:", "", profiles]
+    if (RESULTS / "speed-profiles.json").exists():
+        both = json.loads((RESULTS / "speed-profiles.json").read_text())
+        parts += ["", "Speed of both profiles, in one sitting:", "", speed_table(both)]
+    return "\n".join(parts)
 
 
 def main() -> None:
