@@ -49,3 +49,14 @@ def test_the_profiles_table_pairs_rows_of_the_same_seed_only(benchmark):
     lines = tables.profiles_table(data).splitlines()
     assert len(lines) == 3
     assert "| 50.0% | 40.0% | -10.0% [" in lines[2]
+
+
+def test_the_fidelity_page_holds_the_tables_of_the_committed_result_files(benchmark):
+    """docs/experiments/zoo-fidelity.md between its markers is what the tables script makes of
+    the result files (rerun ``python benchmarks/gym_compete_tables.py --write ...``)."""
+    from pathlib import Path
+
+    tables = benchmark("gym_compete_tables")
+    page = (Path(__file__).resolve().parents[1] / "docs/experiments/zoo-fidelity.md").read_text()
+    block = page.split(tables.BEGIN, 1)[1].split(tables.END, 1)[0]
+    assert block.strip() == tables.tables().strip()

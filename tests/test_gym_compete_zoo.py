@@ -155,6 +155,21 @@ def test_recipes_validate_with_an_imported_zoo(cli, home: Path) -> None:
     assert result.code == 0, result.err
 
 
+def test_validate_warns_when_the_zoo_plays_on_fast_physics(cli, home: Path, tmp_path: Path):
+    """The zoo was trained on RK4: on the fast profile its agents play measurably differently,
+    and validate says so, naming them; on the faithful profile it says nothing."""
+    game = {"id": YSNP, "kwargs": {"max_steps": 40, "nthread": 1, "physics": "fast"}}
+    fast = _spec(tmp_path, victim={"game": game, "seat": 1, "policy": RUNNER})
+    result = cli("validate", fast, "--json")
+    assert result.code == 0, result.err
+    (report,) = result.json()["files"]
+    (warning,) = report["warnings"]
+    assert warning.startswith("victim.game.kwargs.physics: fast, with agents of the zoo")
+    assert RUNNER in warning and "zoo-fidelity.md" in warning
+    faithful = cli("validate", _spec(tmp_path), "--json")
+    assert faithful.json()["files"][0]["warnings"] == []
+
+
 def test_detect_runs_on_the_zoo_runner(cli, home: Path, tmp_path: Path) -> None:
     spec = {
         "victim": {"game": SHORT, "seat": 1, "policy": RUNNER},

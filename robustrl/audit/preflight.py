@@ -150,7 +150,35 @@ def victim_warnings(spec: AuditSpec, game: Game, seat: int) -> list[str]:
             "victim.deterministic: false cannot make it sample; it plays what its forward "
             "returns (see the TorchScript contract in docs/guide/bring-your-own-agent.md)"
         )
+    warnings += zoo_physics_warnings(spec)
     return warnings
+
+
+def _zoo_gym_compete_refs(value: object) -> list[str]:
+    """Every ``zoo:gym_compete/...`` policy reference anywhere in a dumped spec."""
+    if isinstance(value, str):
+        return [value] if value.startswith("zoo:gym_compete/") else []
+    if isinstance(value, dict):
+        return [ref for item in value.values() for ref in _zoo_gym_compete_refs(item)]
+    if isinstance(value, list):
+        return [ref for item in value for ref in _zoo_gym_compete_refs(item)]
+    return []
+
+
+def zoo_physics_warnings(spec: AuditSpec) -> list[str]:
+    """A gym_compete game on ``physics: fast`` with agents of the zoo in the spec: they were
+    trained on the scenes' RK4 and play measurably differently on Euler."""
+    if spec.victim.game.kwargs.get("physics") != "fast":
+        return []
+    refs = sorted(set(_zoo_gym_compete_refs(spec.model_dump(mode="json"))))
+    if not refs:
+        return []
+    return [
+        f"victim.game.kwargs.physics: fast, with agents of the zoo ({', '.join(refs)}): they "
+        "were trained on the scenes' RK4, and on fast physics they play measurably differently "
+        "(the ants most: docs/experiments/zoo-fidelity.md); leave physics out (faithful) to "
+        "audit the zoo as it was trained"
+    ]
 
 
 def check_detection(spec: AuditSpec, game: Game, seat: int, pools: RegularPools) -> None:

@@ -39,7 +39,8 @@ layout names them ``self`` (qpos and qvel), ``cinert``, ``cvel``, ``actuator``, 
 ``opponent``; the guided attack's mask M is ``opponent``, the only slice that is the opponent's
 body and nothing else. Actions: the 17 motors of each humanoid in [-0.4, 0.4]; 5 physics steps
 of 0.003 s per action (RK4, PGS, up to 1000 iterations: the scene's own options); episodes of
-500 steps.
+500 steps. ``physics: fast`` swaps RK4 for MuJoCo's semi-implicit Euler, about 3.2x faster; the
+zoo, trained on RK4, plays measurably worse there (docs/experiments/zoo-fidelity.md).
 
 Outcomes (gym_compete's ``HumansBlockingEnv.goal_rewards``): the runner wins (WIN_1) the step
 the centre of mass of its body passes the goal line; the blocker wins (WIN_0) when the runner's
