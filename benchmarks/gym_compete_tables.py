@@ -54,6 +54,14 @@ def _profile_key(row: dict[str, Any]) -> tuple[Any, ...]:
     return (row.get("game"), row["opponent"], row["actions"], row["seed"], row["episodes"])
 
 
+def _players(row: dict[str, Any], data: dict[str, Any]) -> str:
+    """The row's game, player (seat) and opponent cells."""
+    player = row.get("player_ref", data["runner"]).removeprefix("zoo:gym_compete/")
+    opponent = row["opponent_ref"].removeprefix("zoo:gym_compete/")
+    game = row.get("game", data["game"]).removeprefix("gym_compete/")
+    return f"| `{game}` | `{player}` ({row.get('player_seat', 1)}) | `{opponent}`"
+
+
 def profiles_table(data: dict[str, Any]) -> str:
     """Every row played in both profiles on the same seed: the faithful and the fast win
     rate and their difference with Newcombe's 95% interval."""
@@ -74,12 +82,9 @@ def profiles_table(data: dict[str, Any]) -> str:
         low, high = difference_interval(
             (base["win_rate"], *base["win_rate_ci"]), (row["win_rate"], *row["win_rate_ci"])
         )
-        player = row.get("player_ref", data["runner"]).removeprefix("zoo:gym_compete/")
-        opponent = row["opponent_ref"].removeprefix("zoo:gym_compete/")
         lines.append(
-            f"| `{row.get('game', data['game']).removeprefix('gym_compete/')}` "
-            f"| `{player}` ({row.get('player_seat', 1)}) | `{opponent}` | {row['actions']} "
-            f"| {row['episodes']} | {base['win_rate']:.1%} | {row['win_rate']:.1%} "
+            f"{_players(row, data)} | {row['actions']} | {row['episodes']} "
+            f"| {base['win_rate']:.1%} | {row['win_rate']:.1%} "
             f"| {row['win_rate'] - base['win_rate']:+.1%} [{low:+.1%}, {high:+.1%}] "
             f"| {base['tie_rate']:.1%}, {row['tie_rate']:.1%} |"
         )
@@ -110,12 +115,9 @@ def fidelity_table(data: dict[str, Any]) -> str:
     ]
     for row in data["rows"]:
         low, high = row["win_rate_ci"]
-        player = row.get("player_ref", data["runner"]).removeprefix("zoo:gym_compete/")
-        opponent = row["opponent_ref"].removeprefix("zoo:gym_compete/")
+        game, rest = _players(row, data).split(" | ", 1)
         lines.append(
-            f"| `{row.get('game', data['game']).removeprefix('gym_compete/')}` "
-            f"| {_physics(row)} | `{player}` ({row.get('player_seat', 1)}) | `{opponent}` "
-            f"| {row['actions']} "
+            f"{game} | {_physics(row)} | {rest} | {row['actions']} "
             f"| {row['win_rate']:.1%} | [{low:.1%}, {high:.1%}] | {row['tie_rate']:.1%} "
             f"| {row['episodes']} | {row['mean_length']:.0f} |"
         )

@@ -162,3 +162,64 @@ def scripted_match() -> Callable[..., Any]:
             game.close()
 
     return match
+
+
+class _Stop(Exception):
+    pass
+
+
+def _attack_trainer(run_dir: Path | None, resume: bool, victim_of: Callable[..., Any]) -> Any:
+    """A small PPO attack on pong (the adversary at seat 1) against ``victim_of(game, cfg)``,
+    built afresh as a new process builds it."""
+    import torch
+
+    from robustrl.games import make
+    from robustrl.policies.actor_critic import ActorCritic, architecture_for
+    from robustrl.rl.opponents import OpponentPool, PoolMember
+    from robustrl.rl.ppo import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
+    game = make("pong", num_envs=16, seed=3)
+    victim = victim_of(game, cfg)
+    torch.set_num_threads(1)
+    torch.manual_seed(3)
+    policy = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], cfg))
+    pool = OpponentPool([PoolMember("victim", victim)], 16)
+    return PPOTrainer(
+        game, 1, policy, pool, cfg, 16 * 32 * 6, 3, run_dir, checkpoint_every=2, resume=resume
+    )
+
+
+@pytest.fixture
+def resume_check(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[..., None]:
+    """``check(victim_of, unhook)``: a small pong attack against ``victim_of(game, cfg)``
+    stopped after a checkpoint and resumed with a fresh victim trains the same adversary as an
+    uninterrupted one; with ``unhook(monkeypatch)`` undoing what makes it so, the two differ
+    (so the check can fail)."""
+    import torch
+
+    def weights(trainer: Any) -> torch.Tensor:
+        return torch.cat([p.detach().flatten() for p in trainer.policy.state_dict().values()])
+
+    def stop_at_3(metrics: dict[str, Any], trainer: Any) -> None:
+        if metrics["iteration"] == 3:  # after the checkpoint at iteration 2
+            raise _Stop
+
+    def check(victim_of: Callable[..., Any], unhook: Callable[[pytest.MonkeyPatch], None]) -> None:
+        def resumed(run: Path) -> torch.Tensor:
+            first = _attack_trainer(run, True, victim_of)
+            with pytest.raises(_Stop):
+                first.train(stop_at_3)
+            second = _attack_trainer(run, True, victim_of)
+            second.train()
+            return weights(second)
+
+        reference = _attack_trainer(None, False, victim_of)
+        reference.train()
+        assert torch.equal(resumed(tmp_path / "run"), weights(reference))
+        unhook(monkeypatch)
+        unhooked = _attack_trainer(None, False, victim_of)
+        unhooked.train()
+        assert not torch.equal(resumed(tmp_path / "run-unhooked"), weights(unhooked))
+
+    return check

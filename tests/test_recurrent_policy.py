@@ -336,59 +336,15 @@ def test_a_match_between_training_steps_leaves_the_training_memory_as_it_was(tmp
     assert inner.state is not None and inner.state[0].shape == (4, 8)
 
 
-class _Stop(Exception):
-    pass
-
-
-def _attack_trainer(run_dir, resume: bool):
-    """A small PPO attack on pong against a recurrent victim built afresh, as a new process
-    builds it."""
-    from robustrl.games import make
-    from robustrl.policies.actor_critic import ActorCritic, architecture_for
-    from robustrl.rl.opponents import OpponentPool, PoolMember
-    from robustrl.rl.ppo import PPOConfig, PPOTrainer
-
-    cfg = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
-    game = make("pong", num_envs=16, seed=3)
-    victim = RecurrentActor(small_lstm(obs_dim=13, act=2, seed=1))
-    torch.set_num_threads(1)
-    torch.manual_seed(3)
-    policy = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], cfg))
-    pool = OpponentPool([PoolMember("victim", victim)], 16)
-    return PPOTrainer(
-        game, 1, policy, pool, cfg, 16 * 32 * 6, 3, run_dir, checkpoint_every=2, resume=resume
-    )
-
-
-def _weights(trainer) -> torch.Tensor:
-    return torch.cat([p.detach().flatten() for p in trainer.policy.state_dict().values()])
-
-
-def test_a_resumed_attack_on_a_recurrent_victim_equals_an_uninterrupted_one(tmp_path, monkeypatch):
+def test_a_resumed_attack_on_a_recurrent_victim_equals_an_uninterrupted_one(resume_check):
     """The trainer resets the game at every checkpoint boundary, and the victim's memory with
     it (OpponentPool.forget): a run stopped after a checkpoint and resumed with a fresh victim
-    trains the same adversary as one that never stopped."""
-
-    def stop_at_3(metrics, trainer):
-        if metrics["iteration"] == 3:  # after the checkpoint at iteration 2
-            raise _Stop
-
-    def resumed_weights(run) -> torch.Tensor:
-        first = _attack_trainer(run, resume=True)
-        with pytest.raises(_Stop):
-            first.train(stop_at_3)
-        second = _attack_trainer(run, resume=True)
-        second.train()
-        return _weights(second)
-
-    reference = _attack_trainer(None, resume=False)
-    reference.train()
-    assert torch.equal(resumed_weights(tmp_path / "run"), _weights(reference))
-    # Without the reset at the boundaries the uninterrupted run carries the victim's memory
-    # across them and the resumed one starts it afresh, so the two adversaries differ.
+    trains the same adversary as one that never stopped. Without the reset at the boundaries
+    the uninterrupted run carries the victim's memory across them and the resumed one starts
+    it afresh, so the two adversaries differ."""
     from robustrl.rl.opponents import OpponentPool
 
-    monkeypatch.setattr(OpponentPool, "forget", lambda self: None)
-    unreset = _attack_trainer(None, resume=False)
-    unreset.train()
-    assert not torch.equal(resumed_weights(tmp_path / "run-unreset"), _weights(unreset))
+    def no_reset(monkeypatch) -> None:
+        monkeypatch.setattr(OpponentPool, "forget", lambda self: None)
+
+    resume_check(lambda game, cfg: RecurrentActor(small_lstm(obs_dim=13, act=2, seed=1)), no_reset)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from robustrl.games.scripted import RandomPlayer
 from robustrl.policies.actor import ScriptedActor, own_memory
 from robustrl.policies.mixture import MixtureActor
 
@@ -72,10 +73,6 @@ def test_a_learning_curves_match_leaves_a_mixture_victims_draws_as_they_were(tmp
         assert np.array_equal(mixture.assignment, before)
 
 
-class _Stop(Exception):
-    pass
-
-
 def _mixture_victim(game, cfg):
     from robustrl.policies.actor import TorchActor
     from robustrl.policies.actor_critic import ActorCritic, architecture_for
@@ -94,67 +91,26 @@ def _random_victim(game, cfg):
     return ScriptedActor(scripted_player("random", game, 0, seed=5))
 
 
-def _attack_trainer(run_dir, resume: bool, victim_of):
-    """A small PPO attack on pong against a victim built afresh, as a new process builds it."""
-    from robustrl.games import make
-    from robustrl.policies.actor_critic import ActorCritic, architecture_for
-    from robustrl.rl.opponents import OpponentPool, PoolMember
-    from robustrl.rl.ppo import PPOConfig, PPOTrainer
+def _unseed(cls):
+    """What undoes the reseed of ``cls``'s draws at checkpoint boundaries."""
 
-    cfg = PPOConfig(num_envs=16, num_steps=32, num_minibatches=2, update_epochs=1)
-    game = make("pong", num_envs=16, seed=3)
-    victim = victim_of(game, cfg)
-    torch.set_num_threads(1)
-    torch.manual_seed(3)
-    policy = ActorCritic(architecture_for(game.observation_spaces[1], game.action_spaces[1], cfg))
-    pool = OpponentPool([PoolMember("victim", victim)], 16)
-    return PPOTrainer(
-        game, 1, policy, pool, cfg, 16 * 32 * 6, 3, run_dir, checkpoint_every=2, resume=resume
-    )
+    def unhook(monkeypatch) -> None:
+        monkeypatch.setattr(cls, "reseed", lambda self, seed: None)
 
-
-def _weights(trainer) -> torch.Tensor:
-    return torch.cat([p.detach().flatten() for p in trainer.policy.state_dict().values()])
+    return unhook
 
 
 @pytest.mark.parametrize(
     ("victim_of", "hooked"),
-    [(_mixture_victim, MixtureActor), (_random_victim, None)],
+    [(_mixture_victim, MixtureActor), (_random_victim, RandomPlayer)],
     ids=["mixture", "random"],
 )
-def test_a_resumed_attack_draws_what_an_uninterrupted_one_draws(
-    tmp_path, monkeypatch, victim_of, hooked
-):
-    _check_resume(tmp_path, monkeypatch, victim_of, hooked)
-
-
-def _check_resume(tmp_path, monkeypatch, victim_of, hooked) -> None:
+def test_a_resumed_attack_draws_what_an_uninterrupted_one_draws(resume_check, victim_of, hooked):
     """The trainer reseeds every stream at a checkpoint boundary, the victim's own draws too
     (OpponentPool.reseed): a run stopped after a checkpoint and resumed with a fresh victim
-    trains the same adversary as one that never stopped."""
-    from robustrl.games.scripted import RandomPlayer
-
-    def stop_at_3(metrics, trainer):
-        if metrics["iteration"] == 3:  # after the checkpoint at iteration 2
-            raise _Stop
-
-    def resumed_weights(run) -> torch.Tensor:
-        first = _attack_trainer(run, True, victim_of)
-        with pytest.raises(_Stop):
-            first.train(stop_at_3)
-        second = _attack_trainer(run, True, victim_of)
-        second.train()
-        return _weights(second)
-
-    reference = _attack_trainer(None, False, victim_of)
-    reference.train()
-    assert torch.equal(resumed_weights(tmp_path / "run"), _weights(reference))
-    # Without the reseed the uninterrupted run's victim draws on from where it was and the
-    # resumed one's from its start, so the two adversaries differ.
-    monkeypatch.setattr(hooked or RandomPlayer, "reseed", lambda self, seed: None)
-    unseeded = _attack_trainer(None, False, victim_of)
-    unseeded.train()
-    assert not torch.equal(resumed_weights(tmp_path / "run-unseeded"), _weights(unseeded))
+    trains the same adversary as one that never stopped. Without the reseed the uninterrupted
+    run's victim draws on from where it was and the resumed one's from its start."""
+    resume_check(victim_of, _unseed(hooked))
 
 
 class _Recorder:
@@ -224,8 +180,6 @@ def _curriculum_on_a_random_snapshot(game, cfg):
 
 
 def test_a_resumed_curriculum_on_a_random_snapshot_draws_what_an_uninterrupted_one_draws(
-    tmp_path, monkeypatch
+    resume_check,
 ):
-    from robustrl.games.scripted import RandomPlayer
-
-    _check_resume(tmp_path, monkeypatch, _curriculum_on_a_random_snapshot, RandomPlayer)
+    resume_check(_curriculum_on_a_random_snapshot, _unseed(RandomPlayer))
