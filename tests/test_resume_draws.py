@@ -183,3 +183,15 @@ def test_a_resumed_curriculum_on_a_random_snapshot_draws_what_an_uninterrupted_o
     resume_check,
 ):
     resume_check(_curriculum_on_a_random_snapshot, _unseed(RandomPlayer))
+
+
+def test_a_mixture_playing_itself_gets_its_draws_back():
+    """One mixture given twice (a policy against itself): the game in progress comes back."""
+    actor = MixtureActor([_Constant(0), _Constant(1)], [0.5, 0.5], "m", seed=0)
+    obs = np.zeros((64, 3), dtype=np.float32)
+    actor.act(obs)
+    assert actor.assignment is not None
+    before = actor.assignment.copy()
+    with own_memory(actor, actor):
+        actor.act(obs)
+    assert actor.assignment is not None and np.array_equal(actor.assignment, before)

@@ -136,14 +136,18 @@ def own_memory(*actors: Any) -> Iterator[None]:
     the game it was playing is put aside, the block starts from an empty memory, and the memory
     is given back at the end, so a match between two training steps (a learning curve's
     evaluation, with the very victim the trainer plays) leaves the training episodes' memories
-    as they were. Other actors have nothing to put aside."""
+    as they were. A mixture puts its draws aside the same way and draws afresh in the block.
+    Other actors have nothing to put aside."""
     saved = [save_memory(actor) for actor in actors]
     for actor in actors:
         forget(actor)
     try:
         yield
     finally:
-        for actor, memory in zip(actors, saved, strict=True):
+        # Last in, first out: where one actor is given twice (a policy against itself, or two
+        # wrappers of one mixture), the first save holds the game in progress and the later
+        # ones an empty one, so the first is given back last.
+        for actor, memory in reversed(list(zip(actors, saved, strict=True))):
             restore_memory(actor, memory)
 
 
