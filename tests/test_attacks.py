@@ -108,6 +108,22 @@ def test_victim_plays_as_its_spec_says(victim_file: Path):
     np.testing.assert_array_equal(first, handle.act(obs, deterministic=False))  # deterministic spec
 
 
+def test_held_out_regulars_leave_an_attack_seeds_key_as_it_was(victim_file: Path):
+    """They measure a defense's generalization, never an attack seed: a spec that gains them
+    (Experiment V after an attack campaign) reuses its finished attacks. The evaluation an
+    attack seed does use still keys it."""
+    from robustrl.audit.attacks import job_key
+    from robustrl.specs import PolicyRef
+
+    victim = VictimSpec(game="pong", policy=str(victim_file))
+    attack = BaselineAttackSpec(timesteps=16 * 32, ppo=SMALL)
+    plain = EvalSpec(episodes=4)
+    heldout = plain.model_copy(update={"heldout_regulars": [PolicyRef(ref="random")]})
+    assert job_key(victim, attack, heldout, 0) == job_key(victim, attack, plain, 0)
+    more = plain.model_copy(update={"episodes": 8})
+    assert job_key(victim, attack, more, 0) != job_key(victim, attack, plain, 0)
+
+
 def test_a_folder_of_another_attack_is_refused(victim_file: Path, tmp_path: Path):
     from robustrl.audit.attacks import adversary_job, job_key
     from robustrl.audit.jobs import JobFolder

@@ -35,7 +35,10 @@ def job_key(victim: VictimSpec, attack: AttackSpecBase, evaluation: EvalSpec, se
     inputs: dict[str, Any] = {
         "victim": victim_identity(victim),
         "attack": attack.digest(),
-        "evaluation": evaluation.digest(),
+        # The held-out regular agents measure a defense's generalization, never an attack
+        # seed: left out, a spec that gains them (or changes them) reuses its finished attacks,
+        # and a spec without them keeps the key it always had.
+        "evaluation": evaluation.model_copy(update={"heldout_regulars": None}).digest(),
         "seed": seed,
     }
     # Policies an attack trains against besides the victim (the curriculum's snapshots), by
