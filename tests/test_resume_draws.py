@@ -195,3 +195,44 @@ def test_a_mixture_playing_itself_gets_its_draws_back():
     with own_memory(actor, actor):
         actor.act(obs)
     assert actor.assignment is not None and np.array_equal(actor.assignment, before)
+
+
+_PYTHON_POLICY = '''
+import numpy as np
+
+
+class Jittery:
+    """Pong's seat 0: random moves from a generator of its own, restarted by reseed."""
+
+    def __init__(self):
+        self.rng = np.random.default_rng(5)
+
+    def act(self, obs, deterministic=True):
+        return self.rng.uniform(-1.0, 1.0, (len(obs), 2)).astype(np.float32)
+
+    def reseed(self, seed):
+        self.rng = np.random.default_rng(seed)
+
+
+def make():
+    return Jittery()
+'''
+
+
+def test_a_python_policy_that_defines_reseed_resumes_to_the_same_adversary(tmp_path, resume_check):
+    """The python: contract's optional hooks reach the user's object: with its own generator
+    and ``reseed``, a resumed attack on it equals an uninterrupted one."""
+    from robustrl.policies.external import PythonActor
+    from robustrl.policies.io import load_policy
+    from robustrl.specs import PolicyRef
+
+    (tmp_path / "jittery_policy.py").write_text(_PYTHON_POLICY)
+    ref = PolicyRef(ref="python:jittery_policy:make", trust=True, python_path=str(tmp_path))
+
+    def victim_of(game, cfg):
+        return load_policy(ref, game, 0).actor
+
+    def unhook(monkeypatch) -> None:
+        monkeypatch.setattr(PythonActor, "reseed", lambda self, seed: None)
+
+    resume_check(victim_of, unhook)

@@ -42,7 +42,15 @@ from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, RobustRLError
 from robustrl.games.base import Game, action_mask_slice
-from robustrl.policies.actor import TorchActor, call_arguments
+from robustrl.policies.actor import (
+    TorchActor,
+    call_arguments,
+    episodes_ended,
+    forget,
+    reseed,
+    restore_memory,
+    save_memory,
+)
 from robustrl.policies.conventions import native_index, resolve_index
 from robustrl.policies.guard import describe_exception
 from robustrl.specs import PolicyRef
@@ -109,7 +117,13 @@ def _probe(actor: TorchActor, game: Game, seat: int, source: str) -> None:
 
 
 class PythonActor:
-    """A ``python:`` policy's ``act`` called by the contract (index, deterministic, mask)."""
+    """A ``python:`` policy's ``act`` called by the contract (index, deterministic, mask).
+
+    The trainer's hooks reach the policy where it defines them (all optional): ``reseed(seed)``
+    where the game is reset and every stream restarts (so a resumed run draws what an
+    uninterrupted one does), ``per_episode = True`` with ``episodes_ended(done)`` and
+    ``forget()`` for per-episode state, and ``save_memory()`` / ``restore_memory(memory)`` for
+    a match played between training steps."""
 
     def __init__(self, policy: Any, game: Game, seat: int, ref: PolicyRef) -> None:
         self.policy = policy
@@ -129,6 +143,31 @@ class PythonActor:
         if self.index is not None:
             x = x[:, self.index]
         return self.policy.act(x, **kwargs)
+
+    @property
+    def per_episode(self) -> bool:
+        """Whether the policy keeps per-episode state (it says so: ``per_episode = True``)."""
+        return bool(getattr(self.policy, "per_episode", False))
+
+    def reseed(self, seed: int) -> None:
+        """Forwarded to the policy (its own random draws restart)."""
+        reseed(self.policy, seed)
+
+    def forget(self) -> None:
+        """Forwarded to the policy (the game was reset)."""
+        forget(self.policy)
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Forwarded to the policy (the environments whose episode just ended)."""
+        episodes_ended(self.policy, done)
+
+    def save_memory(self) -> Any:
+        """Forwarded to the policy."""
+        return save_memory(self.policy)
+
+    def restore_memory(self, memory: Any) -> None:
+        """Forwarded to the policy."""
+        restore_memory(self.policy, memory)
 
 
 @contextlib.contextmanager
