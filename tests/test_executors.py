@@ -31,6 +31,9 @@ def test_pool_and_inline_give_the_same_results_in_order():
     assert [r[0] for r in inline] == [r[0] for r in pooled] == [0, 1, 4, 9, 16]
     assert all(threads == 1 for _, threads in pooled)  # one torch thread per worker
     assert sorted(line.split(" (")[0] for line in logged) == [f"done  square {x}" for x in range(5)]
+    # Each line counts the jobs finished so far, whichever finished first.
+    counts = [line.rsplit("), ", 1)[1] for line in logged]
+    assert counts == [f"{k} of 5 finished" for k in range(1, 6)]
 
 
 def sleep_for(seconds: float) -> tuple[float, float]:

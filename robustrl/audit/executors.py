@@ -147,8 +147,12 @@ def run_jobs(
         if any(not 0 <= j < i for j in job.after):
             raise ValueError(f"{job.label}: waits for {job.after}, not all earlier jobs")
 
+    finished = 0
+
     def done(i: int, wall: float, where: str = "") -> None:
-        log(f"done  {jobs[i].label} ({wall:.1f} s{where})")
+        nonlocal finished
+        finished += 1
+        log(f"done  {jobs[i].label} ({wall:.1f} s{where}), {finished} of {len(jobs)} finished")
         if on_done is not None:
             on_done(i, wall)
 
