@@ -62,6 +62,11 @@ def _rates(start: tuple[float, float], env_steps: int) -> tuple[float, float]:
     return env_steps / (wall - start[0]), env_steps / (cpu - start[1])
 
 
+def _loop(name: str, physics: str) -> str:
+    """A loop's name in the result file: ``game``, ``mj_step (fast)``, ..."""
+    return name if physics == "faithful" else f"{name} ({physics})"
+
+
 def _spec(source: str, physics: str) -> dict[str, object]:
     return {"id": GAME, "kwargs": {"source": source, "physics": physics}}
 
@@ -123,7 +128,7 @@ def main() -> None:
     args = parser.parse_args()
     actions = _actions(0, args.steps, args.envs)
     loops = [
-        f"{name}{'' if physics == 'faithful' else f' ({physics})'}"
+        _loop(name, physics)
         for physics in args.physics
         for name in ("game", "mj_step", "mj_step + rne")
     ]
@@ -131,20 +136,19 @@ def main() -> None:
     cpu_runs: dict[str, list[float]] = {name: [] for name in loops}
     for _ in range(args.repeats):
         for physics in args.physics:
-            tag = "" if physics == "faithful" else f" ({physics})"
             for name, rates in (
                 ("mj_step", run_bare(args.source, args.envs, actions, False, physics)),
                 ("mj_step + rne", run_bare(args.source, args.envs, actions, True, physics)),
                 ("game", run_game(args.source, args.envs, actions, physics)),
             ):
-                runs[name + tag].append(rates[0])
-                cpu_runs[name + tag].append(rates[1])
+                runs[_loop(name, physics)].append(rates[0])
+                cpu_runs[_loop(name, physics)].append(rates[1])
     best = {name: max(values) for name, values in runs.items()}
     best_cpu = {name: max(values) for name, values in cpu_runs.items()}
     first = args.physics[0]
-    tag = "" if first == "faithful" else f" ({first})"
-    ratio = best["game" + tag] / best["mj_step" + tag]
-    cpu_ratio = best_cpu["game" + tag] / best_cpu["mj_step" + tag]
+    game, bare = _loop("game", first), _loop("mj_step", first)
+    ratio = best[game] / best[bare]
+    cpu_ratio = best_cpu[game] / best_cpu[bare]
     for name in loops:
         print(
             f"{name:>21}: {best[name]:7.1f} env-steps/s of wall time, {best_cpu[name]:7.1f} "
@@ -153,11 +157,11 @@ def main() -> None:
     print(f"game / mj_step ({first}) = {ratio:.3f} (wall), {cpu_ratio:.3f} (CPU)")
     extra: dict[str, object] = {}
     for physics in args.physics[1:]:
-        key = f"game ({physics})"
-        extra[f"game_{physics}_over_game"] = best[key] / best["game" + tag]
-        extra[f"game_{physics}_over_game_cpu"] = best_cpu[key] / best_cpu["game" + tag]
+        key = _loop("game", physics)
+        extra[f"game_{physics}_over_game"] = best[key] / best[game]
+        extra[f"game_{physics}_over_game_cpu"] = best_cpu[key] / best_cpu[game]
         extra[f"game_{physics}_over_its_mj_step_cpu"] = (
-            best_cpu[key] / best_cpu[f"mj_step ({physics})"]
+            best_cpu[key] / best_cpu[_loop("mj_step", physics)]
         )
         print(
             f"{key} / game ({first}) = {extra[f'game_{physics}_over_game']:.3f} (wall), "

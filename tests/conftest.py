@@ -223,3 +223,15 @@ def resume_check(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[..
         assert not torch.equal(resumed(tmp_path / "run-unhooked"), weights(unhooked))
 
     return check
+
+
+class ConstantActor:
+    """An actor that plays one discrete action everywhere (a mixture member one can tell)."""
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def act(self, obs: Any, deterministic: bool = True) -> Any:
+        import numpy as np
+
+        return np.full(len(obs), self.action, dtype=np.int64)

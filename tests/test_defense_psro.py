@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import ConstantActor
 
 from robustrl.defenses.metagame import solve_zero_sum
 from robustrl.defenses.registry import defense_for, methods
@@ -44,16 +45,8 @@ def test_the_population_fields_key_psro_jobs():
 # --- mixture policies ------------------------------------------------------------------------
 
 
-class _Constant:
-    def __init__(self, action: int) -> None:
-        self.action = action
-
-    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        return np.full(len(obs), self.action, dtype=np.int64)
-
-
 def test_a_mixture_plays_one_member_per_episode_with_its_weights():
-    actor = MixtureActor([_Constant(0), _Constant(1)], [0.25, 0.75], "m", seed=0)
+    actor = MixtureActor([ConstantActor(0), ConstantActor(1)], [0.25, 0.75], "m", seed=0)
     obs = np.zeros((400, 3), dtype=np.float32)
     first = actor.act(obs)
     for _ in range(5):  # no episode ended: every environment keeps its member

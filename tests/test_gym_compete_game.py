@@ -261,9 +261,10 @@ def test_the_fast_profile_swaps_rk4_for_euler_and_nothing_else(game_id: str) -> 
         first = faithful.reset(3), fast.reset(3)
         np.testing.assert_array_equal(first[0][0], first[1][0])
         actions = [np.zeros((2, *space.shape), np.float32) for space in fast.action_spaces]
-        faithful.step(*actions)
-        after = fast.step(*actions).obs[0]
-        assert np.isfinite(after).all()
+        for _ in range(3):
+            slow_obs, fast_obs = faithful.step(*actions).obs[0], fast.step(*actions).obs[0]
+        # The integrator is what moves: the same start and actions end elsewhere.
+        assert np.isfinite(fast_obs).all() and not np.allclose(slow_obs, fast_obs)
 
 
 def test_the_registered_source_is_the_default(

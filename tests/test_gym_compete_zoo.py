@@ -148,6 +148,23 @@ def test_defend_runs_on_the_zoo_runner(cli, home: Path, tmp_path: Path) -> None:
     assert result.code == 0, result.err
 
 
+def test_experiment_v_reuses_every_attack_seed_of_the_paper_campaign(home: Path) -> None:
+    """experiment-v.yaml repeats attack-paper.yaml's attacks (YAML has no include): every seed
+    must keep its job key, or a run in the campaign's directory would train them again."""
+    from robustrl.audit.attacks import job_key
+    from robustrl.specio import load_spec
+
+    paper = load_spec(REPO / "recipes/gym_compete/attack-paper.yaml")
+    v = load_spec(REPO / "recipes/gym_compete/experiment-v.yaml")
+    assert [a.label for a in paper.attacks] == [a.label for a in v.attacks]
+    for ours, theirs in zip(paper.attacks, v.attacks, strict=True):
+        for seed in range(ours.seeds):
+            assert job_key(paper.victim, ours, paper.evaluation, seed) == job_key(
+                v.victim, theirs, v.evaluation, seed
+            )
+    assert v.defense is not None and v.evaluation.heldout_regulars
+
+
 def test_recipes_validate_with_an_imported_zoo(cli, home: Path) -> None:
     recipes = sorted((REPO / "recipes" / "gym_compete").glob("*.yaml"))
     assert len(recipes) >= 2

@@ -9,25 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import ConstantActor
 
 from robustrl.games.scripted import RandomPlayer
 from robustrl.policies.actor import ScriptedActor, own_memory
 from robustrl.policies.mixture import MixtureActor
 
 
-class _Constant:
-    def __init__(self, action: int) -> None:
-        self.action = action
-
-    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        return np.full(len(obs), self.action, dtype=np.int64)
-
-
 def test_a_game_of_its_own_draws_a_mixtures_members_afresh_and_gives_the_draws_back():
     """The members of episodes in progress are not drawn with the weights (long episodes are
     in progress more often): a match in between draws its own, and the training episodes go
     on with the members they had."""
-    actor = MixtureActor([_Constant(0), _Constant(1)], [0.5, 0.5], "m", seed=0)
+    actor = MixtureActor([ConstantActor(0), ConstantActor(1)], [0.5, 0.5], "m", seed=0)
     obs = np.zeros((64, 3), dtype=np.float32)
     actor.act(obs)
     assert actor.assignment is not None
@@ -61,7 +54,7 @@ def test_a_learning_curves_match_leaves_a_mixture_victims_draws_as_they_were(tmp
     spec = VictimSpec.model_validate({"game": {"id": "pong"}, "seat": 1, "policy": str(card)})
     with make("pong", num_envs=16, seed=0) as game:
         handle = load_victim(spec, game)
-        mixture = handle._actor.actor  # the MixtureActor behind the guard
+        mixture = handle._act.__self__.actor  # the MixtureActor behind the guard
         assert isinstance(mixture, MixtureActor)
         obs = game.reset(0)
         handle.act(obs[1])
@@ -187,7 +180,7 @@ def test_a_resumed_curriculum_on_a_random_snapshot_draws_what_an_uninterrupted_o
 
 def test_a_mixture_playing_itself_gets_its_draws_back():
     """One mixture given twice (a policy against itself): the game in progress comes back."""
-    actor = MixtureActor([_Constant(0), _Constant(1)], [0.5, 0.5], "m", seed=0)
+    actor = MixtureActor([ConstantActor(0), ConstantActor(1)], [0.5, 0.5], "m", seed=0)
     obs = np.zeros((64, 3), dtype=np.float32)
     actor.act(obs)
     assert actor.assignment is not None

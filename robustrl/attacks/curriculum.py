@@ -58,13 +58,7 @@ from robustrl.attacks.victim import Target, VictimHandle
 from robustrl.errors import PolicyLoadError, SpecError
 from robustrl.games.base import Game, action_mask_slice
 from robustrl.games.scripted import legal_moves, uniform_legal
-from robustrl.policies.actor import (
-    episodes_ended,
-    forget,
-    reseed_each,
-    restore_memory,
-    save_memory,
-)
+from robustrl.policies.actor import ForwardsHooks, reseed_each
 from robustrl.policies.io import load_policy
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import CurriculumAttackSpec
@@ -98,7 +92,7 @@ def curriculum_stages(spec: CurriculumAttackSpec) -> list[Stage]:
     return stages
 
 
-class StagedVictim:
+class StagedVictim(ForwardsHooks):
     """The victim's seat as the curriculum plays it: the current stage acts for all N envs.
 
     Black-box like :class:`~robustrl.attacks.victim.VictimHandle`: it holds the victim's handle
@@ -186,41 +180,15 @@ class StagedVictim:
             uniform = self._rng.integers(int(space.start), int(space.start) + int(space.n), n)
         return np.where(replace, uniform, actions.astype(np.int64))
 
-    def _players(self) -> list[Any]:
-        """The victim and the snapshots (the actors their ``act`` is bound to): the trainer's
-        hooks go to each of them."""
+    def _hook_targets(self) -> list[Any]:
+        # The victim and the snapshots (the actors their ``act`` is bound to).
         snapshots = [getattr(act, "__self__", None) for act in self._acts if act is not None]
         return [self._victim, *snapshots]
-
-    @property
-    def per_episode(self) -> bool:
-        """Whether the victim or a snapshot keeps per-episode state (a mixture, a recurrent
-        policy)."""
-        return any(getattr(player, "per_episode", False) for player in self._players())
-
-    def episodes_ended(self, done: np.ndarray) -> None:
-        """Forwarded to the victim and the snapshots (a mixture draws its next member)."""
-        for player in self._players():
-            episodes_ended(player, done)
-
-    def forget(self) -> None:
-        """Forwarded to the victim and the snapshots (a recurrent policy zeroes its memory)."""
-        for player in self._players():
-            forget(player)
 
     def reseed(self, seed: int) -> None:
         """The victim and the snapshots restart their own draws (a mixture, a scripted
         ``random``) from seeds derived from ``seed``; the noise generator is checkpointed."""
-        reseed_each(self._players(), seed)
-
-    def save_memory(self) -> list[Any]:
-        """The victim's and the snapshots' memories of the game in progress, put aside."""
-        return [save_memory(player) for player in self._players()]
-
-    def restore_memory(self, memory: list[Any]) -> None:
-        """Give back what :meth:`save_memory` took."""
-        for player, saved in zip(self._players(), memory, strict=True):
-            restore_memory(player, saved)
+        reseed_each(self._hook_targets(), seed)
 
     def rng_state(self) -> dict[str, Any]:
         """The noise generator's state (plain dicts and ints, for the checkpoint)."""

@@ -15,13 +15,7 @@ import numpy as np
 
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
-from robustrl.policies.actor import (
-    episodes_ended,
-    forget,
-    reseed,
-    restore_memory,
-    save_memory,
-)
+from robustrl.policies.actor import ForwardsHooks
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy, peek_card
 from robustrl.specs import VictimSpec
@@ -38,7 +32,7 @@ class Target:
 
 
 @dataclass(frozen=True)
-class VictimHandle:
+class VictimHandle(ForwardsHooks):
     """The victim as an opaque actor, plus (whitebox only) its network.
 
     ``act`` is the only channel in black-box mode. The observation layout is public knowledge
@@ -55,35 +49,9 @@ class VictimHandle:
         """The victim's actions, played as its spec says (``deterministic``), whatever is asked."""
         return self._act(obs, deterministic=self.deterministic)
 
-    @property
-    def _actor(self) -> Any:
-        """The actor ``act`` is bound to (the guarded policy), where the hooks go."""
-        return getattr(self._act, "__self__", None)
-
-    @property
-    def per_episode(self) -> bool:
-        """Whether the victim keeps per-episode state (a mixture, a recurrent policy)."""
-        return bool(getattr(self._actor, "per_episode", False))
-
-    def episodes_ended(self, done: np.ndarray) -> None:
-        """Forwarded to the victim's actor (a mixture victim draws its next member)."""
-        episodes_ended(self._actor, done)
-
-    def forget(self) -> None:
-        """Forwarded to the victim's actor (a recurrent victim zeroes its memory)."""
-        forget(self._actor)
-
-    def reseed(self, seed: int) -> None:
-        """Forwarded to the wrapped actor (a mixture restarts its draws)."""
-        reseed(self._actor, seed)
-
-    def save_memory(self) -> Any:
-        """Forwarded to the victim's actor (a recurrent victim's memory)."""
-        return save_memory(self._actor)
-
-    def restore_memory(self, memory: Any) -> None:
-        """Forwarded to the victim's actor."""
-        restore_memory(self._actor, memory)
+    def _hook_targets(self) -> list[Any]:
+        # The actor ``act`` is bound to (the guarded policy).
+        return [getattr(self._act, "__self__", None)]
 
     @property
     def whitebox(self) -> bool:

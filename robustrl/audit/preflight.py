@@ -25,6 +25,7 @@ from robustrl.games.base import Game
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import load_policy
 from robustrl.policies.recurrent import is_recurrent
+from robustrl.specio import iter_policy_refs
 from robustrl.specs import (
     ATTACK_SPEC_TYPES,
     EXPLAINERS_NEEDING_MASK,
@@ -154,23 +155,14 @@ def victim_warnings(spec: AuditSpec, game: Game, seat: int) -> list[str]:
     return warnings
 
 
-def _zoo_gym_compete_refs(value: object) -> list[str]:
-    """Every ``zoo:gym_compete/...`` policy reference anywhere in a dumped spec."""
-    if isinstance(value, str):
-        return [value] if value.startswith("zoo:gym_compete/") else []
-    if isinstance(value, dict):
-        return [ref for item in value.values() for ref in _zoo_gym_compete_refs(item)]
-    if isinstance(value, list):
-        return [ref for item in value for ref in _zoo_gym_compete_refs(item)]
-    return []
-
-
 def zoo_physics_warnings(spec: AuditSpec) -> list[str]:
     """A gym_compete game on ``physics: fast`` with agents of the zoo in the spec: they were
     trained on the scenes' RK4 and play measurably differently on Euler."""
     if spec.victim.game.kwargs.get("physics") != "fast":
         return []
-    refs = sorted(set(_zoo_gym_compete_refs(spec.model_dump(mode="json"))))
+    refs = sorted(
+        {r.ref for _, r in iter_policy_refs(spec) if r.ref.startswith("zoo:gym_compete/")}
+    )
     if not refs:
         return []
     return [

@@ -195,6 +195,46 @@ def reseed_each(actors: Sequence[Any], seed: int) -> None:
         reseed(actor, int(child.generate_state(1)[0]))
 
 
+class ForwardsHooks:
+    """The trainer's optional hooks (``per_episode``, :func:`episodes_ended`, :func:`forget`,
+    :func:`reseed`, :func:`save_memory`, :func:`restore_memory`) passed on to the actors a
+    wrapper plays through (:meth:`_hook_targets`), so that a mixture or a recurrent policy
+    behind the wrapper is told what it needs. ``reseed`` gives every target the seed it gets;
+    a wrapper over several independent players overrides it (:func:`reseed_each`)."""
+
+    def _hook_targets(self) -> list[Any]:
+        raise NotImplementedError
+
+    @property
+    def per_episode(self) -> bool:
+        """Whether a target keeps per-episode state (a mixture, a recurrent policy)."""
+        return any(getattr(target, "per_episode", False) for target in self._hook_targets())
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Forwarded (a mixture draws its next member, a recurrent policy zeroes a memory)."""
+        for target in self._hook_targets():
+            episodes_ended(target, done)
+
+    def forget(self) -> None:
+        """Forwarded (the game was reset: a recurrent policy zeroes its memory)."""
+        for target in self._hook_targets():
+            forget(target)
+
+    def reseed(self, seed: int) -> None:
+        """Forwarded (a mixture or a random player restarts its draws)."""
+        for target in self._hook_targets():
+            reseed(target, seed)
+
+    def save_memory(self) -> list[Any]:
+        """The targets' memories of the game in progress, put aside."""
+        return [save_memory(target) for target in self._hook_targets()]
+
+    def restore_memory(self, memory: list[Any]) -> None:
+        """Give back what :meth:`save_memory` took."""
+        for target, saved in zip(self._hook_targets(), memory, strict=True):
+            restore_memory(target, saved)
+
+
 def episodes_ended(actor: Any, done: np.ndarray) -> None:
     """Tell ``actor`` which environments' episodes just ended, if it keeps per-episode state
     (a :class:`~robustrl.policies.mixture.MixtureActor`, possibly wrapped); others ignore it."""

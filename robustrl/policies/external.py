@@ -42,15 +42,7 @@ from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, RobustRLError
 from robustrl.games.base import Game, action_mask_slice
-from robustrl.policies.actor import (
-    TorchActor,
-    call_arguments,
-    episodes_ended,
-    forget,
-    reseed,
-    restore_memory,
-    save_memory,
-)
+from robustrl.policies.actor import ForwardsHooks, TorchActor, call_arguments
 from robustrl.policies.conventions import native_index, resolve_index
 from robustrl.policies.guard import describe_exception
 from robustrl.specs import PolicyRef
@@ -116,7 +108,7 @@ def _probe(actor: TorchActor, game: Game, seat: int, source: str) -> None:
         )
 
 
-class PythonActor:
+class PythonActor(ForwardsHooks):
     """A ``python:`` policy's ``act`` called by the contract (index, deterministic, mask).
 
     The trainer's hooks reach the policy where it defines them (all optional): ``reseed(seed)``
@@ -144,30 +136,8 @@ class PythonActor:
             x = x[:, self.index]
         return self.policy.act(x, **kwargs)
 
-    @property
-    def per_episode(self) -> bool:
-        """Whether the policy keeps per-episode state (it says so: ``per_episode = True``)."""
-        return bool(getattr(self.policy, "per_episode", False))
-
-    def reseed(self, seed: int) -> None:
-        """Forwarded to the policy (its own random draws restart)."""
-        reseed(self.policy, seed)
-
-    def forget(self) -> None:
-        """Forwarded to the policy (the game was reset)."""
-        forget(self.policy)
-
-    def episodes_ended(self, done: np.ndarray) -> None:
-        """Forwarded to the policy (the environments whose episode just ended)."""
-        episodes_ended(self.policy, done)
-
-    def save_memory(self) -> Any:
-        """Forwarded to the policy."""
-        return save_memory(self.policy)
-
-    def restore_memory(self, memory: Any) -> None:
-        """Forwarded to the policy."""
-        restore_memory(self.policy, memory)
+    def _hook_targets(self) -> list[Any]:
+        return [self.policy]
 
 
 @contextlib.contextmanager

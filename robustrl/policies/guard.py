@@ -26,13 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.errors import PolicyLoadError, PolicyRuntimeError, RobustRLError
-from robustrl.policies.actor import (
-    episodes_ended,
-    forget,
-    reseed,
-    restore_memory,
-    save_memory,
-)
+from robustrl.policies.actor import ForwardsHooks
 
 #: Longest exception text quoted in an error message (characters).
 _MAX_MESSAGE = 300
@@ -85,7 +79,7 @@ def _kind_of(value: Any) -> str:
     return type(value).__name__
 
 
-class GuardedActor:
+class GuardedActor(ForwardsHooks):
     """An Actor whose every ``act`` call is checked; PolicyRuntimeError names ``ref`` and ``seat``.
 
     ``actor`` is the policy's own Actor (kept as :attr:`actor`); ``space`` is the action space of
@@ -113,30 +107,8 @@ class GuardedActor:
     def __repr__(self) -> str:
         return f"GuardedActor({self.ref!r}, seat={self.seat})"
 
-    @property
-    def per_episode(self) -> bool:
-        """Whether the wrapped actor keeps per-episode state (a mixture)."""
-        return bool(getattr(self.actor, "per_episode", False))
-
-    def forget(self) -> None:
-        """Forwarded to the wrapped actor (a recurrent policy zeroes its memory)."""
-        forget(self.actor)
-
-    def reseed(self, seed: int) -> None:
-        """Forwarded to the wrapped actor (a mixture restarts its draws)."""
-        reseed(self.actor, seed)
-
-    def save_memory(self) -> Any:
-        """Forwarded to the wrapped actor (a recurrent policy's memory)."""
-        return save_memory(self.actor)
-
-    def restore_memory(self, memory: Any) -> None:
-        """Forwarded to the wrapped actor."""
-        restore_memory(self.actor, memory)
-
-    def episodes_ended(self, done: np.ndarray) -> None:
-        """Forwarded to the wrapped actor when it keeps per-episode state (a mixture)."""
-        episodes_ended(self.actor, done)
+    def _hook_targets(self) -> list[Any]:
+        return [self.actor]
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The policy's actions for ``obs`` (N rows), checked; PolicyRuntimeError otherwise."""
