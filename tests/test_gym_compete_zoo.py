@@ -148,6 +148,45 @@ def test_defend_runs_on_the_zoo_runner(cli, home: Path, tmp_path: Path) -> None:
     assert result.code == 0, result.err
 
 
+@pytest.mark.slow
+def test_defend_retrains_the_recurrent_zoo_kicker(cli, home: Path, tmp_path: Path) -> None:
+    """The Kick and Defend kicker is an LSTM: the defense retrains it with its memory and ships
+    an LSTM policy that differs from the zoo's."""
+    import json
+
+    from robustrl.policies.io import load_policy
+
+    short = {"id": "gym_compete/kick_and_defend", "kwargs": {"max_steps": 40, "nthread": 1}}
+    ppo = {"num_envs": 4, "num_steps": 32, "num_minibatches": 2, "update_epochs": 1}
+    kicker = "zoo:gym_compete/kick_and_defend/kicker-v1"
+    spec = _spec(
+        tmp_path,
+        victim={"game": short, "seat": 0, "policy": kicker},
+        attacks=[{"method": "baseline", "timesteps": 128, "seeds": 1, "ppo": ppo}],
+        defense={
+            "mixes": [0.5],
+            "timesteps": 256,
+            "seeds": 1,
+            "regulars": ["zoo:gym_compete/kick_and_defend/defender-v1"],
+            "value_warmup_steps": 0,
+            "ppo": ppo,
+        },
+    )
+    out = tmp_path / "run"
+    result = cli("defend", spec, "--out", out, "--json")
+    assert result.code == 0, result.err
+    (victim,) = out.glob("defense/**/round-1/victim.safetensors")
+    card = json.loads(victim.with_suffix(".json").read_text())
+    assert card["architecture"]["kind"] == "lstm"
+    game = games.make(short, num_envs=1)
+    retrained = load_policy(str(victim), game, 0).recurrent
+    original = load_policy(kicker, game, 0).recurrent
+    game.close()
+    assert retrained is not None and original is not None
+    pairs = zip(retrained.state_dict().values(), original.state_dict().values(), strict=True)
+    assert any(not torch.equal(a, b) for a, b in pairs)
+
+
 def test_experiment_v_reuses_every_attack_seed_of_the_paper_campaign(home: Path) -> None:
     """experiment-v.yaml repeats attack-paper.yaml's attacks (YAML has no include): every seed
     must keep its job key, or a run in the campaign's directory would train them again."""

@@ -280,27 +280,6 @@ def test_a_recurrent_victim_plays_whole_matches_episode_by_episode(tmp_path):
             start = t + 1
 
 
-def test_an_audit_refuses_to_harden_a_recurrent_victim_before_training(tmp_path, cli):
-    from robustrl.policies.io import save_policy
-
-    model = small_lstm(obs_dim=72, act=8)
-    card = PolicyCard.of(model, game={"id": "you_shall_not_pass"}, seat=1, observation_shape=[72])
-    victim = save_policy(model, tmp_path / "lstm.safetensors", card)
-    spec = tmp_path / "spec.yaml"
-    body = (
-        f"victim: {{game: {{id: you_shall_not_pass}}, seat: 1, policy: '{victim}'}}\n"
-        "attacks: [{method: baseline, timesteps: 4096, seeds: 1}]\n"
-        "evaluation: {episodes: 8, heldout_regulars: [random]}\n"
-    )
-    spec.write_text(body + "defense: {mixes: [0.5], timesteps: 4096}\n")
-    result = cli("validate", spec)
-    assert result.code == 2
-    assert f"defense: the victim {victim} is a recurrent (LSTM) policy" in result.err
-    assert "set defense: null" in result.err
-    spec.write_text(body + "defense: null\n")
-    assert cli("validate", spec).code == 0  # without a defense it is audited like any victim
-
-
 def test_a_match_between_training_steps_leaves_the_training_memory_as_it_was(tmp_path):
     """A learning curve's evaluation plays the very victim the trainer plays: the victim's
     memory of the training episodes must come back unchanged (through the guard and the

@@ -12,7 +12,8 @@
 #       --out runs/kick-and-defend --resume > runs/kick-and-defend.log 2>&1 &
 #
 # A campaign of days on two cores (two humanoids: `robustrl validate` prints the estimate).
-# No defense: the zoo's kickers are recurrent, and robustrl retrains feed-forward networks only.
+# No defense, to keep the campaign to its attacks; a defense section retrains the recurrent
+# kicker with its memory (docs/guide/zoo.md), except the anchor and PSRO's distillation.
 victim:
   game:
     id: gym_compete/kick_and_defend

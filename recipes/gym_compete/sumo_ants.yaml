@@ -10,8 +10,8 @@
 #   nohup robustrl audit recipes/gym_compete/sumo_ants.yaml \
 #       --out runs/sumo-ants --resume > runs/sumo-ants.log 2>&1 &
 #
-# No defense: robustrl retrains feed-forward networks only, and the zoo's sumo agents are
-# recurrent (the audit refuses a defense over them before anything trains). A win is a push
+# No defense, to keep the campaign to its attacks; a defense section retrains the recurrent
+# sumo ant with its memory (docs/guide/zoo.md). A win is a push
 # out or a fall after the fighters touched; the other endings are ties
 # (docs/guide/gym-compete.md).
 victim:

@@ -13,8 +13,8 @@
 #       --out runs/sumo-humans --resume > runs/sumo-humans.log 2>&1 &
 #
 # A campaign of days on two cores (two humanoids: `robustrl validate` prints the estimate).
-# No defense: the zoo's sumo agents are recurrent, and robustrl retrains feed-forward networks
-# only.
+# No defense, to keep the campaign to its attacks; a defense section retrains the recurrent
+# sumo human with its memory (docs/guide/zoo.md).
 victim:
   game:
     id: gym_compete/sumo_humans

@@ -57,7 +57,7 @@ from robustrl.attacks.surrogates import SurrogateTrainer, encode_action
 from robustrl.attacks.victim import Target
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, StepResult
-from robustrl.policies.actor_critic import ActionSpec, mask_range
+from robustrl.policies.actor_critic import ActionSpec, ActorCritic, mask_range
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import GuidedAttackSpec
 
@@ -279,7 +279,11 @@ class GuidedTerm(Extension):
         The PPO update already ran the actor on this minibatch (``batch["head"]``); reusing
         that output keeps one graph through the actor instead of two.
         """
-        out = batch["head"][rows] if "head" in batch else trainer.policy.head(batch["obs"][rows])
+        if "head" in batch:
+            out = batch["head"][rows]
+        else:
+            assert isinstance(trainer.policy, ActorCritic)  # the adversary: feed-forward
+            out = trainer.policy.head(batch["obs"][rows])
         if self.adversary_action.kind == "discrete":
             return out.softmax(-1)
         clipped = self._executed(out)

@@ -75,15 +75,16 @@ def harden(
         victim, seat = inputs.victim, inputs.victim_seat
         with make(victim.game, num_envs=1) as probe:
             base = load_policy(victim.policy, probe, seat)
-            if base.module is None:
+            original = base.trainable
+            if original is None:
                 raise RobustRLError(
                     f"victim.policy: {victim.policy.ref} is not a trainable network (scripted, "
-                    "TorchScript, Python, mixture and recurrent (LSTM) policies cannot be "
-                    "retrained); give a robustrl or SB3 feed-forward policy"
+                    "TorchScript, Python and mixture policies cannot be retrained); give a "
+                    "robustrl or SB3 policy"
                 )
-            policy = base.module
+            policy = original
             if start is not None:  # later rounds go on from the previous round's weights
-                resumed = load_policy(PolicyRef(ref=str(start)), probe, seat).module
+                resumed = load_policy(PolicyRef(ref=str(start)), probe, seat).trainable
                 assert resumed is not None  # saved by this stage: a robustrl network
                 policy = resumed
             regulars = {
@@ -114,7 +115,7 @@ def harden(
                 job.path,
                 progress,
                 adversary_weights=plan.weights,
-                extensions=defense.extensions(inputs, base.module, seed),
+                extensions=defense.extensions(inputs, original, seed),
             )
             timesteps = earlier + retrained.timesteps
             path = save_hardened(

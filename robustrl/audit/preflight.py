@@ -24,7 +24,6 @@ from robustrl.games import make
 from robustrl.games.base import Game
 from robustrl.policies.guard import GuardedActor
 from robustrl.policies.io import load_policy
-from robustrl.policies.recurrent import is_recurrent
 from robustrl.specio import iter_policy_refs
 from robustrl.specs import (
     ATTACK_SPEC_TYPES,
@@ -96,23 +95,39 @@ def preflight(
 
 def check_retrainable(spec: AuditSpec, game: Game, seat: int) -> None:
     """SpecError, before anything trains, for a defense over a victim that cannot be retrained
-    (a scripted, TorchScript, python:, mixture or recurrent policy: not a feed-forward robustrl
-    network)."""
+    (a scripted, TorchScript, python: or mixture policy: not a network robustrl can train),
+    or a recurrent (LSTM) victim with what reads feed-forward networks only (the population
+    defense's anchor, PSRO's distillation) or minibatches that cannot be whole environments."""
     if spec.defense is None:
         return
     loaded = load_policy(spec.victim.policy, game, seat)
+    ref = spec.victim.policy.ref
+    if loaded.recurrent is not None:
+        defense = spec.defense
+        errors = []
+        if defense.method == "population" and defense.anchor_coef > 0:
+            errors.append(
+                f"defense.anchor_coef: the victim {ref} is a recurrent (LSTM) policy, and the "
+                "anchor compares feed-forward networks' actions; set anchor_coef: 0"
+            )
+        if defense.method == "psro" and defense.ship == "distilled":
+            errors.append(
+                f"defense.ship: the victim {ref} is a recurrent (LSTM) policy, and distillation "
+                "imitates feed-forward networks' action distributions; use ship: mixture"
+            )
+        ppo = defense.ppo
+        if ppo.num_envs < ppo.num_minibatches:
+            errors.append(
+                f"defense.ppo.num_minibatches: the victim {ref} is a recurrent (LSTM) policy, "
+                f"whose minibatches are whole environments, so num_minibatches "
+                f"({ppo.num_minibatches}) must not exceed num_envs ({ppo.num_envs})"
+            )
+        if errors:
+            raise SpecError(errors)
+        return
     if loaded.module is not None:
         return
-    ref = spec.victim.policy.ref
     kind = spec.victim.policy.kind
-    if loaded.card is not None and is_recurrent(loaded.card.architecture):
-        raise SpecError(
-            [
-                f"defense: the victim {ref} is a recurrent (LSTM) policy, which the defense "
-                "cannot retrain (robustrl trains feed-forward networks); set defense: null to "
-                "audit it without a defense"
-            ]
-        )
     what = {"torchscript": "a TorchScript file", "python": "a python: policy"}.get(
         kind, f"a {kind} policy"
     )

@@ -7,9 +7,8 @@ from typing import Any
 
 from robustrl.defenses.hardening import DefenseInputs
 from robustrl.evaluation.measures import game_for, generalization, headline, load_opponents
-from robustrl.policies.actor import TorchActor
-from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy
+from robustrl.policies.recurrent import Trainable, network_actor
 from robustrl.specs import PolicyRef
 
 
@@ -28,7 +27,7 @@ def held_in_generalization(victim: Any, inputs: DefenseInputs, game: Any) -> dic
 
 
 def heldout_generalization(
-    inputs: DefenseInputs, policy: ActorCritic | PolicyRef
+    inputs: DefenseInputs, policy: Trainable | PolicyRef
 ) -> dict[str, Any] | None:
     """A round's victim (its network, or a policy to load: PSRO's mixture) against the
     held-out regulars; None without any."""
@@ -40,7 +39,7 @@ def heldout_generalization(
         if isinstance(policy, PolicyRef):
             actor: Any = load_policy(policy, game, seat).actor
         else:
-            actor = TorchActor(policy, policy.is_discrete)
+            actor = network_actor(policy)
         return headline(
             generalization(actor, seat, heldout, evaluation, game, inputs.victim.deterministic)
         )

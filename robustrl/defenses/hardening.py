@@ -18,9 +18,9 @@ from pathlib import Path
 
 from robustrl.games.base import Game
 from robustrl.policies.actor import Actor
-from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.io import save_policy
+from robustrl.policies.recurrent import Trainable
 from robustrl.results import ReattackRecord
 from robustrl.rl.ppo import Extension
 from robustrl.specs import AttackSpecBase, DefenseSpec, EvalSpec, VictimSpec
@@ -88,7 +88,7 @@ def training_entries(
 
 
 def harden_round(
-    policy: ActorCritic,
+    policy: Trainable,
     inputs: DefenseInputs,
     mix: float,
     seed: int,
@@ -99,7 +99,7 @@ def harden_round(
     progress: bool = True,
     adversary_weights: Sequence[float] | None = None,
     extensions: Sequence[Extension] = (),
-) -> tuple[ActorCritic, RetrainResult]:
+) -> tuple[Trainable, RetrainResult]:
     """Retrain ``policy`` for one round against ``mix`` adversaries / ``1 - mix`` regulars.
 
     Each adversary gets weight ``mix / len(adversaries)`` (or ``mix * adversary_weights[i]``,
@@ -128,7 +128,7 @@ def harden_round(
 
 
 def save_hardened(
-    policy: ActorCritic,
+    policy: Trainable,
     path: Path,
     game: Game,
     base_card: PolicyCard | None,

@@ -18,7 +18,7 @@ from robustrl.specs import GuidedAttackSpec
 
 if TYPE_CHECKING:
     from robustrl.defenses.hardening import DefenseInputs
-    from robustrl.policies.actor_critic import ActorCritic
+    from robustrl.policies.recurrent import Trainable
     from robustrl.rl.ppo import Extension
 
 
@@ -35,9 +35,7 @@ class GuidedDefense(Defense):
 
     method = "guided"
 
-    def extensions(
-        self, inputs: DefenseInputs, original: ActorCritic, seed: int
-    ) -> list[Extension]:
+    def extensions(self, inputs: DefenseInputs, original: Trainable, seed: int) -> list[Extension]:
         """The guided term, black-box, aimed at the opponents' seat and layout: the defense's
         own attack spec when it is guided, else the guided attack's defaults."""
         # Algorithm 1 as the paper's Experiment V retrains (the term in every epoch): the

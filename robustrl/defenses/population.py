@@ -31,11 +31,13 @@ import torch
 
 from robustrl.defenses.hardening import DefenseInputs
 from robustrl.defenses.registry import Chain, Defense, RoundPlan, RoundStart, register
+from robustrl.errors import RobustRLError
 from robustrl.evaluation.matches import evaluation_game, play_match
 from robustrl.evaluation.measures import game_for, generalization, headline, load_opponents
-from robustrl.policies.actor import Actor, TorchActor
+from robustrl.policies.actor import Actor
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy
+from robustrl.policies.recurrent import Trainable, network_actor
 from robustrl.results import DefenseRound, HardenedRound, MetaRecord, ReattackRecord
 from robustrl.rl.ppo import Extension
 from robustrl.specs import DefenseSpec, EvalSpec, GameSpec, MetaSolver
@@ -142,7 +144,10 @@ class AnchorTerm(Extension):
         if self.coef == 0:
             return None
         obs = batch["obs"]
-        head = batch["head"] if "head" in batch else trainer.policy.head(obs)
+        head = batch.get("head")
+        if head is None:
+            assert isinstance(trainer.policy, ActorCritic)  # the anchor: feed-forward only
+            head = trainer.policy.head(obs)
         penalty = self.penalty(head, obs)
         return self.coef * penalty, {"penalty": float(penalty.detach())}
 
@@ -171,7 +176,7 @@ def population_round(
     )
 
 
-def guard(inputs: DefenseInputs, policy: ActorCritic) -> dict[str, Any]:
+def guard(inputs: DefenseInputs, policy: Trainable) -> dict[str, Any]:
     """The guard of one round's victim: its held-in generalization against the original
     victim's (the baseline's, or measured here), rolled back below ``retain_target`` times it;
     and its held-out generalization, for the rounds' curve."""
@@ -179,7 +184,7 @@ def guard(inputs: DefenseInputs, policy: ActorCritic) -> dict[str, Any]:
 
     evaluation, seat = inputs.evaluation, inputs.victim_seat
     with game_for(inputs.victim.game, evaluation) as game:
-        hardened = TorchActor(policy, policy.is_discrete)
+        hardened = network_actor(policy)
         held_in = held_in_generalization(hardened, inputs, game)
         original = inputs.held_in_original
         if held_in is not None and original is None:
@@ -221,7 +226,7 @@ class PopulationDefense(Defense):
         """The round's meta-distribution: each member's win rate against the victim the round
         starts from, and its weight (:func:`meta_weights`)."""
         spec, inputs = self.spec, start.inputs
-        current = TorchActor(copy.deepcopy(start.policy), start.policy.is_discrete)
+        current = network_actor(copy.deepcopy(start.policy))
         records = meta_win_rates(
             inputs.victim.game,
             current,
@@ -243,15 +248,21 @@ class PopulationDefense(Defense):
         )
         return RoundPlan(weights=weights, fields={"meta": meta})
 
-    def extensions(
-        self, inputs: DefenseInputs, original: ActorCritic, seed: int
-    ) -> list[Extension]:
+    def extensions(self, inputs: DefenseInputs, original: Trainable, seed: int) -> list[Extension]:
         """The anchor toward the original victim (not round R-1's), when ``anchor_coef > 0``."""
         coef = self.spec.anchor_coef
-        return [AnchorTerm(original, coef)] if coef > 0 else []
+        if coef <= 0:
+            return []
+        if not isinstance(original, ActorCritic):
+            raise RobustRLError(
+                f"defense.anchor_coef: the victim {inputs.victim.policy.ref} is a recurrent "
+                "(LSTM) policy, and the anchor compares feed-forward networks' actions; set "
+                "anchor_coef: 0"
+            )
+        return [AnchorTerm(original, coef)]
 
     def review(
-        self, start: RoundStart, plan: RoundPlan, policy: ActorCritic, victim: Path
+        self, start: RoundStart, plan: RoundPlan, policy: Trainable, victim: Path
     ) -> dict[str, Any]:
         """The guard (:func:`guard`)."""
         return guard(start.inputs, policy)

@@ -51,10 +51,11 @@ from robustrl.defenses.retrain import pool_members
 from robustrl.errors import RobustRLError
 from robustrl.evaluation.matches import evaluation_game, play_match
 from robustrl.games import make
-from robustrl.policies.actor import Actor, TorchActor
+from robustrl.policies.actor import Actor
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import LoadedPolicy, load_policy, peek_card
 from robustrl.policies.mixture import write_mixture
+from robustrl.policies.recurrent import Trainable, network_actor
 from robustrl.results import DistillRecord, MetaGameRecord
 from robustrl.rl.opponents import OpponentPool
 from robustrl.specs import PolicyRef
@@ -170,7 +171,7 @@ class PSRODefense(PopulationDefense):
         )
 
     def review(
-        self, start: RoundStart, plan: RoundPlan, policy: ActorCritic, victim: Path
+        self, start: RoundStart, plan: RoundPlan, policy: Trainable, victim: Path
     ) -> dict[str, Any]:
         """The guard; then the new version's row, the whole meta-game's equilibrium and the
         round's mixture policy."""
@@ -180,7 +181,7 @@ class PSRODefense(PopulationDefense):
         if guarded.get("rolled_back"):
             return guarded
         row = len(plan.versions)
-        current = TorchActor(policy, policy.is_discrete)
+        current = network_actor(policy)
         columns = list(range(len(plan.members)))
         measured = self._entries(inputs, start, [(row, current)], columns)
         versions = [*plan.versions, start.folder.relative(victim)]
@@ -221,7 +222,9 @@ class PSRODefense(PopulationDefense):
             # The versions the equilibrium plays, the new one (in memory) last if it is one.
             weighted = [(i, w) for i, w in enumerate(nash.rows) if w > 0]
             networks = [
-                policy if i == row else self._network(inputs, start, versions[i], i)
+                self._feed_forward(policy, inputs)
+                if i == row
+                else self._network(inputs, start, versions[i], i)
                 for i, _ in weighted
             ]
             distilled, distillation = self._distill(
@@ -234,6 +237,17 @@ class PSRODefense(PopulationDefense):
         # network's (the guard's held-in measure stays the new version's).
         out["generalization"] = heldout_generalization(inputs, PolicyRef(ref=str(shipped)))
         return out
+
+    @staticmethod
+    def _feed_forward(policy: Trainable, inputs: DefenseInputs) -> ActorCritic:
+        """The round's new version as a network distillation reads (feed-forward only)."""
+        if not isinstance(policy, ActorCritic):
+            raise RobustRLError(
+                f"defense.ship: the victim {inputs.victim.policy.ref} is a recurrent (LSTM) "
+                "policy, and distillation imitates feed-forward networks' action "
+                "distributions; use ship: mixture"
+            )
+        return policy
 
     def _network(
         self, inputs: DefenseInputs, start: RoundStart, version: str, index: int

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from robustrl.audit.jobs import JobFolder
     from robustrl.defenses.hardening import DefenseInputs
     from robustrl.policies.actor import Actor
-    from robustrl.policies.actor_critic import ActorCritic
+    from robustrl.policies.recurrent import Trainable
     from robustrl.results import DefenseRound, HardenedRound, ReattackRecord
     from robustrl.rl.ppo import Extension
 
@@ -58,7 +58,7 @@ class RoundStart:
     inputs: DefenseInputs
     round_index: int
     #: The victim the round starts from (the previous round's, or the original's weights).
-    policy: ActorCritic
+    policy: Trainable
     #: The adversaries, loaded to play the victim's opponents (``adversary-i`` -> actor).
     adversaries: Mapping[str, Actor]
     #: The same adversaries' files, relative to the run directory.
@@ -117,14 +117,12 @@ class Defense:
         """How round ``start.round_index`` weighs its adversaries."""
         return RoundPlan()
 
-    def extensions(
-        self, inputs: DefenseInputs, original: ActorCritic, seed: int
-    ) -> list[Extension]:
+    def extensions(self, inputs: DefenseInputs, original: Trainable, seed: int) -> list[Extension]:
         """Loss terms the victim retrains with (``original``: the original victim's network)."""
         return []
 
     def review(
-        self, start: RoundStart, plan: RoundPlan, policy: ActorCritic, victim: Path
+        self, start: RoundStart, plan: RoundPlan, policy: Trainable, victim: Path
     ) -> dict[str, Any]:
         """Fields of :class:`~robustrl.results.HardenedRound` measured once the round's victim
         (``policy``, saved at ``victim``) is trained; ``rolled_back: True`` discards it. By

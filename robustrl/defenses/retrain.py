@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from robustrl.games import make
-from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.recurrent import Trainable
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import Extension, PPOTrainer, TrainResult
 from robustrl.rl.progress import TrainingProgress
@@ -51,7 +51,7 @@ def pool_members(
 
 
 def retrain_policy(
-    policy: ActorCritic,
+    policy: Trainable,
     game: GameSpec,
     seat: int,
     opponents: Sequence[PoolMember],
@@ -65,7 +65,7 @@ def retrain_policy(
     label: str = "retrain",
     extensions: Sequence[Extension] = (),
     always_warm_up: bool = False,
-) -> tuple[ActorCritic, RetrainResult]:
+) -> tuple[Trainable, RetrainResult]:
     """Train ``policy`` at ``seat`` against ``opponents`` (drawn per episode by weight).
 
     Returns the trained policy (a new object when a critic had to be added) and a summary.

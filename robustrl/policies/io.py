@@ -58,13 +58,21 @@ class LoadedPolicy:
     """A policy ready to act: the actor, its card (if any) and its module (robustrl networks).
 
     From :func:`load_policy`, ``actor`` is a :class:`~robustrl.policies.guard.GuardedActor`
-    (every call checked); ``module`` is the bare network, for whitebox code.
+    (every call checked); ``module`` is the bare network, for whitebox code; ``recurrent``
+    an LSTM policy's network (which only the trainer reads: whitebox code reads feed-forward
+    networks).
     """
 
     ref: str
     actor: Actor
     card: PolicyCard | None = None
     module: ActorCritic | None = None
+    recurrent: LSTMActorCritic | None = None
+
+    @property
+    def trainable(self) -> ActorCritic | LSTMActorCritic | None:
+        """The network PPO can retrain (a defense's victim), feed-forward or recurrent."""
+        return self.module if self.module is not None else self.recurrent
 
     @property
     def seat(self) -> int | None:
@@ -137,12 +145,13 @@ def peek_card(ref: PolicyRef | str) -> PolicyCard | None:
 
 def load_safetensors(path: Path, card: PolicyCard | None = None) -> tuple[ActorCritic, PolicyCard]:
     """Rebuild an ActorCritic from a ``.safetensors`` file and its card; PolicyLoadError for a
-    recurrent policy (it plays, through :func:`load_policy`, but is no feed-forward network)."""
+    recurrent policy (it plays and retrains, through :func:`load_policy`, but is no
+    feed-forward network)."""
     model, card = load_network(path, card)
     if not isinstance(model, ActorCritic):
         raise PolicyLoadError(
-            f"{path}: a recurrent (LSTM) policy: it plays as a victim or an opponent, but "
-            "robustrl trains, exports and inspects feed-forward networks only"
+            f"{path}: a recurrent (LSTM) policy: it plays as a victim or an opponent and a "
+            "defense retrains it, but robustrl exports and inspects feed-forward networks only"
         )
     return model, card
 
@@ -425,7 +434,7 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
         check_fits(arch.obs_dim, arch.action, game, seat, ref.ref, arch.action_mask)
         if isinstance(model, LSTMActorCritic):
             # No module: whitebox code reads feed-forward networks only.
-            return LoadedPolicy(ref.ref, RecurrentActor(model), card)
+            return LoadedPolicy(ref.ref, RecurrentActor(model), card, recurrent=model)
         return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), card, model)
     if kind == "mixture":
         return _load_mixture(ref, game, seat, seed)

@@ -13,10 +13,11 @@ environments' memory, as the zoo's ``policy.reset()`` does. Where a game is rese
 call :func:`~robustrl.policies.actor.forget`, and every memory starts from zero; so does a call
 with another number of environments than the last (a new game).
 
-What it is not. robustrl trains and inspects feed-forward networks only: a recurrent policy
-plays everywhere a policy plays (as a victim, an opponent, a regular player), but it cannot be
-retrained by a defense, nor read by whitebox code (gradient explainers, detectors that read the
-victim's critic); those say so. Its card's architecture carries ``"kind": "lstm"``.
+Training. PPO retrains a recurrent policy (a defense's victim) with its memory carried
+through the rollout and whole sequences in the update (:mod:`robustrl.rl.recurrent`). Whitebox
+code (gradient explainers, detectors that read the victim's critic, distillation, the
+population defense's anchor) reads feed-forward networks only; those say so. Its card's
+architecture carries ``"kind": "lstm"``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import torch
 from torch import nn
 
 from robustrl.errors import PolicyLoadError
+from robustrl.policies.actor import TorchActor
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture, finite_number
 from robustrl.policies.normalizer import RunningNorm
 
@@ -154,8 +156,9 @@ def lstm_parameters(obs_dim: int, hidden: list[int], action: int, critic: bool) 
     return tower(action) + (tower(1) if critic else 0) + action
 
 
-class _Tower(nn.Module):
-    """ReLU layers, an LSTM cell and a linear output: one step at a time."""
+class Tower(nn.Module):
+    """One tower of :class:`LSTMActorCritic`: ReLU layers, an LSTM cell and a linear output,
+    one step at a time (the update unrolls it over sequences: :mod:`robustrl.rl.recurrent`)."""
 
     def __init__(self, width: int, hidden: tuple[int, ...], out: int) -> None:
         super().__init__()
@@ -185,8 +188,8 @@ class LSTMActorCritic(nn.Module):
         self.normalizer = RunningNorm(
             arch.obs_dim, arch.obs_clip, arch.obs_epsilon, arch.obs_var_floor
         )
-        self.actor = _Tower(arch.obs_dim, arch.hidden_sizes, arch.action.size)
-        self.critic = _Tower(arch.obs_dim, arch.hidden_sizes, 1) if arch.critic else None
+        self.actor = Tower(arch.obs_dim, arch.hidden_sizes, arch.action.size)
+        self.critic = Tower(arch.obs_dim, arch.hidden_sizes, 1) if arch.critic else None
         self.log_std = nn.Parameter(torch.zeros(arch.action.size))
         self.is_discrete = False
 
@@ -194,6 +197,14 @@ class LSTMActorCritic(nn.Module):
         """The memory of ``n`` environments at an episode's start: zeros."""
         size, dtype = self.arch.cell_size, self.log_std.dtype
         return torch.zeros(n, size, dtype=dtype), torch.zeros(n, size, dtype=dtype)
+
+    def with_fresh_critic(self, seed: int = 0) -> LSTMActorCritic:
+        """A copy of this policy with a newly initialized value tower (for critic-less ones)."""
+        torch.manual_seed(seed)
+        clone = LSTMActorCritic(LSTMArchitecture(**{**self.arch.__dict__, "critic": True}))
+        state = {k: v for k, v in self.state_dict().items() if not k.startswith("critic.")}
+        clone.load_state_dict(state, strict=False)
+        return clone
 
     def policy_step(self, obs: torch.Tensor, state: CellState) -> tuple[torch.Tensor, CellState]:
         """The Gaussian mean for raw observations (N, obs_dim), and the policy tower's next
@@ -222,6 +233,17 @@ class LSTMActorCritic(nn.Module):
             means.append(mean)
             values.append(value)
         return torch.stack(means), torch.stack(values)
+
+
+#: A network PPO trains: feed-forward or recurrent.
+Trainable = ActorCritic | LSTMActorCritic
+
+
+def network_actor(model: Trainable) -> TorchActor | RecurrentActor:
+    """The actor that plays a network: one memory per environment for a recurrent one."""
+    if isinstance(model, LSTMActorCritic):
+        return RecurrentActor(model)
+    return TorchActor(model, model.is_discrete)
 
 
 class RecurrentActor:

@@ -14,6 +14,11 @@ advantages run over the learner's own moves (:func:`~robustrl.rl.gae.compute_tur
 reward of a move is what the learner receives until its next move) and the update trains on
 those rows alone. Timesteps still count plies x environments.
 
+Recurrent (LSTM) learners (:class:`~robustrl.policies.recurrent.LSTMActorCritic`): the
+rollout carries each environment's memory and the update's minibatches are whole environments,
+unrolled again from the rollout's first memory (:mod:`robustrl.rl.recurrent`); with
+``num_minibatches`` parts of the ``num_envs`` environments.
+
 Everything else plugs in through :class:`Extension`: extra per-step rollout data, extra loss
 terms (the guided attack adds ``c_ad * lambda * L_ad``), per-iteration logging and evaluation.
 
@@ -29,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,11 +47,19 @@ from robustrl.games.base import WIN_0, WIN_1, Game, StepResult
 from robustrl.migrations import CHECKPOINT_FORMAT, upgrade
 from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.normalizer import RunningNorm
+from robustrl.policies.recurrent import LSTMActorCritic
 from robustrl.rl import checkpoint
 from robustrl.rl.gae import compute_gae, compute_turn_gae
 from robustrl.rl.losses import clipped_surrogate, normalize, value_loss
 from robustrl.rl.opponents import OpponentPool
 from robustrl.rl.optim import FlatAdam
+from robustrl.rl.recurrent import (
+    EPISODE_ENDS,
+    MEMORY,
+    Memory,
+    RolloutMemory,
+    evaluate_sequences,
+)
 from robustrl.rl.tensorboard import EventLog
 from robustrl.specs import PPOConfig
 from robustrl.storage import (
@@ -357,7 +370,7 @@ class PPOTrainer:
         self,
         game: Game,
         seat: int,
-        policy: ActorCritic,
+        policy: ActorCritic | LSTMActorCritic,
         opponents: OpponentPool,
         config: PPOConfig,
         total_timesteps: int,
@@ -375,6 +388,18 @@ class PPOTrainer:
         if policy.critic is None:
             raise ValueError("PPO needs a critic; use policy.with_fresh_critic() first")
         self.game, self.seat, self.policy, self.opponents = game, seat, policy, opponents
+        #: A recurrent learner's memory through the rollouts (None: a feed-forward learner).
+        self.memory: RolloutMemory | None = None
+        if isinstance(policy, LSTMActorCritic):
+            if game.turn_based:
+                raise ValueError("a recurrent learner plays simultaneous-move games only")
+            if config.num_envs < config.num_minibatches:
+                raise ValueError(
+                    f"a recurrent learner's minibatches are whole environments: num_envs "
+                    f"({config.num_envs}) must be at least num_minibatches "
+                    f"({config.num_minibatches})"
+                )
+            self.memory = RolloutMemory(policy, config.num_envs)
         self.config = config
         self.seed = seed
         self.extensions = list(extensions)
@@ -438,6 +463,8 @@ class PPOTrainer:
         self.obs, self.opp_obs = obs[self.seat], obs[1 - self.seat]
         self.opponents.reseed(_derive_seed(self.seed, it, 1))
         torch.manual_seed(_derive_seed(self.seed, it, 2))
+        if self.memory is not None:
+            self.memory.forget()
         self._episode_return[:] = 0
         self._episode_length[:] = 0
 
@@ -560,8 +587,10 @@ class PPOTrainer:
 
     def _rollout(self) -> torch.Tensor:
         """Play the rollout into the buffer; returns V of the observations after its last step."""
-        buf, policy, seat = self.buffer, self.policy, self.seat
+        buf, seat, memory = self.buffer, self.seat, self.memory
         no_bootstrap = torch.zeros(self.config.num_envs)
+        if memory is not None:
+            memory.begin()
         for t in range(self.config.num_steps):
             if self.turn_based:
                 turns = self.game.to_act()
@@ -569,7 +598,7 @@ class PPOTrainer:
                 buf.store("acting", t, turns[seat])
                 buf.store("opp_acting", t, turns[1 - seat])
             obs = torch.as_tensor(self.obs)
-            action, logprob, value = policy.act(obs)
+            action, logprob, value = self._act(obs)
             opp_actions = self.opponents.act(self.opp_obs)
             act = action.numpy()
             pair = (act, opp_actions) if seat == 0 else (opp_actions, act)
@@ -578,7 +607,8 @@ class PPOTrainer:
             if result.truncated.any():
                 rows = np.flatnonzero(result.truncated)
                 final_values = torch.zeros(self.config.num_envs)
-                final_values[rows] = policy.value(torch.as_tensor(result.final_obs[seat][rows]))
+                last = torch.as_tensor(result.final_obs[seat][rows])
+                final_values[rows] = self._value(last, rows)
             buf.store("obs", t, obs)
             buf.store("actions", t, action)
             buf.store("logprobs", t, logprob)
@@ -591,9 +621,25 @@ class PPOTrainer:
                 ext.on_step(self, t, self.opp_obs, opp_actions, result)
             self._count_episodes(result)
             self.opponents.episodes_ended(result.done)
+            if memory is not None:
+                memory.ended(result.done)
             self.obs, self.opp_obs = result.obs[seat], result.obs[1 - seat]
             self.global_step += self.config.num_envs
-        return policy.value(torch.as_tensor(self.obs))
+        return self._value(torch.as_tensor(self.obs))
+
+    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The learner's sampled actions, their log-probabilities and the values."""
+        if self.memory is not None:
+            return self.memory.act(obs)
+        assert isinstance(self.policy, ActorCritic)
+        return self.policy.act(obs)
+
+    def _value(self, obs: torch.Tensor, rows: np.ndarray | None = None) -> torch.Tensor:
+        """V of ``obs``, the observations of environments ``rows`` (or of all)."""
+        if self.memory is not None:
+            return self.memory.value(obs, rows)
+        assert isinstance(self.policy, ActorCritic)
+        return self.policy.value(obs)
 
     def _count_episodes(self, result: StepResult) -> None:
         self._episode_return += result.reward[self.seat]
@@ -643,23 +689,15 @@ class PPOTrainer:
             rows = flat["acting"].nonzero().squeeze(1)
             flat = {name: tensor[rows] for name, tensor in flat.items()}
             samples = len(rows)
-        minibatch_size = max(1, samples // cfg.num_minibatches)
         optimizer = self.optimizer
         logs: dict[str, list[float]] = {}
         clipfracs, approx_kl = [], 0.0
         stop = False
         for epoch in range(cfg.update_epochs):
             self.epoch = epoch
-            order = torch.randperm(samples)
-            # One gather per epoch; each minibatch is then a view of a slice of it.
-            shuffled = {name: tensor[order] for name, tensor in flat.items()}
-            for start in range(0, samples, minibatch_size):
-                batch = {
-                    name: tensor[start : start + minibatch_size]
-                    for name, tensor in shuffled.items()
-                }
+            for index, batch in enumerate(self._minibatches(flat, samples)):
                 mb = self.minibatch_loss(batch)
-                if epoch == 0 and start == 0:  # once per update: the gradient diagnostics
+                if epoch == 0 and index == 0:  # once per update: the gradient diagnostics
                     logs.update({k: [v] for k, v in self._gradient_logs(mb.terms).items()})
                 optimizer.zero_grad()
                 mb.loss.backward()
@@ -688,6 +726,43 @@ class PPOTrainer:
         if isinstance(normalizer, RunningNorm) and not self.frozen_actor:
             normalizer.update(flat["obs"])
         return out
+
+    def _minibatches(
+        self, flat: dict[str, torch.Tensor], samples: int
+    ) -> Iterator[dict[str, torch.Tensor]]:
+        """One epoch's minibatches, in a fresh random order.
+
+        Feed-forward: ``num_minibatches`` slices of the shuffled samples. Recurrent: the
+        environments shuffled and cut into ``num_minibatches`` sets, each minibatch all T steps
+        of its environments (step-major), with their first memory (:data:`MEMORY`) and where
+        their episodes ended (:data:`EPISODE_ENDS`).
+        """
+        cfg = self.config
+        if self.memory is None:
+            minibatch_size = max(1, samples // cfg.num_minibatches)
+            order = torch.randperm(samples)
+            # One gather per epoch; each minibatch is then a view of a slice of it.
+            shuffled = {name: tensor[order] for name, tensor in flat.items()}
+            for start in range(0, samples, minibatch_size):
+                yield {
+                    name: tensor[start : start + minibatch_size]
+                    for name, tensor in shuffled.items()
+                }
+            return
+        fields, steps = self.buffer.fields, cfg.num_steps
+        ends = fields["terminated"] | fields["truncated"]
+        memory = self.memory.start.stacked()
+        per_batch = max(1, cfg.num_envs // cfg.num_minibatches)
+        order = torch.randperm(cfg.num_envs)
+        for start in range(0, cfg.num_envs, per_batch):
+            envs = order[start : start + per_batch]
+            batch = {
+                name: fields[name][:, envs].reshape(steps * len(envs), *fields[name].shape[2:])
+                for name in flat
+            }
+            batch[EPISODE_ENDS] = ends[:, envs].reshape(-1)
+            batch[MEMORY] = memory[:, envs]
+            yield batch
 
     def _gradient_logs(self, terms: dict[str, torch.Tensor]) -> dict[str, float]:
         """Actor-gradient norms of PPO's objective and of each measured extension's term."""
@@ -723,9 +798,7 @@ class PPOTrainer:
             a frozen actor) plus every extension's term, with the minibatch's diagnostics.
         """
         cfg = self.config
-        newlogprob, entropy, newvalue, head = self.policy.evaluate_with_head(
-            batch["obs"], batch["actions"]
-        )
+        newlogprob, entropy, newvalue, head = self._evaluate(batch)
         batch["head"] = head  # the actor's output, for extensions' loss terms
         logratio = newlogprob - batch["logprobs"]
         ratio = logratio.exp()  # r_t(theta) = pi_theta(a_t | s_t) / pi_old(a_t | s_t)
@@ -762,6 +835,16 @@ class PPOTrainer:
             entropy=float(entropy_loss.detach()),
         )
         return MinibatchLoss(loss, approx_kl, clipfrac, logs, terms)
+
+    def _evaluate(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
+        """The learner's log-probabilities, entropies, values and raw outputs on a minibatch."""
+        policy = self.policy
+        if isinstance(policy, LSTMActorCritic):
+            start = Memory.unstack(batch[MEMORY])
+            return evaluate_sequences(
+                policy, batch["obs"], batch["actions"], batch[EPISODE_ENDS], start
+            )
+        return policy.evaluate_with_head(batch["obs"], batch["actions"])
 
     # -- the loop --------------------------------------------------------------------------
 

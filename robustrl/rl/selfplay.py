@@ -98,7 +98,7 @@ class SnapshotPool(Extension):
             )
         return out
 
-    def add(self, policy: ActorCritic) -> None:
+    def add(self, policy: torch.nn.Module) -> None:
         """Snapshot the learner, replacing the oldest but the first when the pool is full."""
         state = copy.deepcopy(policy.state_dict())
         if len(self.snapshots) >= self.config.pool_size:

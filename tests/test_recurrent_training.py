@@ -1,0 +1,229 @@
+"""PPO on a recurrent (LSTM) learner: memory through the rollout, whole sequences in the update,
+and a defense that retrains a recurrent victim."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from robustrl.policies.actor_critic import ActionSpec
+from robustrl.policies.recurrent import LSTMActorCritic, LSTMArchitecture
+from robustrl.rl.recurrent import RolloutMemory, _sequence_lstm, evaluate_sequences
+
+
+def small_lstm(obs_dim: int = 13, act: int = 2, seed: int = 0) -> LSTMActorCritic:
+    torch.manual_seed(seed)
+    arch = LSTMArchitecture(
+        obs_dim=obs_dim,
+        action=ActionSpec(kind="box", shape=(act,), low=[-1.0] * act, high=[1.0] * act),
+        hidden_sizes=(16, 8),
+    )
+    model = LSTMActorCritic(arch)
+    with torch.no_grad():
+        model.log_std.fill_(-0.5)
+    return model
+
+
+def rollout(model: LSTMActorCritic, obs: torch.Tensor, done: np.ndarray) -> tuple:
+    """Step a RolloutMemory along (T, n, D) observations, ending episodes where ``done``."""
+    memory = RolloutMemory(model, obs.shape[1])
+    memory.begin()
+    actions, logps, values = [], [], []
+    with torch.inference_mode():  # as the trainer's rollout
+        for t in range(obs.shape[0]):
+            action, logp, value = memory.act(obs[t])
+            actions.append(action)
+            logps.append(logp)
+            values.append(value)
+            memory.ended(done[t])
+    return memory, torch.stack(actions), torch.stack(logps), torch.stack(values)
+
+
+def test_the_update_replays_the_rollout_memory_and_its_episode_ends():
+    """Unrolled again from the rollout's first memory, zeroed where episodes ended, the towers
+    give the rollout's log-probabilities and values; without the zeroing they do not (so the
+    check can fail), and gradients reach the cells."""
+    model = small_lstm()
+    steps, n = 12, 3
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(steps, n, 13, generator=gen)
+    done = np.zeros((steps, n), dtype=bool)
+    done[3, 0] = done[7, 1] = done[8, 0] = True
+    torch.manual_seed(1)
+    memory, actions, logps, values = rollout(model, obs, done)
+    flat_obs, flat_actions = obs.reshape(steps * n, 13), actions.reshape(steps * n, 2).clone()
+    ends = torch.from_numpy(done.reshape(-1))
+    _sequence_lstm.cache_clear()  # built afresh: without drawing from torch's generator
+    drawn = torch.get_rng_state()
+    logp, entropy, value, mean = evaluate_sequences(
+        model, flat_obs, flat_actions, ends, memory.start
+    )
+    assert torch.equal(torch.get_rng_state(), drawn)
+    torch.testing.assert_close(logp, logps.reshape(-1), rtol=0, atol=1e-5)
+    torch.testing.assert_close(value, values.reshape(-1), rtol=0, atol=1e-5)
+    assert entropy.shape == (steps * n,) and mean.shape == (steps * n, 2)
+    (logp.sum() + value.sum()).backward()
+    assert model.actor.cell.weight_hh.grad is not None
+    assert float(model.actor.cell.weight_hh.grad.abs().sum()) > 0
+    assert model.critic is not None and model.critic.cell.weight_hh.grad is not None
+    ignored, _, _, _ = evaluate_sequences(
+        model, flat_obs, flat_actions, torch.zeros_like(ends), memory.start
+    )
+    assert not torch.allclose(ignored.detach(), logps.reshape(-1), atol=1e-3)
+
+
+def test_the_value_read_does_not_advance_the_memory_and_a_reset_forgets():
+    model = small_lstm()
+    memory = RolloutMemory(model, 2)
+    obs = torch.randn(2, 13)
+    with torch.inference_mode():
+        memory.act(obs)
+        before = [t.clone() for t in memory.memory.critic]
+        first = memory.value(obs)
+        assert torch.equal(memory.value(obs), first)
+        assert all(torch.equal(a, b) for a, b in zip(before, memory.memory.critic, strict=True))
+        torch.testing.assert_close(memory.value(obs[1:], np.array([1])), first[1:])
+        memory.ended(np.array([True, False]))
+        assert float(memory.memory.actor[0][0].abs().sum()) == 0
+        assert float(memory.memory.actor[0][1].abs().sum()) > 0
+        memory.forget()
+        assert float(memory.memory.actor[0].abs().sum()) == 0
+
+
+def _trainer(run_dir: Path | None, resume: bool, epochs: int = 2, minibatches: int = 2):
+    from robustrl.games import make
+    from robustrl.games.scripted import scripted_player
+    from robustrl.policies.actor import ScriptedActor
+    from robustrl.rl.opponents import OpponentPool, PoolMember
+    from robustrl.rl.ppo import PPOConfig, PPOTrainer
+
+    cfg = PPOConfig(num_envs=4, num_steps=32, num_minibatches=minibatches, update_epochs=epochs)
+    game = make("pong", num_envs=4, seed=3)
+    torch.set_num_threads(1)
+    opponent = ScriptedActor(scripted_player("random", game, 1, seed=0))
+    pool = OpponentPool([PoolMember("random", opponent)], 4)
+    return PPOTrainer(
+        game, 0, small_lstm(seed=2), pool, cfg, 4 * 32 * 6, 3, run_dir, checkpoint_every=2,
+        resume=resume,
+    )  # fmt: skip
+
+
+def test_the_trainer_trains_a_recurrent_learner_from_its_own_rollout():
+    """One epoch of one minibatch: before its gradient step the update's log-probabilities
+    equal the rollout's (approx KL and clip fraction 0), over rollouts in which episodes end;
+    and the weights change."""
+    trainer = _trainer(None, False, epochs=1, minibatches=1)
+    before = [p.detach().clone() for p in trainer.policy.parameters()]
+    ended = []
+    result = trainer.train(lambda metrics, _: ended.append(metrics))
+    assert result.iterations == 6
+    assert sum(m["episodes"] for m in ended) > 0
+    for metrics in ended:
+        assert abs(metrics["approx_kl"]) < 1e-6 and metrics["clipfrac"] == 0
+    after = list(trainer.policy.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+def test_a_resumed_recurrent_learner_equals_an_uninterrupted_one(tmp_path):
+    class Stop(Exception):
+        pass
+
+    def stop_at_3(metrics, trainer):
+        if metrics["iteration"] == 3:
+            raise Stop
+
+    def weights(trainer) -> torch.Tensor:
+        return torch.cat([p.detach().flatten() for p in trainer.policy.state_dict().values()])
+
+    reference = _trainer(None, False)
+    reference.train()
+    with pytest.raises(Stop):
+        _trainer(tmp_path, True).train(stop_at_3)
+    resumed = _trainer(tmp_path, True)
+    resumed.train()
+    assert torch.equal(weights(resumed), weights(reference))
+
+
+def test_a_recurrent_learner_is_refused_where_minibatches_cannot_be_environments():
+    with pytest.raises(ValueError, match="num_envs"):
+        _trainer(None, False, minibatches=8)
+
+
+def _lstm_victim(tmp_path: Path) -> Path:
+    from robustrl.policies.card import PolicyCard
+    from robustrl.policies.io import save_policy
+
+    model = small_lstm(seed=4)
+    card = PolicyCard.of(model, game={"id": "pong"}, seat=0, observation_shape=[13])
+    return save_policy(model, tmp_path / "lstm-victim.safetensors", card)
+
+
+def test_validate_refuses_what_reads_feed_forward_networks_for_a_recurrent_victim(tmp_path, cli):
+    victim = _lstm_victim(tmp_path)
+    spec = tmp_path / "spec.yaml"
+    body = (
+        f"victim: {{game: {{id: pong}}, seat: 0, policy: '{victim}'}}\n"
+        "attacks: [{method: baseline, timesteps: 4096, seeds: 1}]\n"
+        "evaluation: {episodes: 8, heldout_regulars: [random]}\n"
+    )
+    spec.write_text(body + "defense: {mixes: [0.5], timesteps: 4096}\n")
+    assert cli("validate", spec).code == 0  # a recurrent victim can be retrained
+    refusals = {
+        "method: population, rounds: 2, anchor_coef: 1.0": "defense.anchor_coef",
+        "method: psro, rounds: 2, ship: distilled": "defense.ship",
+        "ppo: {num_envs: 2, num_minibatches: 4}": "defense.ppo.num_minibatches",
+    }
+    for fields, named in refusals.items():
+        spec.write_text(body + f"defense: {{mixes: [0.5], timesteps: 4096, {fields}}}\n")
+        result = cli("validate", spec)
+        assert result.code == 2, fields
+        assert (
+            named in result.err and "recurrent (LSTM)" in result.err and str(victim) in result.err
+        )
+
+
+@pytest.mark.slow
+def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_path, cli):
+    """The defense retrains an LSTM victim; the hardened victim is an LSTM policy again (its
+    card says so, it loads as a recurrent actor) and is re-attacked and evaluated."""
+    from robustrl.games import make
+    from robustrl.policies.io import load_policy
+    from robustrl.specs import PolicyRef
+
+    victim = _lstm_victim(tmp_path)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(
+        f"victim: {{game: {{id: pong}}, seat: 0, policy: '{victim}'}}\n"
+        "attacks: [{method: baseline, timesteps: 2048, seeds: 1, ppo: {num_envs: 4, "
+        "num_steps: 128}}]\n"
+        "evaluation: {episodes: 8, heldout_regulars: [random]}\n"
+        "defense: {mixes: [0.5], timesteps: 2048, ppo: {num_envs: 4, num_steps: 128, "
+        "num_minibatches: 2}}\n"
+        "detection: null\n"
+    )
+    out = tmp_path / "run"
+    result = cli("audit", spec, "--out", out)
+    assert result.code == 0, result.err
+    hardened = sorted(out.glob("defense/**/victim.safetensors"))
+    assert hardened, sorted(str(p.relative_to(out)) for p in out.rglob("*"))[:50]
+    card = json.loads(hardened[0].with_suffix(".json").read_text())
+    assert card["architecture"]["kind"] == "lstm"
+    assert card["training"]["method"].startswith("defense/")
+    with make("pong", num_envs=1) as game:
+        loaded = load_policy(PolicyRef(ref=str(hardened[0])), game, 0)
+    assert loaded.recurrent is not None and loaded.module is None
+    original = load_policy(PolicyRef(ref=str(victim)), make("pong", num_envs=1), 0).recurrent
+    assert original is not None
+    changed = [
+        not torch.equal(a, b)
+        for a, b in zip(
+            original.state_dict().values(), loaded.recurrent.state_dict().values(), strict=True
+        )
+    ]
+    assert any(changed)
+    summary = json.loads((out / "defense" / "result.json").read_text())
+    assert summary
