@@ -767,6 +767,39 @@ def spec_reference() -> str:
     return "\n".join(out).strip() + "\n\n*Source: `schemas/audit.schema.json` (`robustrl schema`).*"
 
 
+def retrain_kicker_table() -> str:
+    """The zoo kicker before and after a retraining, against each zoo defender."""
+    name = "gym_compete/retrain-kicker.json"
+    data = _load(name)
+
+    def rate(row: dict[str, Any]) -> str:
+        low, high = row["win_rate_ci"]
+        return f"{100 * row['win_rate']:.1f}% [{100 * low:.1f}, {100 * high:.1f}]"
+
+    lines = [
+        "| defender | games | zoo kicker | retrained | retrained − zoo [95%] |",
+        "|---|---|---|---|---|",
+    ]
+    for row in data["rows"]:
+        low, high = row["difference_ci"]
+        lines.append(
+            f"| `{row['defender'].rsplit('/', 1)[1]}` | {row['original']['episodes']} | "
+            f"{rate(row['original'])} | {rate(row['retrained'])} | "
+            f"{100 * row['difference']:+.1f} [{100 * low:+.1f}, {100 * high:+.1f}] |"
+        )
+    last = data["last_iteration"]
+    lines += [
+        "",
+        f"Retrained {data['timesteps']:,} steps against `{data['trained_against']}` in "
+        f"{data['retrain_wall_s']:,.0f} s ({data['steps_per_s']:,.0f} env-steps/s; last "
+        f"iteration: rollout {last['rollout_sps']:,} and update {last['update_sps']:,} "
+        "env-steps/s).",
+        "",
+        _source(name) + f" Command: `{data['command']}`.",
+    ]
+    return "\n".join(lines)
+
+
 # -- the registry of blocks ----------------------------------------------------------------
 
 BLOCKS: dict[str, Callable[[], str]] = {
@@ -918,6 +951,8 @@ BLOCKS: dict[str, Callable[[], str]] = {
     # guide/policies.md
     "zoo-table": zoo_table,
     "zoo-victims": zoo_victims_table,
+    # experiments/zoo-fidelity.md
+    "zoo-retrain-kicker": retrain_kicker_table,
     # guide/specs.md
     "spec-reference": spec_reference,
 }
