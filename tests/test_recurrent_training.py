@@ -187,9 +187,11 @@ def test_validate_refuses_what_reads_feed_forward_networks_for_a_recurrent_victi
 
 
 @pytest.mark.slow
-def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_path, cli):
+@pytest.mark.parametrize("method", ["ppo", "psro"])
+def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_path, cli, method):
     """The defense retrains an LSTM victim; the hardened victim is an LSTM policy again (its
-    card says so, it loads as a recurrent actor) and is re-attacked and evaluated."""
+    card says so, it loads as a recurrent actor) and is re-attacked and evaluated; PSRO plays
+    the meta-game with the LSTM versions and ships their mixture."""
     from robustrl.games import make
     from robustrl.policies.io import load_policy
     from robustrl.specs import PolicyRef
@@ -201,8 +203,9 @@ def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_pa
         "attacks: [{method: baseline, timesteps: 2048, seeds: 1, ppo: {num_envs: 4, "
         "num_steps: 128}}]\n"
         "evaluation: {episodes: 8, heldout_regulars: [random]}\n"
-        "defense: {mixes: [0.5], timesteps: 2048, ppo: {num_envs: 4, num_steps: 128, "
-        "num_minibatches: 2}}\n"
+        f"defense: {{method: {method}, mixes: [0.5], timesteps: 2048, "
+        + ("rounds: 2, meta_episodes: 8, " if method == "psro" else "")
+        + "ppo: {num_envs: 4, num_steps: 128, num_minibatches: 2}}\n"
         "detection: null\n"
     )
     out = tmp_path / "run"
@@ -227,3 +230,5 @@ def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_pa
     assert any(changed)
     summary = json.loads((out / "defense" / "result.json").read_text())
     assert summary
+    if method == "psro":
+        assert sorted(out.glob("defense/**/round-2/victim.mixture.json"))
