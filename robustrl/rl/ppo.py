@@ -330,7 +330,9 @@ class PPOTrainer:
 
     :param game: the batched two-player game; its ``num_envs`` must equal ``config.num_envs``.
     :param seat: the seat the learner plays (0 or 1); the opponents play the other one.
-    :param policy: the actor-critic to train, in place; it must have a critic
+    :param policy: the actor-critic to train, in place, feed-forward or recurrent (an
+        :class:`~robustrl.policies.recurrent.LSTMActorCritic`, in a simultaneous-move game
+        with ``num_envs >= num_minibatches``); it must have a critic
         (``policy.with_fresh_critic()`` adds one).
     :param opponents: the pool the other seat's player is drawn from, per episode.
     :param config: the PPO hyperparameters, each field documented in

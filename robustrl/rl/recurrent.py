@@ -41,7 +41,8 @@ EPISODE_ENDS = "episode_ends"
 
 @dataclass
 class Memory:
-    """Both towers' memory for ``n`` environments."""
+    """Both towers' memory for ``n`` environments. Never changed in place: each step makes a
+    new one, so a memory kept for the update stays as it was."""
 
     actor: CellState
     critic: CellState
@@ -59,6 +60,11 @@ class Memory:
     def unstack(cls, tensor: torch.Tensor) -> Memory:
         """The inverse of :meth:`stacked`."""
         return cls((tensor[0], tensor[1]), (tensor[2], tensor[3]))
+
+    def kept(self, keep: torch.Tensor) -> Memory:
+        """This memory times ``keep`` (n, 1): 0 zeroes an environment's, 1 keeps it."""
+        (h, c), (hv, cv) = self.actor, self.critic
+        return Memory((h * keep, c * keep), (hv * keep, cv * keep))
 
 
 class RolloutMemory:
@@ -81,10 +87,7 @@ class RolloutMemory:
 
     def begin(self) -> None:
         """A rollout starts: keep its first memory for the update."""
-        self.start = Memory(
-            tuple(t.clone() for t in self.memory.actor),  # type: ignore[arg-type]
-            tuple(t.clone() for t in self.memory.critic),  # type: ignore[arg-type]
-        )
+        self.start = self.memory
 
     def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Sampled actions, their log-probabilities and the values; advances the memory."""
@@ -112,10 +115,7 @@ class RolloutMemory:
         if not done.any():
             return
         keep = torch.as_tensor(~np.asarray(done, dtype=bool)).unsqueeze(-1)
-        self.memory = Memory(
-            (self.memory.actor[0] * keep, self.memory.actor[1] * keep),
-            (self.memory.critic[0] * keep, self.memory.critic[1] * keep),
-        )
+        self.memory = self.memory.kept(keep)
 
 
 def gaussian_log_prob(
