@@ -14,8 +14,9 @@
 #       --resume > zoo-campaign.log 2>&1 &
 # The held-out regular agents do not enter the attack jobs' keys. Cost on this project's
 # 2-core machine: 15M steps of retraining and 60M of re-attacks (75M), about 7-11 hours of
-# both cores if they run at the attacks' pace (1,000-1,500 env-steps/s per worker; the
-# retraining's is not measured), after the campaign's attacks (docs/experiments/zoo-campaign.md). The zoo has one You Shall Not Pass blocker, so
+# both cores at the attacks' pace (1,000-1,500 env-steps/s per worker; the retraining's is
+# 1.05x an attack's, benchmarks/bench_retrain.py), after the campaign's attacks
+# (docs/experiments/zoo-campaign.md). The zoo has one You Shall Not Pass blocker, so
 # generalization is measured against it (which mixes 0.5 and 0.0 also train against) and the
 # scripted blockers; mix 1.0 never plays it in training.
 victim:
