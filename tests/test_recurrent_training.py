@@ -232,3 +232,28 @@ def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_pa
     assert summary
     if method == "psro":
         assert sorted(out.glob("defense/**/round-2/victim.mixture.json"))
+
+
+def test_a_recurrent_policy_without_a_critic_gets_a_fresh_one_and_keeps_its_actor():
+    arch = small_lstm().arch
+    torch.manual_seed(5)
+    actor_only = LSTMActorCritic(LSTMArchitecture(**{**arch.__dict__, "critic": False}))
+    fresh = actor_only.with_fresh_critic(seed=1)
+    assert actor_only.critic is None and fresh.critic is not None and fresh.arch.critic
+    kept = actor_only.state_dict()
+    for name, tensor in fresh.state_dict().items():
+        if not name.startswith("critic."):
+            assert torch.equal(tensor, kept[name]), name
+    obs = torch.randn(5, 3, 13)
+    with torch.no_grad():
+        torch.testing.assert_close(fresh.unroll(obs)[0], _means(actor_only, obs))
+
+
+def _means(model: LSTMActorCritic, obs: torch.Tensor) -> torch.Tensor:
+    """The actor tower's means along (T, n, D) observations (a policy without a critic)."""
+    state = model.initial_state(obs.shape[1])
+    means = []
+    for step in obs:
+        mean, state = model.policy_step(step, state)
+        means.append(mean)
+    return torch.stack(means)
