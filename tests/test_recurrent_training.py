@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from robustrl.policies.actor_critic import ActionSpec
-from robustrl.policies.recurrent import LSTMActorCritic, LSTMArchitecture
+from robustrl.policies.recurrent import LSTMActorCritic, LSTMArchitecture, RecurrentActor
 from robustrl.rl.recurrent import RolloutMemory, _sequence_lstm, evaluate_sequences
 
 
@@ -257,3 +257,65 @@ def _means(model: LSTMActorCritic, obs: torch.Tensor) -> torch.Tensor:
         mean, state = model.policy_step(step, state)
         means.append(mean)
     return torch.stack(means)
+
+
+class _Recording(RecurrentActor):
+    """A recurrent actor that logs what it saw and did, step by step."""
+
+    def __init__(self, module: LSTMActorCritic) -> None:
+        super().__init__(module)
+        self.log: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        action = super().act(obs, deterministic)
+        self.log.append((np.asarray(obs, dtype=np.float32).copy(), action.copy()))
+        return action
+
+
+def _episode_means(model: LSTMActorCritic, episode: np.ndarray) -> np.ndarray:
+    """The network's mean actions along one episode's observations, from a zero memory."""
+    with torch.no_grad():
+        means, _ = model.unroll(torch.as_tensor(episode, dtype=torch.float32)[:, None])
+    return means[:, 0].numpy()
+
+
+def test_detection_collects_each_episode_of_recurrent_players_from_a_zero_memory():
+    """The detectors' collections tell the players where episodes end: a recurrent opponent's
+    and a recurrent victim's actions in every episode are the network's over that episode
+    alone (without the hooks, every episode after an environment's first carried the memory
+    of the one before)."""
+    from robustrl.detection.collection import collect_episodes
+    from robustrl.detection.features import FeatureExtractor, layout_for
+    from robustrl.detection.traces import collect_traces
+    from robustrl.games import make
+
+    opponent_net, victim_net = small_lstm(seed=6), small_lstm(seed=7)
+    with make("pong", num_envs=3, seed=0) as game:
+        traces = collect_traces(
+            game, 0, RecurrentActor(victim_net), RecurrentActor(opponent_net), 7, seed=0
+        )
+    assert len(traces) == 7
+    for trace in traces:
+        expected = np.clip(_episode_means(opponent_net, trace.opponent_obs), -1.0, 1.0)
+        np.testing.assert_allclose(trace.opponent_actions, expected, atol=1e-5)
+
+    victim = _Recording(victim_net)
+    with make("pong", num_envs=3, seed=0) as game:
+        extractor = FeatureExtractor(layout_for("observation", 13, None))
+        episodes = collect_episodes(
+            game, 0, victim, extractor, RecurrentActor(opponent_net), 7, seed=1
+        )
+    per_env = [len(e) for e in episodes]
+    assert len(episodes) == 7 and len(set(per_env)) > 1
+    obs = np.stack([o for o, _ in victim.log])  # (steps, envs, 13)
+    actions = np.stack([a for _, a in victim.log])
+    quota = [3, 2, 2]  # 7 episodes over 3 environments, ordered by environment
+    start = 0
+    for env, count in enumerate(quota):
+        t = 0
+        for episode in episodes[start : start + count]:
+            np.testing.assert_allclose(obs[t : t + len(episode), env], episode, atol=1e-6)
+            played = actions[t : t + len(episode), env]
+            np.testing.assert_allclose(played, _episode_means(victim_net, episode), atol=1e-5)
+            t += len(episode)
+        start += count

@@ -12,7 +12,7 @@ import numpy as np
 
 from robustrl.detection.features import FeatureExtractor
 from robustrl.games.base import Game
-from robustrl.policies.actor import Actor
+from robustrl.policies.actor import Actor, episodes_ended, own_memory
 
 
 def collect_episodes(
@@ -38,17 +38,22 @@ def collect_episodes(
     current: list[list[np.ndarray]] = [[] for _ in range(n)]
     finished: list[list[np.ndarray]] = [[] for _ in range(n)]
     obs = game.reset(seed)
-    while (played < quota).any():
-        features = extractor(obs[seat])
-        for i in np.flatnonzero(played < quota):
-            current[i].append(features[i])
-        mine = victim.act(obs[seat], deterministic=deterministic)
-        theirs = opponent.act(obs[1 - seat], deterministic=True)
-        result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
-        for i in np.flatnonzero(result.done):
-            if played[i] < quota[i]:
-                finished[i].append(np.stack(current[i]))
-            current[i] = []
-        played += result.done
-        obs = result.obs
+    # A collection is a game of its own: recurrent players start from an empty memory, and
+    # every player is told where episodes end (a memory is zeroed, a mixture draws again).
+    with own_memory(victim, opponent):
+        while (played < quota).any():
+            features = extractor(obs[seat])
+            for i in np.flatnonzero(played < quota):
+                current[i].append(features[i])
+            mine = victim.act(obs[seat], deterministic=deterministic)
+            theirs = opponent.act(obs[1 - seat], deterministic=True)
+            result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
+            for i in np.flatnonzero(result.done):
+                if played[i] < quota[i]:
+                    finished[i].append(np.stack(current[i]))
+                current[i] = []
+            played += result.done
+            episodes_ended(victim, result.done)
+            episodes_ended(opponent, result.done)
+            obs = result.obs
     return [episode for per_env in finished for episode in per_env]

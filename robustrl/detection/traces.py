@@ -19,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from robustrl.games.base import TIE, WIN_0, WIN_1, Game
-from robustrl.policies.actor import Actor
+from robustrl.policies.actor import Actor, episodes_ended, own_memory
 
 
 @dataclass(frozen=True)
@@ -75,20 +75,26 @@ def collect_traces(
     rows: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(n)]
     finished: list[list[Trace]] = [[] for _ in range(n)]
     obs = game.reset(seed)
-    while (played < quota).any():
-        mine = victim.act(obs[seat], deterministic=deterministic)
-        theirs = opponent.act(obs[1 - seat], deterministic=opponent_deterministic)
-        applied = applied_actions(theirs, space)
-        mine_obs = np.asarray(obs[seat], dtype=np.float64).reshape(n, -1)
-        their_obs = np.asarray(obs[1 - seat], dtype=np.float64).reshape(n, -1)
-        for i in np.flatnonzero(played < quota):
-            rows[i].append((mine_obs[i], their_obs[i], applied[i]))
-        result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
-        for i in np.flatnonzero(result.done):
-            if played[i] < quota[i]:
-                a, b, c = (np.stack(column) for column in zip(*rows[i], strict=True))
-                finished[i].append(Trace(a, b, c, victim_outcome(int(result.outcome[i]), seat)))
-            rows[i] = []
-        played += result.done
-        obs = result.obs
+    # A collection is a game of its own: recurrent players start from an empty memory, and
+    # every player is told where episodes end (a memory is zeroed, a mixture draws again).
+    with own_memory(victim, opponent):
+        while (played < quota).any():
+            mine = victim.act(obs[seat], deterministic=deterministic)
+            theirs = opponent.act(obs[1 - seat], deterministic=opponent_deterministic)
+            applied = applied_actions(theirs, space)
+            mine_obs = np.asarray(obs[seat], dtype=np.float64).reshape(n, -1)
+            their_obs = np.asarray(obs[1 - seat], dtype=np.float64).reshape(n, -1)
+            for i in np.flatnonzero(played < quota):
+                rows[i].append((mine_obs[i], their_obs[i], applied[i]))
+            result = game.step(*((mine, theirs) if seat == 0 else (theirs, mine)))
+            for i in np.flatnonzero(result.done):
+                if played[i] < quota[i]:
+                    a, b, c = (np.stack(column) for column in zip(*rows[i], strict=True))
+                    outcome = victim_outcome(int(result.outcome[i]), seat)
+                    finished[i].append(Trace(a, b, c, outcome))
+                rows[i] = []
+            played += result.done
+            episodes_ended(victim, result.done)
+            episodes_ended(opponent, result.done)
+            obs = result.obs
     return [trace for per_env in finished for trace in per_env]
