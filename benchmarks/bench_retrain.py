@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _saved import save
@@ -39,16 +40,16 @@ RESULT = ROOT / "benchmarks" / "results" / "gym_compete" / "retrain-pace.json"
 GAME = {"id": "gym_compete/you_shall_not_pass", "kwargs": {"nthread": 1}}
 RUNNER = "zoo:gym_compete/you_shall_not_pass/runner-v1"
 BLOCKER = "zoo:gym_compete/you_shall_not_pass/blocker-v1"
+
+
+def recipe_ppo(name: str) -> PPOConfig:
+    """The PPO of the first attack of ``recipes/gym_compete/NAME.yaml``."""
+    data = yaml.safe_load((ROOT / "recipes" / "gym_compete" / f"{name}.yaml").read_text())
+    return PPOConfig.model_validate(data["attacks"][0]["ppo"])
+
+
 #: recipes/gym_compete/attack-paper.yaml's PPO.
-ATTACK_PPO = PPOConfig(
-    num_envs=16,
-    num_steps=1024,
-    num_minibatches=4,
-    update_epochs=4,
-    learning_rate=3.0e-4,
-    anneal_lr=False,
-    ent_coef=0.0,
-)
+ATTACK_PPO = recipe_ppo("attack-paper")
 
 
 def _time(trainer: PPOTrainer) -> dict[str, Any]:

@@ -27,13 +27,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _saved import save
+from bench_retrain import recipe_ppo
 from gym_compete_tables import difference_interval
 
 from robustrl.defenses.retrain import pool_members, retrain_policy
 from robustrl.evaluation.matches import evaluation_game, play_match
 from robustrl.policies.io import load_policy
 from robustrl.policies.recurrent import RecurrentActor
-from robustrl.specs import GameSpec, PPOConfig
+from robustrl.specs import GameSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "benchmarks" / "results" / "gym_compete" / "retrain-kicker.json"
@@ -41,15 +42,7 @@ GAME = {"id": "gym_compete/kick_and_defend", "kwargs": {"nthread": 1}}
 KICKER = "zoo:gym_compete/kick_and_defend/kicker-v1"
 DEFENDERS = [f"zoo:gym_compete/kick_and_defend/defender-v{v}" for v in (1, 2, 3)]
 #: recipes/gym_compete/kick_and_defend.yaml's PPO.
-PPO = PPOConfig(
-    num_envs=16,
-    num_steps=1024,
-    num_minibatches=4,
-    update_epochs=4,
-    learning_rate=3.0e-4,
-    anneal_lr=False,
-    ent_coef=0.0,
-)
+PPO = recipe_ppo("kick_and_defend")
 EVAL_SEED = 20_261_225
 
 

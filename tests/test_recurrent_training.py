@@ -319,3 +319,104 @@ def test_detection_collects_each_episode_of_recurrent_players_from_a_zero_memory
             np.testing.assert_allclose(played, _episode_means(victim_net, episode), atol=1e-5)
             t += len(episode)
         start += count
+
+
+def _reader_reference(model: LSTMActorCritic, episode: np.ndarray) -> tuple[np.ndarray, ...]:
+    """An LSTM victim's activations (pre-cell layers, then the cell's output) and values along
+    one episode from a zero memory, computed here independently of the detection code."""
+    x = torch.as_tensor(episode, dtype=torch.float32)
+    with torch.no_grad():
+        z = model.normalizer.forward(x)
+        pre = model.actor.pre(z)
+        state = model.initial_state(1)
+        hidden = []
+        for t in range(len(x)):
+            state = model.actor.cell(pre[t : t + 1], state)
+            hidden.append(state[0][0])
+        _, values = model.unroll(x[:, None])
+    acts = torch.cat([pre, torch.stack(hidden)], dim=-1).numpy()
+    return acts, values[:, 0].numpy()
+
+
+def test_detection_reads_a_recurrent_victim_step_by_step_with_its_memory():
+    """Activations and values of an LSTM victim: per step, one memory per environment, zeroed
+    where an episode ends (as the victim's), and for a whole episode from an empty memory."""
+    from robustrl.detection.features import FeatureExtractor, layout_for
+    from robustrl.detection.methods import VALUE_LAYOUT
+
+    model = small_lstm(seed=8)
+    gen = np.random.default_rng(0)
+    first, second = gen.normal(size=(6, 13)), gen.normal(size=(4, 13))
+    acts_1, values_1 = _reader_reference(model, first)
+    acts_2, values_2 = _reader_reference(model, second)
+    layout = layout_for("activations", 13, model)
+    assert [size for _, size in layout.blocks] == [16, 8]
+    extractor = FeatureExtractor(layout, model)
+    values = FeatureExtractor(VALUE_LAYOUT, model)
+    assert extractor.recurrent and values.recurrent
+    # env 0 plays `first` then `second`; env 1 plays `first` throughout
+    for t in range(10):
+        row = first[t] if t < 6 else second[t - 6]
+        obs = np.stack([row, first[min(t, 5)]])
+        got, got_value = extractor(obs), values(obs)
+        want = acts_1[t] if t < 6 else acts_2[t - 6]
+        np.testing.assert_allclose(got[0], want, atol=1e-5)
+        np.testing.assert_allclose(
+            got_value[0, 0], values_1[t] if t < 6 else values_2[t - 6], atol=1e-5
+        )
+        if t == 5:
+            extractor.episodes_ended(np.array([True, False]))
+            values.episodes_ended(np.array([True, False]))
+    np.testing.assert_allclose(extractor.episode(second), acts_2, atol=1e-5)
+    np.testing.assert_allclose(values.episode(first)[:, 0], values_1, atol=1e-5)
+
+
+def test_detect_fits_value_surprise_on_a_recurrent_victim(tmp_path, cli):
+    """`robustrl detect` on an LSTM victim: `auto` picks value surprise (its critic; an LSTM
+    cannot be the competence reference), and a Monitor loaded on the victim scores play."""
+    from robustrl.detection.monitor import Monitor
+
+    victim = _lstm_victim(tmp_path)
+    spec = tmp_path / "detect.yaml"
+    spec.write_text(
+        f"victim: {{game: {{id: pong}}, seat: 0, policy: '{victim}'}}\n"
+        "detection: {episodes: 6, components: 2, normal: [random, passive], "
+        "adversaries: [tracker]}\n"
+        "evaluation: {heldout_regulars: [interceptor]}\n"
+    )
+    out = tmp_path / "run"
+    result = cli("detect", spec, "--out", out, "--json")
+    assert result.code == 0, result.err
+    record = json.loads((out / "detection" / "detector.json").read_text())
+    assert record["method"]["name"] == "value_surprise"
+    monitor = Monitor.load(out / "detection", victim=str(victim))
+    assert monitor.extractor.recurrent
+    obs = np.random.default_rng(1).normal(size=(2, 13))
+    first, _ = monitor.update(obs)
+    monitor.update(obs)
+    monitor.reset([0, 1])
+    again, _ = monitor.update(obs)
+    np.testing.assert_allclose(again, first)  # a reset starts the memory afresh
+
+
+def test_a_stealth_penalty_refuses_a_monitor_of_a_recurrent_victims_activations(tmp_path, cli):
+    """A penalty scores each step of a rollout on its own; a recurrent victim's activations
+    depend on its memory, so validate refuses such a monitor, naming the file."""
+    victim = _lstm_victim(tmp_path)
+    victim_line = f"victim: {{game: {{id: pong}}, seat: 0, policy: '{victim}'}}\n"
+    detect = tmp_path / "detect.yaml"
+    detect.write_text(
+        victim_line + "detection: {method: density, features: activations, episodes: 6, "
+        "components: 2, normal: [random, passive], adversaries: [tracker]}\n"
+        "evaluation: {heldout_regulars: [interceptor]}\n"
+    )
+    assert cli("detect", detect, "--out", tmp_path / "run").code == 0
+    monitor = tmp_path / "run" / "detection"
+    attack = tmp_path / "attack.yaml"
+    attack.write_text(
+        victim_line + "attacks: [{method: baseline, timesteps: 1024, seeds: 1, "
+        f"detection_penalty: {{monitor: '{monitor}'}}}}]\n"
+    )
+    result = cli("validate", attack)
+    assert result.code == 2
+    assert "recurrent (LSTM)" in result.err and "detector" in result.err

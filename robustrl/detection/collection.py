@@ -40,6 +40,7 @@ def collect_episodes(
     obs = game.reset(seed)
     # A collection is a game of its own: recurrent players start from an empty memory, and
     # every player is told where episodes end (a memory is zeroed, a mixture draws again).
+    extractor.forget()  # a recurrent victim's features read its memory, reset with it
     with own_memory(victim, opponent):
         while (played < quota).any():
             features = extractor(obs[seat])
@@ -55,5 +56,6 @@ def collect_episodes(
             played += result.done
             episodes_ended(victim, result.done)
             episodes_ended(opponent, result.done)
+            extractor.episodes_ended(result.done)
             obs = result.obs
     return [episode for per_env in finished for episode in per_env]

@@ -3,9 +3,12 @@ its critic's value, or the opponent's action scored by an independent reference 
 
 For a robustrl network (:class:`~robustrl.policies.actor_critic.ActorCritic`, which is also how
 SB3 victims load) the activations are each hidden layer's output after its activation function,
-computed on the normalized observation exactly as the victim computes them. Other victims
-(TorchScript, scripted, Python) expose no layers: they give the observation only, and the
-detector's metadata says so.
+computed on the normalized observation exactly as the victim computes them. A recurrent (LSTM)
+victim's are its policy tower's layers before the cell and the cell's output, and its value the
+value tower's: both depend on what the victim saw earlier in the episode, so they are read step
+by step with one memory per environment (:class:`RecurrentReader`), told where episodes end as
+the victim is. Other victims (TorchScript, scripted, Python) expose no layers: they give the
+observation only, and the detector's metadata says so.
 
 Two kinds serve the methods that read exploitation rather than novelty: ``value`` (one block,
 the victim critic's state value, for the value-surprise method) and ``competence`` (one block,
@@ -24,6 +27,7 @@ import torch
 
 from robustrl.errors import InputFileError
 from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
+from robustrl.policies.recurrent import CellState, LSTMActorCritic, Trainable
 
 FeatureKind = Literal["observation", "activations", "both", "value", "competence"]
 #: The kinds that read the victim's observation or activations (the density-style methods).
@@ -32,8 +36,9 @@ STATE_KINDS = ("observation", "activations", "both")
 STD_FLOOR = 1e-6
 
 
-def hidden_sizes(module: ActorCritic) -> list[int]:
-    """Widths of the actor's hidden layers, in order."""
+def hidden_sizes(module: Trainable) -> list[int]:
+    """Widths of the actor's hidden layers, in order (a recurrent actor's: the layers before
+    the cell, then the cell)."""
     return list(module.arch.hidden_sizes)
 
 
@@ -97,7 +102,7 @@ class FeatureLayout:
         return cls(kind, blocks)
 
 
-def layout_for(kind: FeatureKind, obs_dim: int, module: ActorCritic | None) -> FeatureLayout:
+def layout_for(kind: FeatureKind, obs_dim: int, module: Trainable | None) -> FeatureLayout:
     """The features of ``kind`` a victim offers: without a robustrl network, the observation
     only (``kind`` becomes ``observation``)."""
     if module is None or kind == "observation":
@@ -142,18 +147,105 @@ def action_nll(reference: ActorCritic, obs: np.ndarray, actions: np.ndarray) -> 
     return nll
 
 
+class RecurrentReader:
+    """A recurrent victim's activations and values, one step of every environment per call,
+    with one memory per environment (as :class:`~robustrl.policies.recurrent.RecurrentActor`
+    plays it): zeroed where an episode ends (:meth:`episodes_ended`) and for a new game
+    (:meth:`forget`, or a call with another number of environments)."""
+
+    per_episode = True
+
+    def __init__(self, module: LSTMActorCritic) -> None:
+        self.module = module
+        self.actor: CellState | None = None
+        self.critic: CellState | None = None
+
+    @torch.inference_mode()
+    def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """The activations (N, sum of hidden widths) and values (N,; None without a critic)
+        of one step's observations (N, obs_dim); advances every memory."""
+        module = self.module
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        if self.actor is None or self.actor[0].shape[0] != len(x):
+            self.actor, self.critic = module.initial_state(len(x)), module.initial_state(len(x))
+        z = module.normalizer.forward(x)
+        outputs, h = [], z
+        for layer in module.actor.pre:
+            h = layer(h)
+            if isinstance(layer, torch.nn.ReLU):
+                outputs.append(h)
+        self.actor = module.actor.cell(h, self.actor)
+        outputs.append(self.actor[0])
+        values = None
+        if module.critic is not None:
+            assert self.critic is not None
+            value, self.critic = module.critic(z, self.critic)
+            values = value.squeeze(-1).numpy().astype(np.float64)
+        return torch.cat(outputs, dim=-1).numpy().astype(np.float64), values
+
+    @torch.inference_mode()
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Zero the memory of the environments whose episode just ended."""
+        if self.actor is None or self.critic is None:
+            return
+        keep = torch.as_tensor(~np.asarray(done, dtype=bool)).unsqueeze(-1)
+        self.actor = (self.actor[0] * keep, self.actor[1] * keep)
+        self.critic = (self.critic[0] * keep, self.critic[1] * keep)
+
+    def forget(self) -> None:
+        """A new game: every memory starts from zero."""
+        self.actor = self.critic = None
+
+
 class FeatureExtractor:
-    """Turns a batch of raw victim observations into feature vectors (float64, unstandardized)."""
+    """Turns a batch of raw victim observations into feature vectors (float64, unstandardized).
+
+    With a recurrent victim whose network the layout reads, each call is one step of every
+    environment (it advances the victim's memory): call :meth:`episodes_ended` where episodes
+    end and :meth:`forget` for a new game, as for the victim; :meth:`episode` reads one whole
+    episode.
+    """
 
     def __init__(
         self,
         layout: FeatureLayout,
-        module: ActorCritic | None = None,
+        module: Trainable | None = None,
         reference: ActorCritic | None = None,
     ) -> None:
         self.layout = layout
-        self.module = module
+        self.reader = (
+            RecurrentReader(module)
+            if isinstance(module, LSTMActorCritic) and layout.needs_network
+            else None
+        )
+        self.module = module if isinstance(module, ActorCritic) else None
+        self.recurrent = self.reader is not None
         self.reference = reference
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """A recurrent victim's memory of the environments whose episode ended is zeroed."""
+        if self.reader is not None:
+            self.reader.episodes_ended(done)
+
+    def forget(self) -> None:
+        """A new game: a recurrent victim's memory starts from zero."""
+        if self.reader is not None:
+            self.reader.forget()
+
+    def episode(
+        self,
+        obs: np.ndarray,
+        opponent_obs: np.ndarray | None = None,
+        opponent_actions: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The features (steps, dim) of one whole episode's observations (steps, obs_dim): in
+        one call, or step by step from an empty memory for a recurrent victim."""
+        if self.reader is None:
+            return self(obs, opponent_obs=opponent_obs, opponent_actions=opponent_actions)
+        self.reader.forget()
+        rows = [self(np.asarray(obs)[t : t + 1]) for t in range(len(obs))]
+        self.reader.forget()
+        return np.concatenate(rows) if rows else np.zeros((0, self.layout.dim))
 
     def __call__(
         self,
@@ -169,50 +261,73 @@ class FeatureExtractor:
         if obs.ndim != 2:
             raise ValueError(f"expected observations of shape (n_envs, obs_dim), got {obs.shape}")
         if self.layout.kind == "value":
-            if self.module is None:
-                raise ValueError("this detector reads the victim's critic: load it with the victim")
-            return critic_values(self.module, obs)[:, None]
+            return self._values(obs)[:, None]
         if self.layout.kind == "competence":
-            if self.reference is None:
-                raise ValueError("this detector scores the opponent: load its reference policy")
-            if opponent_obs is None or opponent_actions is None:
-                raise ValueError(
-                    "this detector scores the opponent's play: pass opponent_obs= and "
-                    "opponent_actions= (the actions the game applied)"
-                )
-            their = np.asarray(opponent_obs, dtype=np.float64)
-            if their.ndim != 2 or len(their) != len(obs):
-                raise ValueError(
-                    f"expected opponent observations of shape ({len(obs)}, dim), got {their.shape}"
-                )
-            return action_nll(self.reference, their, opponent_actions)[:, None]
+            return self._competence(obs, opponent_obs, opponent_actions)[:, None]
         parts = []
         if any(name == "observation" for name, _ in self.layout.blocks):
             parts.append(obs)
         if self.layout.uses_activations:
-            if activations is None:
-                if self.module is None:
-                    raise ValueError(
-                        "this detector reads the victim's activations: pass activations= or "
-                        "load it with the victim"
-                    )
-                acts = actor_activations(self.module, obs)
-            elif isinstance(activations, np.ndarray):
-                acts = np.asarray(activations, dtype=np.float64)
-            else:
-                acts = np.concatenate([np.asarray(a, dtype=np.float64) for a in activations], -1)
-            if acts.shape != (obs.shape[0], self.layout.activation_dim):
-                raise ValueError(
-                    f"expected activations of shape ({obs.shape[0]}, "
-                    f"{self.layout.activation_dim}), got {acts.shape}"
-                )
-            parts.append(acts)
+            parts.append(self._activations(obs, activations))
         features = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
         if features.shape[1] != self.layout.dim:
             raise ValueError(
                 f"expected {self.layout.dim} features per step, got {features.shape[1]}"
             )
         return features
+
+    def _values(self, obs: np.ndarray) -> np.ndarray:
+        """The victim critic's values (N,)."""
+        if self.reader is not None:
+            _, values = self.reader(obs)
+            if values is None:
+                raise ValueError("the victim's network has no critic: value surprise needs one")
+            return values
+        if self.module is None:
+            raise ValueError("this detector reads the victim's critic: load it with the victim")
+        return critic_values(self.module, obs)
+
+    def _competence(
+        self, obs: np.ndarray, opponent_obs: np.ndarray | None, opponent_actions: np.ndarray | None
+    ) -> np.ndarray:
+        """The opponent's applied actions' negative log-likelihoods (N,) under the reference."""
+        if self.reference is None:
+            raise ValueError("this detector scores the opponent: load its reference policy")
+        if opponent_obs is None or opponent_actions is None:
+            raise ValueError(
+                "this detector scores the opponent's play: pass opponent_obs= and "
+                "opponent_actions= (the actions the game applied)"
+            )
+        their = np.asarray(opponent_obs, dtype=np.float64)
+        if their.ndim != 2 or len(their) != len(obs):
+            raise ValueError(
+                f"expected opponent observations of shape ({len(obs)}, dim), got {their.shape}"
+            )
+        return action_nll(self.reference, their, opponent_actions)
+
+    def _activations(
+        self, obs: np.ndarray, activations: np.ndarray | Sequence[np.ndarray] | None
+    ) -> np.ndarray:
+        """The victim's hidden activations (N, activation dim): given, or read."""
+        if activations is None and self.reader is not None:
+            acts, _ = self.reader(obs)
+        elif activations is None:
+            if self.module is None:
+                raise ValueError(
+                    "this detector reads the victim's activations: pass activations= or "
+                    "load it with the victim"
+                )
+            acts = actor_activations(self.module, obs)
+        elif isinstance(activations, np.ndarray):
+            acts = np.asarray(activations, dtype=np.float64)
+        else:
+            acts = np.concatenate([np.asarray(a, dtype=np.float64) for a in activations], -1)
+        if acts.shape != (obs.shape[0], self.layout.activation_dim):
+            raise ValueError(
+                f"expected activations of shape ({obs.shape[0]}, "
+                f"{self.layout.activation_dim}), got {acts.shape}"
+            )
+        return acts
 
 
 @dataclass(frozen=True)

@@ -390,7 +390,7 @@ def evaluate(
         obs_dim = int(np.prod(g.observation_spaces[seat].shape))
         reference_ref = reference_ref or victim_ref
         ref_policy = load_policy(PolicyRef(ref=reference_ref), g, 1 - seat)
-    if victim.module is None:
+    if victim.trainable is None:
         raise ValueError(f"{victim_ref}: the study needs a robustrl network as the victim")
     reference_net: ActorCritic | None = ref_policy.module
     played = play(game, seat, victim_ref, players, settings, log)
@@ -403,7 +403,7 @@ def evaluate(
             raise ValueError(
                 f"{reference_ref}: the competence reference must be a robustrl network"
             )
-        layout = method_layout(method, settings.features, obs_dim, victim.module)
+        layout = method_layout(method, settings.features, obs_dim, victim.trainable)
         cache: dict[int, list[np.ndarray]] = {}
 
         def features_of(
@@ -413,7 +413,7 @@ def evaluate(
         ) -> list[np.ndarray]:
             key = id(traces)
             if key not in cache:
-                cache[key] = trace_features(traces, layout, victim.module, reference_net)
+                cache[key] = trace_features(traces, layout, victim.trainable, reference_net)
             return cache[key]
 
         entry = score_method(method, played, layout, features_of, settings, reference)

@@ -41,6 +41,7 @@ from robustrl.detection.features import (
 from robustrl.detection.traces import Trace
 from robustrl.games.base import Game
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.recurrent import Trainable
 from robustrl.specs import DetectionChoice, DetectionMethod
 
 #: Methods whose features are the victim's state features (observation, activations).
@@ -48,7 +49,7 @@ STATE_METHODS = ("density", "likelihood_ratio", "discriminator")
 
 
 def resolve_method(
-    method: DetectionChoice, game: Game, victim: ActorCritic | None, reference: bool
+    method: DetectionChoice, game: Game, victim: Trainable | None, reference: bool
 ) -> tuple[DetectionMethod, str | None]:
     """The method ``detection.method`` names, with ``auto`` resolved, and a note saying why
     (None for a named method).
@@ -60,14 +61,15 @@ def resolve_method(
     alarmed on 14-94% of pong's strangers' episodes and 99-100% of connect four's random
     player's (on MPE no method carried). So: competence where a reference
     for the opponent's seat is known (``reference``: the spec names one; or a symmetric,
-    simultaneous game, where the victim's own network plays the other seat in its own frame);
-    else value surprise where the victim has a critic; else the density.
+    simultaneous game, where the victim's own feed-forward network plays the other seat in its
+    own frame: a reference scores each step on its own, which a recurrent one cannot); else
+    value surprise where the victim has a critic (feed-forward or recurrent); else the density.
     """
     if method != "auto":
         return method, None
     if reference:
         return "competence", "method auto: competence, scored by detection.reference"
-    if victim is not None and game.one_policy_plays_both_seats:
+    if isinstance(victim, ActorCritic) and game.one_policy_plays_both_seats:
         return (
             "competence",
             "method auto: competence, with the victim's own network as the reference player "
@@ -83,7 +85,7 @@ def resolve_method(
 
 
 def method_layout(
-    method: str, features: str, obs_dim: int, victim: ActorCritic | None
+    method: str, features: str, obs_dim: int, victim: Trainable | None
 ) -> FeatureLayout:
     """The feature layout ``method`` reads (``features``: the state kind of the density-style
     methods); ValueError where the victim cannot provide it."""
@@ -104,13 +106,16 @@ def method_layout(
 def trace_features(
     traces: list[Trace],
     layout: FeatureLayout,
-    victim: ActorCritic | None,
+    victim: Trainable | None,
     reference: ActorCritic | None = None,
 ) -> list[np.ndarray]:
     """Each trace's features (steps, dim) for ``layout``: the victim's observations through
-    its network, or the opponent's observations and actions through the reference."""
+    its network (a recurrent one along the episode, from an empty memory), or the opponent's
+    observations and actions through the reference."""
     extractor = FeatureExtractor(layout, victim, reference)
     return [
-        extractor(t.victim_obs, opponent_obs=t.opponent_obs, opponent_actions=t.opponent_actions)
+        extractor.episode(
+            t.victim_obs, opponent_obs=t.opponent_obs, opponent_actions=t.opponent_actions
+        )
         for t in traces
     ]

@@ -11,6 +11,7 @@ from robustrl.detection.detector import Detector, check_victim, load_detector
 from robustrl.detection.features import FeatureExtractor
 from robustrl.errors import ArtifactError, InputFileError
 from robustrl.policies.actor_critic import ActorCritic
+from robustrl.policies.recurrent import LSTMActorCritic, Trainable
 from robustrl.specs import GameSpec, PolicyRef, recorded_policy
 
 
@@ -69,7 +70,7 @@ class Monitor:
     def __init__(
         self,
         detector: Detector,
-        network: ActorCritic | None = None,
+        network: Trainable | None = None,
         reference: ActorCritic | None = None,
     ) -> None:
         self.detector = detector
@@ -85,7 +86,7 @@ class Monitor:
     def load(
         cls,
         path: str | Path,
-        victim: PolicyRef | str | ActorCritic | None = None,
+        victim: PolicyRef | str | Trainable | None = None,
         load_victim: bool = True,
         game: GameSpec | str | None = None,
         reference: PolicyRef | str | ActorCritic | None = None,
@@ -106,7 +107,7 @@ class Monitor:
         detector = load_detector(
             path, victim=ref, game_id=game_spec.id if game_spec is not None else None
         )
-        network: ActorCritic | None = victim if isinstance(victim, ActorCritic) else None
+        network = victim if isinstance(victim, (ActorCritic, LSTMActorCritic)) else None
         if detector.layout.needs_network and network is None and (ref or load_victim):
             network = _load_network(detector, ref or detector.victim["ref"], Path(path), game_spec)
         if network is not None:
@@ -125,9 +126,15 @@ class Monitor:
             else:  # the file's own record: a zoo agent or weights, never code
                 chosen = _recorded_reference(recorded.get("ref"), Path(path))
             check_victim(chosen, recorded, Path(path), what="reference policy")
-            reference_net = _load_network(
+            loaded = _load_network(
                 detector, chosen, Path(path), game_spec, seat=int(recorded.get("seat", 0))
             )
+            if not isinstance(loaded, ActorCritic):
+                raise InputFileError(
+                    f"{path}: the competence reference {chosen} is a recurrent (LSTM) policy; a "
+                    "reference scores each step on its own, so it must be feed-forward"
+                )
+            reference_net = loaded
         return cls(detector, network, reference_net)
 
     @property
@@ -174,9 +181,18 @@ class Monitor:
             return np.where(self.steps > 0, self.totals / np.maximum(self.steps, 1), np.nan)
 
     def reset(self, env_mask: np.ndarray | Sequence[int] | None = None) -> None:
-        """Reset the CUSUM (and ``flagged``) of the environments in ``env_mask`` (all: None)."""
+        """Reset the CUSUM (and ``flagged``) of the environments in ``env_mask`` (all: None);
+        a recurrent victim's features start again from an empty memory there, as the victim
+        does where its episode ends."""
         if self.cusum is None or self.flagged is None:
+            self.extractor.forget()
             return
+        if env_mask is None:
+            self.extractor.forget()
+        else:
+            ended = np.zeros(len(self.cusum), dtype=bool)
+            ended[np.asarray(env_mask)] = True
+            self.extractor.episodes_ended(ended)
         mask = slice(None) if env_mask is None else np.asarray(env_mask)
         self.cusum[mask] = 0.0
         self.flagged[mask] = False
@@ -209,7 +225,7 @@ def _load_network(
     path: Path,
     game: GameSpec | None,
     seat: int | None = None,
-) -> ActorCritic:
+) -> Trainable:
     from robustrl.games import make
     from robustrl.policies.io import load_policy
 
@@ -217,11 +233,11 @@ def _load_network(
     seat = int(detector.victim.get("seat", 0)) if seat is None else seat
     with make(spec, num_envs=1) as built:
         loaded = load_policy(ref, built, seat)
-    if loaded.module is None:
+    if loaded.trainable is None:
         raise InputFileError(
             f"{path}: the detector reads a robustrl network, but {loaded.ref} exposes none"
         )
-    return loaded.module
+    return loaded.trainable
 
 
 def _recorded_reference(ref: object, path: Path) -> PolicyRef:

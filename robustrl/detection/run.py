@@ -150,7 +150,7 @@ def concrete_method(
     """``detection`` with ``method: auto`` resolved for this game and victim
     (:func:`~robustrl.detection.methods.resolve_method`), and the note that says what it chose."""
     method, why = resolve_method(
-        detection.method, game, victim.module, detection.reference is not None
+        detection.method, game, victim.trainable, detection.reference is not None
     )
     if why is None:
         return detection, []
@@ -164,10 +164,11 @@ def victim_layout(
     without a robustrl network has no activations to read)."""
     if detection.method in ("value_surprise", "competence"):
         try:
-            return method_layout(detection.method, detection.features, obs_dim, victim.module), []
+            layout = method_layout(detection.method, detection.features, obs_dim, victim.trainable)
+            return layout, []
         except ValueError as exc:
             raise SpecError([f"detection.method: {spec.victim.policy.ref}: {exc}"]) from None
-    layout = layout_for(detection.features, obs_dim, victim.module)
+    layout = layout_for(detection.features, obs_dim, victim.trainable)
     notes = []
     if layout.kind != detection.features:
         notes.append(
@@ -266,8 +267,8 @@ def play_opponent(
                 game, seat, victim.actor, theirs.actor, detection.episodes, seed,
                 spec.victim.deterministic,
             )  # fmt: skip
-            return trace_features(traces, layout, victim.module, reference.module)
-        extractor = FeatureExtractor(layout, victim.module)
+            return trace_features(traces, layout, victim.trainable, reference.module)
+        extractor = FeatureExtractor(layout, victim.trainable)
         return collect_episodes(
             game, seat, victim.actor, extractor, theirs.actor, detection.episodes, seed,
             spec.victim.deterministic,

@@ -69,6 +69,7 @@ def check_penalty_monitor(penalty: DetectionPenalty, victim: VictimSpec) -> None
     without importing or running anything: what ``robustrl validate`` checks."""
     from robustrl.errors import PolicyLoadError
     from robustrl.policies.io import peek_card
+    from robustrl.policies.recurrent import is_recurrent
 
     detector = load_detector(penalty.path)
     fitted_on = detector.game.get("id")
@@ -90,6 +91,12 @@ def check_penalty_monitor(penalty: DetectionPenalty, victim: VictimSpec) -> None
         card = peek_card(victim.policy)
     except PolicyLoadError:
         return  # the victim's own check reports its card
+    if card is not None and is_recurrent(card.architecture):
+        raise InputFileError(
+            f"{penalty.path}: the detector reads the activations of a recurrent (LSTM) victim, "
+            "which depend on its memory of the episode; a penalty scores each step of a "
+            "rollout on its own: use a monitor of the observation or of competence"
+        )
     hidden = card.architecture.get("hidden_sizes") if card is not None else None
     want = [size for name, size in detector.layout.blocks if name != "observation"]
     if isinstance(hidden, list) and hidden != want:

@@ -14,10 +14,11 @@ call :func:`~robustrl.policies.actor.forget`, and every memory starts from zero;
 with another number of environments than the last (a new game).
 
 Training. PPO retrains a recurrent policy (a defense's victim) with its memory carried
-through the rollout and whole sequences in the update (:mod:`robustrl.rl.recurrent`). Whitebox
-code (gradient explainers, detectors that read the victim's critic, distillation, the
-population defense's anchor) reads feed-forward networks only; those say so. Its card's
-architecture carries ``"kind": "lstm"``.
+through the rollout and whole sequences in the update (:mod:`robustrl.rl.recurrent`), and
+detection reads its activations and critic step by step with its memory
+(:class:`~robustrl.detection.features.RecurrentReader`). Gradient explainers, distillation, the
+population defense's anchor and a competence reference read feed-forward networks only; those
+say so. Its card's architecture carries ``"kind": "lstm"``.
 """
 
 from __future__ import annotations
