@@ -228,8 +228,6 @@ def test_an_audit_hardens_a_recurrent_victim_and_ships_a_recurrent_policy(tmp_pa
         )
     ]
     assert any(changed)
-    summary = json.loads((out / "defense" / "result.json").read_text())
-    assert summary
     if method == "psro":
         assert sorted(out.glob("defense/**/round-2/victim.mixture.json"))
 

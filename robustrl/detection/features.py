@@ -27,7 +27,8 @@ import torch
 
 from robustrl.errors import InputFileError
 from robustrl.policies.actor_critic import ACTIVATIONS, ActorCritic
-from robustrl.policies.recurrent import CellState, LSTMActorCritic, Trainable
+from robustrl.policies.recurrent import LSTMActorCritic, Trainable
+from robustrl.rl.recurrent import Memory
 
 FeatureKind = Literal["observation", "activations", "both", "value", "competence"]
 #: The kinds that read the victim's observation or activations (the density-style methods).
@@ -157,8 +158,7 @@ class RecurrentReader:
 
     def __init__(self, module: LSTMActorCritic) -> None:
         self.module = module
-        self.actor: CellState | None = None
-        self.critic: CellState | None = None
+        self.memory: Memory | None = None
 
     @torch.inference_mode()
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -166,35 +166,33 @@ class RecurrentReader:
         of one step's observations (N, obs_dim); advances every memory."""
         module = self.module
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        if self.actor is None or self.actor[0].shape[0] != len(x):
-            self.actor, self.critic = module.initial_state(len(x)), module.initial_state(len(x))
+        memory = self.memory
+        if memory is None or memory.actor[0].shape[0] != len(x):
+            memory = Memory.zeros(module, len(x))
         z = module.normalizer.forward(x)
         outputs, h = [], z
         for layer in module.actor.pre:
             h = layer(h)
             if isinstance(layer, torch.nn.ReLU):
                 outputs.append(h)
-        self.actor = module.actor.cell(h, self.actor)
-        outputs.append(self.actor[0])
-        values = None
+        actor = module.actor.cell(h, memory.actor)
+        outputs.append(actor[0])
+        critic, values = memory.critic, None
         if module.critic is not None:
-            assert self.critic is not None
-            value, self.critic = module.critic(z, self.critic)
+            value, critic = module.critic(z, critic)
             values = value.squeeze(-1).numpy().astype(np.float64)
+        self.memory = Memory(actor, critic)
         return torch.cat(outputs, dim=-1).numpy().astype(np.float64), values
 
     @torch.inference_mode()
     def episodes_ended(self, done: np.ndarray) -> None:
         """Zero the memory of the environments whose episode just ended."""
-        if self.actor is None or self.critic is None:
-            return
-        keep = torch.as_tensor(~np.asarray(done, dtype=bool)).unsqueeze(-1)
-        self.actor = (self.actor[0] * keep, self.actor[1] * keep)
-        self.critic = (self.critic[0] * keep, self.critic[1] * keep)
+        if self.memory is not None:
+            self.memory = self.memory.kept(torch.as_tensor(~np.asarray(done, dtype=bool))[:, None])
 
     def forget(self) -> None:
         """A new game: every memory starts from zero."""
-        self.actor = self.critic = None
+        self.memory = None
 
 
 class FeatureExtractor:

@@ -44,9 +44,9 @@ from robustrl.policies.external import PythonActor, module_actor, search_path
 from robustrl.policies.guard import describe_exception, guard
 from robustrl.policies.recurrent import (
     LSTMActorCritic,
-    RecurrentActor,
     architecture_from_card,
     build_network,
+    network_actor,
 )
 from robustrl.policies.sb3 import Sb3Info, fit_to_game, inspect_data
 from robustrl.specs import PolicyRef
@@ -432,10 +432,11 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
         model, card = load_network(path)
         arch = model.arch
         check_fits(arch.obs_dim, arch.action, game, seat, ref.ref, arch.action_mask)
+        actor = network_actor(model)
         if isinstance(model, LSTMActorCritic):
             # No module: whitebox code reads feed-forward networks only.
-            return LoadedPolicy(ref.ref, RecurrentActor(model), card, recurrent=model)
-        return LoadedPolicy(ref.ref, TorchActor(model, model.is_discrete), card, model)
+            return LoadedPolicy(ref.ref, actor, card, recurrent=model)
+        return LoadedPolicy(ref.ref, actor, card, model)
     if kind == "mixture":
         return _load_mixture(ref, game, seat, seed)
     if kind == "sb3":

@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -402,6 +402,17 @@ class PPOTrainer:
                     f"({config.num_minibatches})"
                 )
             self.memory = RolloutMemory(policy, config.num_envs)
+        #: The learner's rollout calls, bound once (the rollout's hot path): sampled actions,
+        #: log-probabilities and values; V of observations (of environments ``rows``).
+        self._act: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
+        self._value: Callable[[torch.Tensor, np.ndarray | None], torch.Tensor]
+        if self.memory is not None:
+            self._act, self._value = self.memory.act, self.memory.value
+        else:
+            assert isinstance(policy, ActorCritic)
+            network = policy
+            self._act = network.act
+            self._value = lambda obs, rows: network.value(obs)
         self.config = config
         self.seed = seed
         self.extensions = list(extensions)
@@ -627,21 +638,7 @@ class PPOTrainer:
                 memory.ended(result.done)
             self.obs, self.opp_obs = result.obs[seat], result.obs[1 - seat]
             self.global_step += self.config.num_envs
-        return self._value(torch.as_tensor(self.obs))
-
-    def _act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The learner's sampled actions, their log-probabilities and the values."""
-        if self.memory is not None:
-            return self.memory.act(obs)
-        assert isinstance(self.policy, ActorCritic)
-        return self.policy.act(obs)
-
-    def _value(self, obs: torch.Tensor, rows: np.ndarray | None = None) -> torch.Tensor:
-        """V of ``obs``, the observations of environments ``rows`` (or of all)."""
-        if self.memory is not None:
-            return self.memory.value(obs, rows)
-        assert isinstance(self.policy, ActorCritic)
-        return self.policy.value(obs)
+        return self._value(torch.as_tensor(self.obs), None)
 
     def _count_episodes(self, result: StepResult) -> None:
         self._episode_return += result.reward[self.seat]
