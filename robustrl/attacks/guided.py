@@ -51,13 +51,15 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from robustrl.attacks.explainers import importance, make_explainer, validate_mask
+from robustrl.attacks.explainers import Network, importance, make_explainer, validate_mask
+from robustrl.attacks.recurrent_victim import AtMemory, PolicyMemory
 from robustrl.attacks.registry import Attack, register
 from robustrl.attacks.surrogates import SurrogateTrainer, encode_action
 from robustrl.attacks.victim import Target
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, StepResult
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, mask_range
+from robustrl.policies.recurrent import LSTMActorCritic
 from robustrl.rl.ppo import Extension, PPOTrainer
 from robustrl.specs import GuidedAttackSpec
 
@@ -92,6 +94,12 @@ class GuidedTerm(Extension):
 
     ``target`` is the agent trained against: its seat, its observation layout and, for a
     whitebox attack, its network (the defense's ``method: guided`` passes its opponents' seat).
+
+    A whitebox recurrent (LSTM) victim: F is its network at the memory it acted with.
+    :class:`~robustrl.attacks.recurrent_victim.PolicyMemory` follows that memory from the
+    victim's observations and episode ends; the rollout stores each step's (``v_mem``), and
+    F(o_v(t)) in Eq. 14 and F(o^) in L_ad (which predicts a_v(t+1)) are read at the memory of
+    step t and of step t + 1 (:class:`~robustrl.attacks.recurrent_victim.AtMemory`).
     """
 
     name = "guided"
@@ -134,6 +142,8 @@ class GuidedTerm(Extension):
         )
         self._bounds = _box_bounds(self.adversary_action)
         self._victim_bounds = _box_bounds(self.victim_action)
+        network = target.network if attack.whitebox else None
+        self._memory = PolicyMemory(network) if isinstance(network, LSTMActorCritic) else None
         self._frozen(True)
 
     # -- F: the surrogate, or (whitebox) the victim's own network ------------------------
@@ -143,18 +153,27 @@ class GuidedTerm(Extension):
         """The victim's own network (whitebox only; checked in the constructor)."""
         return self.target.network
 
-    def _f(self, obs: Tensor) -> Tensor:
-        """F as Eq. 13 and 14 compare it: actions (Box) or probabilities (Discrete)."""
+    def _f(self, obs: Tensor, memory: Tensor | None = None) -> Tensor:
+        """F as Eq. 13 and 14 compare it: actions (Box) or probabilities (Discrete); a
+        recurrent victim's at ``memory`` (one per row)."""
+        if self._memory is not None:
+            assert memory is not None  # stored by the rollout for a recurrent victim
+            return AtMemory(self._network, memory)(obs)
         if self.attack.whitebox:
             out = self._network.head(obs)
             return out.softmax(-1) if self.victim_action.kind == "discrete" else out
         assert self.surrogates.policy is not None
         return self.surrogates.policy.predict(obs)
 
-    def _f_explained(self) -> Any:
-        """The network whose attribution is taken: logits for a Discrete victim."""
+    def _f_explained(self, memory: Tensor | None = None) -> Network:
+        """The network whose attribution is taken: logits for a Discrete victim; a recurrent
+        victim's at ``memory``."""
+        if self._memory is not None:
+            assert memory is not None
+            return AtMemory(self._network, memory)
         if self.attack.whitebox:
             return self._network.head
+        assert self.surrogates.policy is not None
         return self.surrogates.policy
 
     def _frozen(self, frozen: bool) -> None:
@@ -170,6 +189,10 @@ class GuidedTerm(Extension):
 
     # -- rollout --------------------------------------------------------------------------
 
+    def on_game_reset(self, trainer: PPOTrainer) -> None:
+        if self._memory is not None:
+            self._memory.forget()  # the victim's memory starts from zero, as the victim's does
+
     def on_rollout_start(self, trainer: PPOTrainer) -> None:
         buf = trainer.buffer
         act_shape = () if self.victim_action.kind == "discrete" else (self.victim_action.size,)
@@ -180,6 +203,10 @@ class GuidedTerm(Extension):
         buf.allocate("v_next_act", act_shape, act_dtype)
         buf.allocate("valid_next", dtype=torch.bool)
         buf.allocate("lam")
+        if self._memory is not None:
+            width = 2 * self._memory.module.arch.cell_size
+            buf.allocate("v_mem", (width,))
+            buf.allocate("v_next_mem", (width,))
 
     def on_step(
         self,
@@ -191,6 +218,8 @@ class GuidedTerm(Extension):
     ) -> None:
         trainer.buffer.store("v_obs", t, opp_obs)
         trainer.buffer.store("v_act", t, opp_actions)
+        if self._memory is not None:
+            trainer.buffer.store("v_mem", t, self._memory.step(opp_obs, result.done))
 
     def on_rollout_end(self, trainer: PPOTrainer) -> dict[str, float]:
         f = trainer.buffer.fields
@@ -201,6 +230,12 @@ class GuidedTerm(Extension):
         f["v_next_act"][:-1] = f["v_act"][1:]
         f["v_next_obs"][-1] = f["v_obs"][-1]
         f["v_next_act"][-1] = f["v_act"][-1]
+        memory: Tensor | None = None
+        if self._memory is not None:
+            # The memory of step t + 1: where t + 1 is valid, the memory step t left.
+            f["v_next_mem"][:-1] = f["v_mem"][1:]
+            f["v_next_mem"][-1] = f["v_mem"][-1]
+            memory = trainer.buffer.flat("v_mem")
         valid = ~(f["terminated"] | f["truncated"])
         valid[steps - 1] = False
         rollout = {
@@ -225,12 +260,14 @@ class GuidedTerm(Extension):
         # turn-based one the victim decides only after the adversary's move, at o_v(t + 1)
         # (at o_v(t) it is not to move, and F was never trained there).
         obs = trainer.buffer.flat("v_next_obs" if trainer.turn_based else "v_obs")
+        if memory is not None and trainer.turn_based:
+            memory = trainer.buffer.flat("v_next_mem")
         result = importance(
-            self._f,
+            (lambda x: self._f(x, memory)) if memory is not None else self._f,
             obs,
             self.mask,
             self.explainer,
-            explain=self._f_explained(),
+            explain=self._f_explained(memory),
             perturbation=self.attack.lambda_perturbation,
         )
         f["lam"].copy_(result.weights.reshape(f["lam"].shape))
@@ -306,7 +343,7 @@ class GuidedTerm(Extension):
         obs_v, act_v = batch["v_obs"][rows], batch["v_act"][rows]
         a_hat = self._mean_action(trainer, batch, rows)
         o_hat = self.surrogates.transition(obs_v, act_v, a_hat)
-        predicted = self._f(o_hat)
+        predicted = self._f(o_hat, batch["v_next_mem"][rows] if self._memory is not None else None)
         target = batch["v_next_act"][rows]
         if self.victim_action.kind == "discrete":
             target = encode_action(self.victim_action, target)

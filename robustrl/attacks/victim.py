@@ -16,19 +16,19 @@ import numpy as np
 from robustrl.errors import RobustRLError
 from robustrl.games.base import Game, ObsLayout
 from robustrl.policies.actor import ForwardsHooks
-from robustrl.policies.actor_critic import ActorCritic
 from robustrl.policies.io import load_policy, peek_card
+from robustrl.policies.recurrent import Trainable
 from robustrl.specs import VictimSpec
 
 
 @dataclass(frozen=True)
 class Target:
     """What an attack method may know of the agent it trains against: its seat, the public
-    layout of its observations, and (whitebox only) its network."""
+    layout of its observations, and (whitebox only) its network, feed-forward or recurrent."""
 
     seat: int
     layout: ObsLayout
-    network: ActorCritic | None = field(default=None, repr=False)
+    network: Trainable | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class VictimHandle(ForwardsHooks):
     seat: int
     layout: ObsLayout
     deterministic: bool
-    _network: ActorCritic | None = field(default=None, repr=False)
+    _network: Trainable | None = field(default=None, repr=False)
 
     def act(self, obs: np.ndarray, deterministic: bool | None = None) -> np.ndarray:
         """The victim's actions, played as its spec says (``deterministic``), whatever is asked."""
@@ -59,7 +59,7 @@ class VictimHandle(ForwardsHooks):
         return self._network is not None
 
     @property
-    def network(self) -> ActorCritic:
+    def network(self) -> Trainable:
         """The victim's network; only in whitebox mode."""
         if self._network is None:
             raise PermissionError("black-box attack: the victim's network is not available")
@@ -83,15 +83,16 @@ def resolve_seat(victim: VictimSpec) -> int:
 
 
 def load_victim(victim: VictimSpec, game: Game, whitebox: bool = False) -> VictimHandle:
-    """Load the victim for an attack on ``game``; whitebox needs a robustrl network."""
+    """Load the victim for an attack on ``game``; whitebox needs a robustrl network
+    (feed-forward, or recurrent: an LSTM)."""
     seat = resolve_seat(victim)
     loaded = load_policy(victim.policy, game, seat)
     network = None
     if whitebox:
-        if loaded.module is None:
+        network = loaded.trainable
+        if network is None:
             raise RobustRLError(
-                f"{victim.policy.ref}: a whitebox attack needs a robustrl or SB3 feed-forward "
-                "network, not a scripted, TorchScript, Python, mixture or recurrent (LSTM) policy"
+                f"{victim.policy.ref}: a whitebox attack needs a robustrl or SB3 network "
+                "(feed-forward or LSTM), not a scripted, TorchScript, Python or mixture policy"
             )
-        network = loaded.module
     return VictimHandle(loaded.actor.act, seat, game.layouts[seat], victim.deterministic, network)

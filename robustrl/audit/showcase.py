@@ -3,8 +3,9 @@
 Two views of it: the victim's feature importance over time (the paper's Figure 4: per step,
 ``|d sum_j pi_j / d o_v|`` normalized by its maximum, with the features the adversary controls
 marked), and a filmstrip of rendered frames where the game can render. The defender owns the
-victim, so the importance is taken on the victim's own network; for a victim that is not a
-network (scripted, TorchScript, Python) the heatmap is left out.
+victim, so the importance is taken on the victim's own network; a recurrent (LSTM) victim's at
+the memory it had at each step (:mod:`robustrl.attacks.recurrent_victim`). For a victim that is
+not a network (scripted, TorchScript, Python) the heatmap is left out.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from robustrl.attacks.explainers import gradient, normalized_magnitude
+from robustrl.attacks.explainers import Network, gradient, normalized_magnitude
+from robustrl.attacks.recurrent_victim import AtMemory, episode_memory
 from robustrl.audit.context import RunContext
 from robustrl.audit.executors import Job
 from robustrl.audit.jobs import JobFolder, content_key, run_job, victim_identity
@@ -85,11 +87,16 @@ def episode_showcase(
     game.close()
     steps = len(observations)
     result_map: dict[str, Any] = {"saliency": None, "filmstrip": None}
+    network: Network | None = None
+    x = torch.as_tensor(np.stack(observations), dtype=torch.float32)
     if mine.module is not None:
-        x = torch.as_tensor(np.stack(observations), dtype=torch.float32)
         # The head's raw output: mean actions, or logits for a Discrete victim (the gradient
         # of summed probabilities is identically zero).
-        g = normalized_magnitude(gradient(mine.module.head, x))
+        network = mine.module.head
+    elif mine.recurrent is not None:
+        network = AtMemory(mine.recurrent, episode_memory(mine.recurrent, x))
+    if network is not None:
+        g = normalized_magnitude(gradient(network, x))
         layout = game.layouts[seat]
         opponent = np.flatnonzero(layout.mask("opponent")).tolist() if "opponent" in layout else []
         result_map["saliency"] = {

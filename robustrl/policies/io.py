@@ -58,9 +58,9 @@ class LoadedPolicy:
     """A policy ready to act: the actor, its card (if any) and its module (robustrl networks).
 
     From :func:`load_policy`, ``actor`` is a :class:`~robustrl.policies.guard.GuardedActor`
-    (every call checked); ``module`` is the bare network, for whitebox code; ``recurrent``
-    an LSTM policy's network (which only the trainer reads: whitebox code reads feed-forward
-    networks).
+    (every call checked); ``module`` is the bare feed-forward network, for whitebox code;
+    ``recurrent`` an LSTM policy's network (which the trainer, detection, a whitebox attack and
+    the report's saliency read with its memory).
     """
 
     ref: str
@@ -434,7 +434,7 @@ def _load(ref: PolicyRef, game: Game, seat: int, seed: int | None) -> LoadedPoli
         check_fits(arch.obs_dim, arch.action, game, seat, ref.ref, arch.action_mask)
         actor = network_actor(model)
         if isinstance(model, LSTMActorCritic):
-            # No module: whitebox code reads feed-forward networks only.
+            # No module: code that reads feed-forward networks only must not take it for one.
             return LoadedPolicy(ref.ref, actor, card, recurrent=model)
         return LoadedPolicy(ref.ref, actor, card, model)
     if kind == "mixture":

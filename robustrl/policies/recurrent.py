@@ -16,9 +16,10 @@ with another number of environments than the last (a new game).
 Training. PPO retrains a recurrent policy (a defense's victim) with its memory carried
 through the rollout and whole sequences in the update (:mod:`robustrl.rl.recurrent`), and
 detection reads its activations and critic step by step with its memory
-(:class:`~robustrl.detection.features.RecurrentReader`). Gradient explainers, distillation, the
-population defense's anchor and a competence reference read feed-forward networks only; those
-say so. Its card's architecture carries ``"kind": "lstm"``.
+(:class:`~robustrl.detection.features.RecurrentReader`); a whitebox attack's explainers and the
+report's saliency read it at the memory it acted with (:mod:`robustrl.attacks.recurrent_victim`).
+Distillation, the population defense's anchor and a competence reference read feed-forward
+networks only; those say so. Its card's architecture carries ``"kind": "lstm"``.
 """
 
 from __future__ import annotations

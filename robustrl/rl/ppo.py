@@ -123,6 +123,14 @@ class Extension:
     PPO) and ``<name>/grad_cosine``, all before the global-norm clip.
     """
 
+    def on_game_reset(self, trainer: PPOTrainer) -> None:
+        """Called where the trainer resets the game (where a run starts or resumes, and at every
+        checkpoint boundary): what follows the episodes in progress starts afresh here.
+
+        :param trainer: the trainer, its game just reset (``trainer.opp_obs`` is the opponent's
+            first observation).
+        """
+
     def on_rollout_start(self, trainer: PPOTrainer) -> None:
         """Called before each rollout, outside inference mode: allocate buffer fields here.
 
@@ -478,6 +486,8 @@ class PPOTrainer:
         torch.manual_seed(_derive_seed(self.seed, it, 2))
         if self.memory is not None:
             self.memory.forget()
+        for ext in self.extensions:
+            ext.on_game_reset(self)
         self._episode_return[:] = 0
         self._episode_length[:] = 0
 
