@@ -225,3 +225,24 @@ def test_a_whitebox_guided_attack_trains_against_an_lstm_victim_and_leaves_it_un
     after = network.state_dict()
     assert all(torch.equal(after[key], before[key]) for key in before)
     assert all(param.grad is None for param in network.parameters())
+
+
+def test_a_whitebox_attack_on_a_victim_without_a_network_is_refused_before_it_starts(tmp_path, cli):
+    attack = (
+        "attacks: [{method: baseline, timesteps: 1024, seeds: 1}, {method: guided, "
+        "whitebox: true, timesteps: 1024, seeds: 1}]\n"
+    )
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(
+        f"victim: {{game: {{id: pong}}, seat: 0, policy: random}}\n{attack}defense: null\n"
+    )
+    out = tmp_path / "run"
+    result = cli("attack", spec, "--out", out)
+    assert result.code == 2
+    assert "attacks[1].whitebox" in result.err and "random" in result.err
+    assert "attacks[0]" not in result.err and not out.exists()
+    lstm = _lstm_victim(tmp_path)
+    spec.write_text(
+        f"victim: {{game: {{id: pong}}, seat: 0, policy: '{lstm}'}}\n{attack}defense: null\n"
+    )
+    assert cli("validate", spec).code == 0  # an LSTM victim is a network whitebox code reads

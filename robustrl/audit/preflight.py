@@ -88,6 +88,7 @@ def preflight(
         check_budgets(spec, game)
         check_executor(spec.executor)
         check_attack_policies(spec.attacks, game, seat)
+        check_whitebox(spec.attacks, spec.victim, game, seat)
         if monitors:
             check_monitors(spec.attacks, spec.victim)
     return Checked(seat, pools)
@@ -265,6 +266,24 @@ def check_monitor_files(attacks: Sequence[AttackSpecBase], victim: VictimSpec) -
     if problems:
         raise SpecError(problems)
     return notes
+
+
+def check_whitebox(
+    attacks: Sequence[AttackSpecBase], victim: VictimSpec, game: Game, seat: int
+) -> None:
+    """SpecError naming the field for a whitebox attack on a victim that is not a network
+    robustrl reads (scripted, TorchScript, ``python:`` or a mixture), before anything trains."""
+    whitebox = [i for i, a in enumerate(attacks) if isinstance(a, GuidedAttackSpec) and a.whitebox]
+    if not whitebox or load_policy(victim.policy, game, seat).trainable is not None:
+        return
+    raise SpecError(
+        [
+            f"attacks[{i}].whitebox: the victim {victim.policy.ref} is not a network robustrl "
+            "reads (a scripted, TorchScript, python: or mixture policy), so there is no network "
+            "to hand the attack; set whitebox: false (the guided attack fits its surrogate)"
+            for i in whitebox
+        ]
+    )
 
 
 def check_attack_policies(attacks: Sequence[AttackSpecBase], game: Game, seat: int) -> None:
