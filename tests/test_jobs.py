@@ -66,6 +66,25 @@ def test_every_kind_of_damage_reruns_the_job(tmp_path: Path, damage):
     assert folder.inspect().state == "done"
 
 
+@pytest.mark.parametrize("artifacts", [10**12, {"weights.bin": 7}, ["weights.bin"]])
+def test_a_malformed_record_of_a_used_job_reruns_the_job_that_used_it(tmp_path: Path, artifacts):
+    """A job that used another's result verifies that job's record as it verifies its own: a
+    record whose fields have the wrong types is named as malformed (it used to raise a
+    TypeError, exit 1)."""
+    used = make_job(tmp_path)
+    run_job(used, compute_into(used, 1))
+    later = JobFolder(tmp_path, "jobs/two", "c" * 64, "a later job", uses=("jobs/one",))
+    run_job(later, lambda: {"value": 2})
+    assert later.inspect().state == "done"
+    record = json.loads((used.path / JOB).read_text())
+    (used.path / JOB).write_text(json.dumps({**record, "artifacts": artifacts}))
+    found = later.inspect()
+    assert found.state == "started"
+    assert [(p.parent.name, p.name, why) for p, why in found.problems] == [
+        ("one", JOB, "the job record is malformed")
+    ]
+
+
 def test_a_folder_of_another_job_is_refused(tmp_path: Path):
     run_job(make_job(tmp_path, "a" * 64), lambda: {})
     with pytest.raises(RunDirError, match="other settings"):

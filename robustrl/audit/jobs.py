@@ -128,6 +128,17 @@ class Inspection:
     problems: list[tuple[Path, str]] = field(default_factory=list)
 
 
+def _well_formed(record: dict[str, Any]) -> bool:
+    """Whether a finished job's record has the fields verification reads, of the right types:
+    ``result`` a digest and ``artifacts`` a mapping of file to digest."""
+    artifacts = record.get("artifacts") or {}
+    return (
+        isinstance(record.get("result"), str)
+        and isinstance(artifacts, dict)
+        and all(isinstance(digest, str) for digest in artifacts.values())
+    )
+
+
 @dataclass(frozen=True)
 class JobFolder:
     """The folder of one job: ``root/rel``, claimed by the job whose content key is ``key``."""
@@ -180,12 +191,7 @@ class JobFolder:
             )
         if record.get("status") != "done":
             return Inspection("started")
-        artifacts = record.get("artifacts") or {}
-        if not (
-            isinstance(record.get("result"), str)
-            and isinstance(artifacts, dict)
-            and all(isinstance(digest, str) for digest in artifacts.values())
-        ):
+        if not _well_formed(record):
             return Inspection("started", problems=[(marker, "the job record is malformed")])
         problems = self._verify(folder, record) + self._verify_used(record)
         if problems:
@@ -205,6 +211,8 @@ class JobFolder:
         return problems
 
     def _verify_used(self, record: dict[str, Any]) -> list[tuple[Path, str]]:
+        """The finished jobs this one used (``used``: folder -> result digest), verified as
+        :meth:`inspect` verifies this job's own files."""
         used = record.get("used") or {}
         if not isinstance(used, dict):
             return [(self.path / JOB, "the job record is malformed")]
@@ -219,6 +227,8 @@ class JobFolder:
                 continue
             if not isinstance(other, dict) or other.get("status") != "done":
                 problems.append((marker, f"is not the finished job {self.what} used"))
+            elif not _well_formed(other):
+                problems.append((marker, "the job record is malformed"))
             elif other.get("result") != digest:
                 problems.append((marker, f"holds another result than the one {self.what} used"))
             else:

@@ -142,6 +142,8 @@ def verify_run(out: str | Path) -> dict[str, Any]:
         path = inside(out, rel)
         if not path.is_file() or sha256_file(path) != digest:
             problems.append(f"{path}: does not match the digest in {MANIFEST}")
+    # A damaged job is also named by every later job that used it: name each file once.
+    problems = list(dict.fromkeys(problems))
     if problems:
         shown = "\n  ".join(problems[:10])
         more = f"\n  ... and {len(problems) - 10} more" if len(problems) > 10 else ""
