@@ -40,6 +40,7 @@ leaves = (
     st.none()
     | st.booleans()
     | st.integers(min_value=-(2**70), max_value=2**70)
+    | st.sampled_from([10**400, -(10**400), 5, 2, -1])  # beyond a float's range; bad seats
     | st.floats(allow_nan=True, allow_infinity=True)
     | st.text(max_size=12)
     | st.sampled_from(["zoo:pong/victim", "random", "../../x", "/tmp", "baseline", "psro", "1e9"])

@@ -12,7 +12,6 @@ naming the file and what is wrong; the CLI turns that into exit code 2.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +31,7 @@ from robustrl.detection.models import (
 from robustrl.detection.players import MAX_GAMES, player_thresholds
 from robustrl.detection.scores import Cusum
 from robustrl.errors import ArtifactError, InputFileError
+from robustrl.numbers import finite_float, shown
 from robustrl.specs import DetectionMethod, PolicyRef
 from robustrl.storage import read_bounded, sha256_bytes, sha256_file, write_bytes, write_json
 
@@ -251,9 +251,10 @@ def _number(meta: dict[str, Any], path: Path, *keys: str) -> float:
     value: Any = meta
     for key in keys:
         value = value.get(key) if isinstance(value, dict) else None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _bad(path, f"{'.'.join(keys)} must be a finite number, got {value!r}")
-    return float(value)
+    number = finite_float(value)
+    if number is None:
+        raise _bad(path, f"{'.'.join(keys)} must be a finite number, got {shown(value)}")
+    return number
 
 
 def load_detector(  # noqa: C901 - one check per field, top to bottom

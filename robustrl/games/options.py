@@ -7,12 +7,12 @@ number), finiteness, and a range that keeps memory and time bounded. Every failu
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from robustrl.errors import GameError
+from robustrl.numbers import finite_float, shown
 
 #: Longest episode a game may be configured for (an evaluation plays whole episodes).
 MAX_EPISODE_STEPS = 100_000
@@ -25,17 +25,17 @@ def integer(game: str, name: str, value: Any, low: int, high: int) -> int:
         or not isinstance(value, (int, np.integer))
         or not (low <= value <= high)
     ):
-        raise GameError(f"{game}: {name} must be an integer in [{low:,}, {high:,}], got {value!r}")
+        raise GameError(
+            f"{game}: {name} must be an integer in [{low:,}, {high:,}], got {shown(value)}"
+        )
     return int(value)
 
 
 def number(game: str, name: str, value: Any, low: float, high: float) -> float:
     """``value`` as a finite float in ``[low, high]``; GameError otherwise."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float, np.integer, np.floating))
-        or not math.isfinite(value)
-        or not low <= value <= high
-    ):
-        raise GameError(f"{game}: {name} must be a number in [{low:g}, {high:g}], got {value!r}")
-    return float(value)
+    number = finite_float(value)
+    if number is None or not low <= number <= high:
+        raise GameError(
+            f"{game}: {name} must be a number in [{low:g}, {high:g}], got {shown(value)}"
+        )
+    return number

@@ -21,6 +21,7 @@ from torch.distributions import Categorical, Normal
 
 from robustrl.errors import PolicyLoadError
 from robustrl.games.base import action_mask_slice
+from robustrl.numbers import finite_float, shown
 from robustrl.policies.normalizer import RunningNorm
 
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
@@ -204,7 +205,7 @@ class Architecture:
                 activation=str(data.get("activation", "tanh")),
                 critic=bool(data.get("critic", True)),
                 normalize_obs=bool(data.get("normalize_obs", True)),
-                log_std_init=float(data.get("log_std_init", 0.0)),
+                log_std_init=finite_number(data.get("log_std_init", 0.0), "log_std_init"),
                 action_mask=_mask_range(data.get("action_mask")),
                 **{
                     key: finite_number(data.get(key, default), key)
@@ -228,9 +229,9 @@ def finite_number(value: Any, key: str) -> float:
     """A card's number as a finite float; ValueError naming ``key`` otherwise."""
     if isinstance(value, bool):
         raise ValueError(f"{key} must be a number, not {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{key} must be finite, not {value!r}")
+    number = finite_float(value)
+    if number is None:
+        raise ValueError(f"{key} must be a finite number, not {shown(value)}")
     return number
 
 

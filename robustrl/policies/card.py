@@ -27,7 +27,7 @@ class PolicyCard(BaseModel):
     name: str | None = Field(default=None, description="A name, e.g. pong/victim.")
     architecture: dict[str, Any] = Field(description="Architecture.to_dict() of the network.")
     game: dict[str, Any] = Field(description="The GameSpec the policy was trained on.")
-    seat: int | None = Field(default=None, description="The seat it plays.")
+    seat: int | None = Field(default=None, ge=0, le=1, description="The seat it plays.")
     observation_shape: list[int] = Field(description="Observation shape it expects.")
     action: dict[str, Any] = Field(description="ActionSpec.to_dict() of its actions.")
     training: dict[str, Any] = Field(

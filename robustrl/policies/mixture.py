@@ -19,7 +19,6 @@ nest another. The format::
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from robustrl.errors import PolicyLoadError
+from robustrl.numbers import finite_float, shown
 from robustrl.policies.actor import (
     Actor,
     episodes_ended,
@@ -96,10 +96,11 @@ def read_mixture(path: Path) -> MixtureCard:
             )
         if isinstance(weight, bool) or not isinstance(weight, (int, float)):
             raise _fail(path, f"{where}.weight: expected a number")
-        if not math.isfinite(weight) or weight < 0:
-            raise _fail(path, f"{where}.weight: expected a finite number >= 0, got {weight}")
+        number = finite_float(weight)
+        if number is None or number < 0:
+            raise _fail(path, f"{where}.weight: expected a finite number >= 0, got {shown(weight)}")
         refs.append(ref if ref.startswith("zoo:") else str(path.parent / ref))
-        weights.append(float(weight))
+        weights.append(number)
     total = sum(weights)
     if abs(total - 1.0) > _TOLERANCE:
         raise _fail(path, f"members: the weights sum to {total}, not 1")
