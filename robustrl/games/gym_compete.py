@@ -72,7 +72,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from robustrl.errors import ArtifactError, GameError
+from robustrl.errors import ArtifactError, GameError, InputFileError
 from robustrl.games import options
 from robustrl.games.base import (
     ONGOING,
@@ -85,6 +85,7 @@ from robustrl.games.base import (
     observe_after_step,
 )
 from robustrl.games.options import MAX_EPISODE_STEPS
+from robustrl.games.scene_xml import check_scene, read_xml
 from robustrl.storage import read_json
 from robustrl.userdata import source_record
 
@@ -249,18 +250,27 @@ def modern_xml(text: str) -> str:
 
 
 def _load_spec(path: Path) -> mujoco.MjSpec:
-    text = path.read_text(encoding="utf-8")
-    fixed = modern_xml(text)
-    # A scene modern MuJoCo reads as it is is read from its file (relative asset paths keep
-    # working); a rewritten one from the text (the gym_compete scenes reference no files).
-    return mujoco.MjSpec.from_file(str(path)) if fixed == text else mujoco.MjSpec.from_string(fixed)
+    """The scene's spec, from its text once read within bounds (:mod:`.scene_xml`: no file of
+    the clone makes MuJoCo read another file, or allocate or loop beyond the bounds)."""
+    try:
+        data, root = read_xml(path)
+        check_scene(root, path)
+        text = data.decode("utf-8")
+    except InputFileError as exc:
+        raise GameError(f"cannot build the scene: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise GameError(f"cannot build the scene {path}: not UTF-8 text ({exc})") from None
+    try:
+        return mujoco.MjSpec.from_string(modern_xml(text))
+    except Exception as exc:  # MuJoCo's parser raises plain exceptions
+        raise GameError(f"cannot build the scene {path}: {exc}") from None
 
 
 def build_model(path: Path, inertia: str = "mujoco131") -> mujoco.MjModel:
     """Compile the scene at ``path``; with ``inertia="mujoco131"`` every body carries the
     explicit inertial of MuJoCo 1.31 (:func:`inertia_131`), else MuJoCo's exact one."""
+    spec = _load_spec(path)
     try:
-        spec = _load_spec(path)
         model = spec.compile()
     except Exception as exc:  # MuJoCo's parser and compiler raise plain exceptions
         raise GameError(f"cannot build the scene {path}: {exc}") from None

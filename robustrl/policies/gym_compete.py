@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from robustrl.errors import ArtifactError, InputFileError
+from robustrl.games.scene_xml import read_xml
 from robustrl.policies.actor_critic import ActionSpec, ActorCritic, Architecture
 from robustrl.policies.card import PolicyCard
 from robustrl.policies.recurrent import LSTMActorCritic, LSTMArchitecture
@@ -76,8 +77,6 @@ UPSTREAM = "openai/multiagent-competition"
 
 #: No agent-zoo file is larger than 1.5 MB; a file over this is refused unread.
 MAX_PKL_BYTES = 16 * 2**20
-#: XML files larger than this are refused unread.
-MAX_XML_BYTES = 2 * 2**20
 
 #: The upstream normalizer: std = sqrt(max(var, 1e-2)), normalized observations clipped to ±5.
 TF_VAR_FLOOR = 1e-2
@@ -494,21 +493,7 @@ def identify(relpath: str) -> ZooFile | None:
 
 def _read_xml(path: Path) -> ET.Element:
     """A clone's XML file, size-capped and without a DOCTYPE (so no entities to expand)."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_XML_BYTES:
-            raise InputFileError(f"{path}: refused: {size:,} bytes, more than {MAX_XML_BYTES:,}")
-        text = path.read_bytes()
-    except FileNotFoundError as exc:
-        raise InputFileError(f"{path}: missing from the clone") from exc
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    if b"<!DOCTYPE" in text or b"<!ENTITY" in text:
-        raise InputFileError(f"{path}: refused: the XML declares a DOCTYPE or entities")
-    try:
-        return ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise InputFileError(f"{path}: not valid XML ({exc})") from exc
+    return read_xml(path)[1]
 
 
 def body_action(clone: Path, body: str) -> ActionSpec:
