@@ -8,7 +8,7 @@ opens and locks its run directory (:mod:`robustrl.audit.rundir`), and runs the s
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -45,6 +45,13 @@ def default_run_dir(spec_path: str | Path | None, spec: AuditSpec) -> Path:
     return Path("runs") / stem
 
 
+def _opened(on_open: Callable[[Path], None] | None, root: Path) -> None:
+    """Tell the caller the run directory is open: the spec passed its checks, and training
+    is about to start (the CLI prints where to watch the training curves)."""
+    if on_open is not None:
+        on_open(root)
+
+
 def _run_dir(
     spec: AuditSpec,
     out: str | Path,
@@ -75,6 +82,7 @@ def attack(
     force: bool = False,
     protect: Sequence[str | Path] = (),
     command: str | None = None,
+    on_open: Callable[[Path], None] | None = None,
 ) -> list[AttackResult]:
     """Run the spec's attacks (only those of ``method``, with the given overrides) against its
     victim; results land in ``out/attacks/<label>/``.
@@ -88,6 +96,7 @@ def attack(
     chosen = select_attacks(spec, method, timesteps, seed, seeds)
     preflight(spec, attacks=chosen)  # bad input is refused before anything is written
     with _run_dir(spec, out, resume, force, protect, command) as opened:
+        _opened(on_open, opened.root)
         return run.attack(spec, chosen, opened.root, progress=progress)
 
 
@@ -102,6 +111,7 @@ def defend(
     force: bool = False,
     protect: Sequence[str | Path] = (),
     command: str | None = None,
+    on_open: Callable[[Path], None] | None = None,
 ) -> DefenseSummary:
     """Harden the spec's victim on its mix grid against its attack, re-attack, evaluate.
 
@@ -115,6 +125,7 @@ def defend(
         raise SpecError("defense: the spec has no defense section (defense: null)")
     checked = preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, out, resume, force, protect, command) as opened:
+        _opened(on_open, opened.root)
         return run.defend(spec, opened.root, checked, progress=progress)
 
 
@@ -126,12 +137,15 @@ def audit(
     force: bool = False,
     protect: Sequence[str | Path] = (),
     command: str | None = None,
+    on_open: Callable[[Path], None] | None = None,
 ) -> AuditResults:
     """Run the whole audit (baseline, attacks, defense, re-attacks, report) into ``out``.
 
     ``out`` defaults to the spec's ``report.out`` or ``runs/audit``. Finished, verified jobs
     found there are reused, interrupted ones continue from their checkpoints; the directory is
-    locked while the audit runs.
+    locked while the audit runs. ``on_open`` (here and in :func:`attack` and :func:`defend`) is
+    called with the run directory once the spec has passed its checks and the directory is
+    open, before anything trains.
     """
     from robustrl.audit import run
     from robustrl.audit.preflight import preflight
@@ -139,6 +153,7 @@ def audit(
     target = Path(out) if out is not None else default_run_dir(None, spec)
     checked = preflight(spec)  # bad input is refused before anything is written
     with _run_dir(spec, target, resume, force, protect, command) as opened:
+        _opened(on_open, opened.root)
         return run.audit(spec, opened.root, checked, progress=progress)
 
 

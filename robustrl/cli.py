@@ -220,7 +220,6 @@ def audit(
     with positioned(audit_spec):  # report.out from the file: only below the working directory
         run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         result = api.audit(
             audit_spec,
@@ -229,6 +228,7 @@ def audit(
             force=force,
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
+            on_open=lambda _root: _tensorboard_hint(run_dir),
         )
     _emit(result.model_dump(mode="json"), as_json)
     console.print(result.verdict.summary, markup=False)
@@ -279,7 +279,6 @@ def attack(
     with positioned(audit_spec):  # report.out from the file: only below the working directory
         run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         results = api.attack(
             audit_spec,
@@ -292,6 +291,7 @@ def attack(
             force=force,
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
+            on_open=lambda _root: _tensorboard_hint(run_dir),
         )
     objects = [r.model_dump(mode="json") for r in results]
     _emit(objects[0] if len(objects) == 1 else {"attacks": objects}, as_json)
@@ -362,7 +362,6 @@ def defend(
     with positioned(audit_spec):  # report.out from the file: only below the working directory
         run_dir = out or api.default_run_dir(spec, audit_spec)
     _resume_hint(run_dir)
-    _tensorboard_hint(run_dir)
     with positioned(audit_spec):
         summary = api.defend(
             audit_spec,
@@ -371,6 +370,7 @@ def defend(
             force=force,
             protect=_protected(spec, audit_spec),
             command=_COMMAND["line"],
+            on_open=lambda _root: _tensorboard_hint(run_dir),
         )
     _emit(summary.model_dump(mode="json"), as_json)
     console.print(defense_table(summary), markup=False)

@@ -73,3 +73,11 @@ def test_a_resumed_log_is_rewritten_from_the_kept_metrics(tmp_path: Path):
     events = _read_events(tmp_path)
     assert set(events) == {"win_rate"}
     assert [(s, round(v, 6)) for s, v in events["win_rate"]] == [(100, 0.1), (200, 0.2), (300, 0.5)]
+
+
+def test_the_hint_is_printed_only_once_the_spec_has_passed_its_checks(cli, tmp_path: Path):
+    spec = tmp_path / "attack.yaml"
+    spec.write_text(SPEC.replace("zoo:pong/victim", "zoo:pong/no-such-agent"))
+    result = cli("attack", spec, "--out", tmp_path / "run")
+    assert result.code == 2 and "no-such-agent" in result.err
+    assert "tensorboard" not in result.err and not (tmp_path / "run").exists()
