@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_fuzz_inputs import _mutate
+from test_integrity import tiny_audit
 
 from robustrl.cli import main
-from tests.test_fuzz_inputs import _mutate
-from tests.test_integrity import tiny_audit
 
 pytestmark = pytest.mark.slow
 

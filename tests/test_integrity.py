@@ -86,6 +86,35 @@ def test_an_edited_result_is_detected_and_recomputed(cli, reference, copy: Path)
     assert result.with_name("result.json.corrupt").is_file()
 
 
+@pytest.mark.parametrize(
+    ("stage", "field", "value"),
+    [
+        ("attacks/baseline/seed-0-*", "final", {"win_rate": 10**400}),
+        ("baseline-*", "seat", "one"),
+        ("showcase-*", "filmstrip", [1, 2]),
+    ],
+)
+def test_a_result_edited_with_its_digest_that_does_not_fit_is_rerun(
+    cli, reference, copy: Path, stage, field, value
+):
+    """A result whose record was given the edited file's digest verifies, but does not fit a
+    job result (a win rate beyond a float, a field removed): it is rerun, not a crash."""
+    import hashlib
+
+    spec, _, expected = reference
+    folder = one(copy, stage)
+    result = folder / "result.json"
+    data = json.loads(result.read_text())
+    data[field] = value
+    result.write_text(json.dumps(data))
+    record = json.loads((folder / "job.json").read_text())
+    record["result"] = hashlib.sha256(result.read_bytes()).hexdigest()
+    (folder / "job.json").write_text(json.dumps(record))
+    resumed = resume(cli, spec, copy)
+    assert f"{result}: does not fit a job result ({field}" in resumed.err
+    assert measurements(resumed.json()) == expected
+
+
 def test_a_bit_flipped_adversary_is_retrained_from_its_checkpoint(cli, reference, copy: Path):
     spec, _, expected = reference
     adversary = one(copy, "attacks/guided-gradient-l1/seed-0-*/adversary.safetensors")

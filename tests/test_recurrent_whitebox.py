@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from test_recurrent_training import _lstm_victim, small_lstm
 
 from robustrl.attacks.explainers import gradient, integrated_gradients, smoothgrad
 from robustrl.attacks.guided import GuidedTerm
@@ -21,7 +22,6 @@ from robustrl.policies.recurrent import LSTMActorCritic, RecurrentActor
 from robustrl.rl.opponents import OpponentPool, PoolMember
 from robustrl.rl.ppo import PPOTrainer
 from robustrl.specs import GuidedAttackSpec, PPOConfig
-from tests.test_recurrent_training import _lstm_victim, small_lstm
 
 CONFIG = PPOConfig(num_envs=4, num_steps=64, num_minibatches=2, update_epochs=1)
 

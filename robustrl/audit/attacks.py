@@ -124,7 +124,8 @@ def run_attacks(
                 jobs.append(made[k])
                 owners.append(i)
     totals = [job.kwargs["attack"].timesteps for job in jobs]
-    results = [SeedResult.model_validate(r) for r in ctx.run_stage("attacks", jobs, totals)]
+    ran = ctx.run_stage("attacks", jobs, totals, model=SeedResult)
+    results = [SeedResult.model_validate(r) for r in ran]
     summaries = []
     for i, attack in enumerate(chosen):
         seeds = [r for r, owner in zip(results, owners, strict=True) if owner == i]

@@ -96,6 +96,8 @@ def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> Baseline:
         "folder": folder,
     }
     (result,) = ctx.run_stage(
-        "baseline", [Job("baseline evaluation", baseline_job, kwargs, folder=folder)]
+        "baseline",
+        [Job("baseline evaluation", baseline_job, kwargs, folder=folder)],
+        model=Baseline,
     )
     return Baseline.model_validate(result)

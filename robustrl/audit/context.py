@@ -15,9 +15,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel
+
 from robustrl.audit import activity
 from robustrl.audit.executors import Job, run_jobs
-from robustrl.audit.jobs import Inspection, JobFolder
+from robustrl.audit.jobs import Inspection, JobFolder, fitting
 from robustrl.specs import AuditSpec
 from robustrl.storage import inside, write_json
 
@@ -62,13 +64,20 @@ class RunContext:
         """A stage summary (``attacks/LABEL/result.json``), its digest kept for the manifest."""
         self.summaries[rel] = write_json(inside(self.out, rel), data)
 
-    def run_stage(self, name: str, jobs: list[Job], totals: list[int] | None = None) -> list[Any]:
+    def run_stage(
+        self,
+        name: str,
+        jobs: list[Job],
+        totals: list[int] | None = None,
+        model: type[BaseModel] | None = None,
+    ) -> list[Any]:
         """Run one stage's jobs; returns their results (JSON-ready dicts) in order.
 
-        A finished job whose files verify is reused without running; one whose files fail
-        verification is logged, repaired (the bad files moved aside) and run again from its
-        last checkpoint. With ``totals`` (timesteps per job) a terminal shows a live table of
-        the jobs, read from their metrics files, and the jobs' own progress lines are silenced.
+        A finished job whose files verify (and, with ``model``, whose result fits it) is reused
+        without running; one whose files fail verification is logged, repaired (the bad files
+        moved aside) and run again from its last checkpoint. With ``totals`` (timesteps per
+        job) a terminal shows a live table of the jobs, read from their metrics files, and the
+        jobs' own progress lines are silenced.
         """
         from robustrl.audit.progress import StageDisplay, WatchedJob
 
@@ -79,7 +88,7 @@ class RunContext:
         inspected: dict[str, Inspection] = {}
         for job in jobs:
             if job.folder is not None and job.folder.rel not in inspected:
-                inspected[job.folder.rel] = job.folder.inspect()
+                inspected[job.folder.rel] = fitting(job.folder.inspect(), job.folder, model)
         found = [inspected[j.folder.rel] if j.folder else Inspection("new") for j in jobs]
         reused = [f.state == "done" for f in found]
         stage.reused = sum(reused)

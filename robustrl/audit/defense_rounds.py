@@ -131,7 +131,7 @@ def harden(
         }
         return HardenedRound.model_validate(record).model_dump(mode="json")
 
-    return HardenedRound.model_validate(run_job(job, compute))
+    return HardenedRound.model_validate(run_job(job, compute, model=HardenedRound))
 
 
 def reattack(

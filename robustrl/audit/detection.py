@@ -278,7 +278,7 @@ def run_detection_stage(
             }
             jobs.append(Job(folder.what, score_job, kwargs, folder=folder))
         job_of.append(by_key[score_key])
-    results = ctx.run_stage(STAGE, jobs)
+    results = ctx.run_stage(STAGE, jobs, model=OpponentDetection)
     rows = [OpponentDetection.model_validate(r) for r in fitted["normal"]]
     for (opponent, shown, attack), index in zip(scored, job_of, strict=True):
         row = OpponentDetection.model_validate(results[index])

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from pydantic import BaseModel, ValidationError
+
 from robustrl._version import __version__
 from robustrl.errors import ArtifactError, RunDirError
 from robustrl.rl.tensorboard import EVENTS_PREFIX
@@ -314,14 +316,34 @@ def artifact_digests(folder: Path) -> dict[str, str]:
     return digests
 
 
+def fitting(found: Inspection, folder: JobFolder, model: type[BaseModel] | None) -> Inspection:
+    """``found``, unless it is a finished job whose result does not fit ``model`` (files that
+    verify, but a result edited with its digest, or written by another robustrl): then the
+    job counts as damaged, and is repaired and run again like one that fails its digests."""
+    if model is None or found.state != "done":
+        return found
+    try:
+        model.model_validate(found.result)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        where = ".".join(str(part) for part in first["loc"]) or "(top level)"
+        why = f"does not fit a job result ({where}: {first['msg']})"
+        return Inspection("started", problems=[(folder.path / RESULT, why)])
+    return found
+
+
 def run_job(
-    folder: JobFolder, compute: Callable[[], dict[str, Any]], log: Log = notice
+    folder: JobFolder,
+    compute: Callable[[], dict[str, Any]],
+    log: Log = notice,
+    model: type[BaseModel] | None = None,
 ) -> dict[str, Any]:
     """The job's verified result from disk, or ``compute()``'s after (re)running it.
 
-    ``compute`` writes its artifacts into ``folder.path`` and returns the JSON-ready result.
+    ``compute`` writes its artifacts into ``folder.path`` and returns the JSON-ready result;
+    with ``model``, a result on disk that does not fit it is rerun (:func:`fitting`).
     """
-    found = folder.inspect()
+    found = fitting(folder.inspect(), folder, model)
     if found.state == "done":
         assert found.result is not None
         return found.result

@@ -203,5 +203,5 @@ def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> ShowcaseResu
         },
         folder=folder,
     )
-    (result,) = ctx.run_stage("showcase", [job])
+    (result,) = ctx.run_stage("showcase", [job], model=ShowcaseResult)
     return ShowcaseResult.model_validate(result)
