@@ -92,6 +92,7 @@ def test_an_edited_result_is_detected_and_recomputed(cli, reference, copy: Path)
         ("attacks/baseline/seed-0-*", "final", {"win_rate": 10**400}),
         ("baseline-*", "seat", "one"),
         ("showcase-*", "filmstrip", [1, 2]),
+        ("defense/mix-1.00-seed-0-*", "mix", "all of it"),
     ],
 )
 def test_a_result_edited_with_its_digest_that_does_not_fit_is_rerun(

@@ -103,7 +103,7 @@ def attack_jobs(ctx: RunContext, attack: AttackSpecBase) -> list[Job]:
             "folder": folder,
             "progress": ctx.progress,
         }
-        jobs.append(Job(folder.what, adversary_job, kwargs, folder=folder))
+        jobs.append(Job(folder.what, adversary_job, kwargs, folder=folder, model=SeedResult))
     return jobs
 
 
@@ -124,8 +124,7 @@ def run_attacks(
                 jobs.append(made[k])
                 owners.append(i)
     totals = [job.kwargs["attack"].timesteps for job in jobs]
-    ran = ctx.run_stage("attacks", jobs, totals, model=SeedResult)
-    results = [SeedResult.model_validate(r) for r in ran]
+    results = [SeedResult.model_validate(r) for r in ctx.run_stage("attacks", jobs, totals)]
     summaries = []
     for i, attack in enumerate(chosen):
         seeds = [r for r, owner in zip(results, owners, strict=True) if owner == i]

@@ -95,9 +95,6 @@ def run_baseline(ctx: RunContext, seat: int, pools: RegularPools) -> Baseline:
         "evaluation": ctx.spec.evaluation,
         "folder": folder,
     }
-    (result,) = ctx.run_stage(
-        "baseline",
-        [Job("baseline evaluation", baseline_job, kwargs, folder=folder)],
-        model=Baseline,
-    )
+    job = Job("baseline evaluation", baseline_job, kwargs, folder=folder, model=Baseline)
+    (result,) = ctx.run_stage("baseline", [job])
     return Baseline.model_validate(result)

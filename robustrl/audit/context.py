@@ -15,8 +15,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel
-
 from robustrl.audit import activity
 from robustrl.audit.executors import Job, run_jobs
 from robustrl.audit.jobs import Inspection, JobFolder, fitting
@@ -64,20 +62,14 @@ class RunContext:
         """A stage summary (``attacks/LABEL/result.json``), its digest kept for the manifest."""
         self.summaries[rel] = write_json(inside(self.out, rel), data)
 
-    def run_stage(
-        self,
-        name: str,
-        jobs: list[Job],
-        totals: list[int] | None = None,
-        model: type[BaseModel] | None = None,
-    ) -> list[Any]:
+    def run_stage(self, name: str, jobs: list[Job], totals: list[int] | None = None) -> list[Any]:
         """Run one stage's jobs; returns their results (JSON-ready dicts) in order.
 
-        A finished job whose files verify (and, with ``model``, whose result fits it) is reused
-        without running; one whose files fail verification is logged, repaired (the bad files
-        moved aside) and run again from its last checkpoint. With ``totals`` (timesteps per
-        job) a terminal shows a live table of the jobs, read from their metrics files, and the
-        jobs' own progress lines are silenced.
+        A finished job whose files verify (and whose result fits the job's ``model``, where it
+        has one) is reused without running; one whose files fail verification is logged,
+        repaired (the bad files moved aside) and run again from its last checkpoint. With
+        ``totals`` (timesteps per job) a terminal shows a live table of the jobs, read from
+        their metrics files, and the jobs' own progress lines are silenced.
         """
         from robustrl.audit.progress import StageDisplay, WatchedJob
 
@@ -86,8 +78,11 @@ class RunContext:
         # Jobs may share a folder (a step run ahead of the job it belongs to): each folder is
         # inspected and repaired once.
         inspected: dict[str, Inspection] = {}
+        # Steps run ahead of a job share its folder; the folder's result is the job's.
+        models = {j.folder.rel: j.model for j in jobs if j.folder is not None and j.model}
         for job in jobs:
             if job.folder is not None and job.folder.rel not in inspected:
+                model = models.get(job.folder.rel)
                 inspected[job.folder.rel] = fitting(job.folder.inspect(), job.folder, model)
         found = [inspected[j.folder.rel] if j.folder else Inspection("new") for j in jobs]
         reused = [f.state == "done" for f in found]

@@ -314,7 +314,10 @@ def run_defense(
             jobs += steps
             # The stage's table follows the whole chain on the defense job's row.
             totals += [0] * len(steps)
-            job = Job(label, defense_job, kwargs, folder=folder, after=last, watch=chain.path)
+            job = Job(
+                label, defense_job, kwargs, folder=folder, after=last, watch=chain.path,
+                model=DefenseJobResult,
+            )  # fmt: skip
             jobs.append(job)
             totals.append(method.total(attack.timesteps))
             finals.append(len(jobs) - 1)

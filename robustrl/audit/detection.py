@@ -276,9 +276,9 @@ def run_detection_stage(
                 "opponent": opponent,
                 "folder": folder,
             }
-            jobs.append(Job(folder.what, score_job, kwargs, folder=folder))
+            jobs.append(Job(folder.what, score_job, kwargs, folder=folder, model=OpponentDetection))
         job_of.append(by_key[score_key])
-    results = ctx.run_stage(STAGE, jobs, model=OpponentDetection)
+    results = ctx.run_stage(STAGE, jobs)
     rows = [OpponentDetection.model_validate(r) for r in fitted["normal"]]
     for (opponent, shown, attack), index in zip(scored, job_of, strict=True):
         row = OpponentDetection.model_validate(results[index])

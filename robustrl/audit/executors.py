@@ -24,6 +24,8 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel
+
 from robustrl.audit import activity
 from robustrl.audit.jobs import JobFolder
 from robustrl.errors import RobustRLError
@@ -40,6 +42,8 @@ class Job:
     given to :func:`run_jobs`) of earlier jobs that must finish before this one starts.
     ``watch`` (optional) is the folder whose metrics files show the job's progress, where its
     training does not run in ``folder`` (a defense job's rounds); ``folder``'s by default.
+    ``model`` (optional) is what the job's result is: a finished result in ``folder`` that does
+    not fit it is rerun (:func:`~robustrl.audit.jobs.fitting`).
     """
 
     label: str
@@ -49,6 +53,7 @@ class Job:
     folder: JobFolder | None = None
     after: tuple[int, ...] = ()
     watch: Path | None = None
+    model: type[BaseModel] | None = None
 
 
 #: Seconds between a worker's checks that the process that started it is still alive.

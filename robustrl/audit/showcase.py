@@ -202,6 +202,7 @@ def run_showcase(ctx: RunContext, seat: int, best: AttackResult) -> ShowcaseResu
             "folder": folder,
         },
         folder=folder,
+        model=ShowcaseResult,
     )
-    (result,) = ctx.run_stage("showcase", [job], model=ShowcaseResult)
+    (result,) = ctx.run_stage("showcase", [job])
     return ShowcaseResult.model_validate(result)
