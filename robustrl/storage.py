@@ -191,21 +191,47 @@ MAX_JSON_DEPTH = 64
 def read_bounded(path: str | Path, limit: int, what: str = "file") -> bytes:
     """The bytes of ``path``, refused (ArtifactError naming it) beyond ``limit`` bytes.
 
-    Reads at most ``limit + 1`` bytes, so a huge or endless file (``/dev/zero``) costs nothing.
+    Reads at most ``limit + 1`` bytes, so a huge or endless file costs nothing, and only from a
+    regular file: it is opened without blocking and checked before it is read, so a named pipe
+    (which would wait for a writer forever), a device or a socket is refused.
     """
     path = Path(path)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
-        with open(path, "rb") as handle:
-            data = handle.read(limit + 1)
+        fd = os.open(path, flags | getattr(os, "O_NOCTTY", 0))
     except FileNotFoundError as exc:
         raise ArtifactError(f"{path}: the {what} is missing") from exc
     except OSError as exc:
         raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = "a directory" if stat.S_ISDIR(mode) else _special_kind(mode)
+            raise ArtifactError(f"{path}: the {what} is {kind}, not a regular file")
+        with os.fdopen(fd, "rb") as handle:
+            fd = -1  # the handle owns it now
+            data = handle.read(limit + 1)
+    except OSError as exc:
+        raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
+    finally:
+        if fd >= 0:
+            os.close(fd)
     if len(data) > limit:
         raise ArtifactError(
             f"{path}: the {what} is larger than robustrl reads ({limit / 2**20:,.0f} MiB)"
         )
     return data
+
+
+def _special_kind(mode: int) -> str:
+    """What a file that is neither regular nor a directory is, for messages."""
+    kinds = {
+        stat.S_IFIFO: "a named pipe (FIFO)",
+        stat.S_IFCHR: "a character device",
+        stat.S_IFBLK: "a block device",
+        stat.S_IFSOCK: "a socket",
+    }
+    return kinds.get(stat.S_IFMT(mode), "not a regular file")
 
 
 def json_depth(value: Any) -> int:

@@ -429,3 +429,40 @@ def test_an_oversized_checkpoint_is_passed_over_unread(tmp_path: Path, monkeypat
     said: list[str] = []
     assert checkpoint.load(path, log=said.append) is None
     assert "larger than robustrl reads" in said[0] and str(path) in said[0]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory"])
+def test_a_bounded_read_refuses_what_is_not_a_regular_file_without_blocking(tmp_path, kind):
+    """A run directory's job record replaced by a named pipe used to block ``report`` and
+    ``--resume`` forever in open(); a device or a directory is refused the same way."""
+    import os
+    import threading
+
+    from robustrl.errors import ArtifactError
+    from robustrl.storage import read_json
+
+    path = tmp_path / "job.json"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "device":
+        path = Path("/dev/zero")
+    else:
+        path.mkdir()
+    outcome: list[BaseException | None] = []
+
+    def read() -> None:
+        try:
+            read_json(path, "job record")
+            outcome.append(None)
+        except BaseException as exc:  # handed to the test thread
+            outcome.append(exc)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    reader.join(timeout=5)
+    if reader.is_alive():  # a regression blocks in open(); release it before failing
+        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+        pytest.fail("reading a FIFO job record hung")
+    assert isinstance(outcome[0], ArtifactError)
+    expected = {"fifo": "a named pipe (FIFO)", "device": "a character device"}
+    assert expected.get(kind, "a directory") in str(outcome[0]) and str(path) in str(outcome[0])
