@@ -91,7 +91,7 @@ def test_a_doctype_is_refused_in_any_encoding(tmp_path):
 
 def test_a_scene_over_the_size_cap_is_refused_unread(tmp_path):
     clone = _clone(tmp_path, lambda t: t + " " * (3 * 2**20))
-    with pytest.raises(GameError, match="more than"):
+    with pytest.raises(GameError, match="larger than robustrl reads"):
         _build(clone)
 
 

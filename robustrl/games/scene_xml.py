@@ -16,7 +16,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from xml.parsers import expat
 
-from robustrl.errors import InputFileError
+from robustrl.errors import ArtifactError, InputFileError
+from robustrl.storage import read_bounded
 
 #: Largest XML file of a clone robustrl reads (gym_compete's are under 20 kB).
 MAX_XML_BYTES = 2 * 2**20
@@ -46,18 +47,12 @@ class _Declaration(Exception):
 def read_xml(path: Path) -> tuple[bytes, ET.Element]:
     """A clone's XML file, size-capped and without a DOCTYPE: its bytes and its parsed tree;
     InputFileError naming the file otherwise."""
-    try:
-        size = path.stat().st_size
-        if size > MAX_XML_BYTES:
-            raise InputFileError(f"{path}: refused: {size:,} bytes, more than {MAX_XML_BYTES:,}")
-        with path.open("rb") as handle:  # a file that grows after the check is cut at the cap
-            text = handle.read(MAX_XML_BYTES + 1)
-    except FileNotFoundError as exc:
-        raise InputFileError(f"{path}: missing from the clone") from exc
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    if len(text) > MAX_XML_BYTES:
-        raise InputFileError(f"{path}: refused: more than {MAX_XML_BYTES:,} bytes")
+    if not path.exists():
+        raise InputFileError(f"{path}: missing from the clone")
+    try:  # a regular file only (a named pipe would block), at most MAX_XML_BYTES read
+        text = read_bounded(path, MAX_XML_BYTES, "clone's XML file")
+    except ArtifactError as exc:
+        raise InputFileError(f"refused: {exc}") from None
     _refuse_declarations(text, path)
     try:
         return text, ET.fromstring(text)
