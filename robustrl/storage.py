@@ -25,7 +25,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from robustrl.errors import ArtifactError, RobustRLError, RunDirError, StorageError
 
@@ -56,7 +56,7 @@ def sha256_bytes(data: bytes) -> str:
 def sha256_file(path: str | Path) -> str:
     """sha256 of a file's bytes as hex (read in chunks)."""
     digest = hashlib.sha256()
-    with storage_errors(path, "read"), open(path, "rb") as handle:
+    with storage_errors(path, "read"), open_regular(path) as handle:
         for chunk in iter(lambda: handle.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
@@ -188,13 +188,10 @@ MAX_JSON_BYTES = 64 * 2**20
 MAX_JSON_DEPTH = 64
 
 
-def read_bounded(path: str | Path, limit: int, what: str = "file") -> bytes:
-    """The bytes of ``path``, refused (ArtifactError naming it) beyond ``limit`` bytes.
-
-    Reads at most ``limit + 1`` bytes, so a huge or endless file costs nothing, and only from a
-    regular file: it is opened without blocking and checked before it is read, so a named pipe
-    (which would wait for a writer forever), a device or a socket is refused.
-    """
+def open_regular(path: str | Path, what: str = "file") -> BinaryIO:
+    """``path`` opened for reading, if it is a regular file: it is opened without blocking and
+    checked before anything is read, so a named pipe (which would wait for a writer forever),
+    a device, a socket or a directory is refused (ArtifactError naming it and what it is)."""
     path = Path(path)
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
     try:
@@ -205,17 +202,29 @@ def read_bounded(path: str | Path, limit: int, what: str = "file") -> bytes:
         raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
     try:
         mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            kind = "a directory" if stat.S_ISDIR(mode) else _special_kind(mode)
-            raise ArtifactError(f"{path}: the {what} is {kind}, not a regular file")
-        with os.fdopen(fd, "rb") as handle:
-            fd = -1  # the handle owns it now
-            data = handle.read(limit + 1)
     except OSError as exc:
+        os.close(fd)
         raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
-    finally:
-        if fd >= 0:
-            os.close(fd)
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = "a directory" if stat.S_ISDIR(mode) else _special_kind(mode)
+        raise ArtifactError(f"{path}: the {what} is {kind}, not a regular file")
+    return os.fdopen(fd, "rb")
+
+
+def read_bounded(path: str | Path, limit: int, what: str = "file") -> bytes:
+    """The bytes of ``path``, refused (ArtifactError naming it) beyond ``limit`` bytes.
+
+    Reads at most ``limit + 1`` bytes, so a huge or endless file costs nothing, and only from a
+    regular file: it is opened without blocking and checked before it is read, so a named pipe
+    (which would wait for a writer forever), a device or a socket is refused.
+    """
+    path = Path(path)
+    with open_regular(path, what) as handle:
+        try:
+            data = handle.read(limit + 1)
+        except OSError as exc:
+            raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
     if len(data) > limit:
         raise ArtifactError(
             f"{path}: the {what} is larger than robustrl reads ({limit / 2**20:,.0f} MiB)"

@@ -10,8 +10,9 @@ from typing import Any
 
 from rich.console import Console
 
+from robustrl.errors import ArtifactError
 from robustrl.rl.progress import PLAIN_PROGRESS_ENV
-from robustrl.storage import try_parse_json
+from robustrl.storage import open_regular, try_parse_json
 
 
 @dataclass
@@ -26,12 +27,12 @@ class WatchedJob:
 def _last_line(path: Path) -> dict[str, Any] | None:
     """The last complete JSON line of a metrics file (it may be mid-write)."""
     try:
-        with open(path, "rb") as handle:
+        with open_regular(path, "metrics file") as handle:  # never blocks on a named pipe
             handle.seek(0, os.SEEK_END)
             size = handle.tell()
             handle.seek(max(0, size - 4096))
             lines = handle.read().splitlines()
-    except OSError:
+    except (OSError, ArtifactError):
         return None
     for raw in reversed(lines):
         value = try_parse_json(raw)

@@ -178,10 +178,10 @@ def read_flat_vector(path: Path, max_bytes: int = MAX_PKL_BYTES) -> np.ndarray:
             f"{path}: refused: {size:,} bytes, more than the {max_bytes:,} an agent-zoo file "
             "can hold"
         )
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputFileError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    try:  # a regular file only (a named pipe would block), never more than max_bytes
+        data = read_bounded(path, max_bytes, "agent-zoo file")
+    except ArtifactError as exc:
+        raise InputFileError(str(exc)) from None
     try:
         value = ArrayUnpickler(data, path).load()
     except UnsafePickleError:
