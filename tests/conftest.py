@@ -235,3 +235,32 @@ class ConstantActor:
         import numpy as np
 
         return np.full(len(obs), self.action, dtype=np.int64)
+
+
+@pytest.fixture
+def raised_within() -> Callable[[Callable[[], Any], Path], BaseException | None]:
+    """``raised_within(read, fifo)``: what ``read()`` raised (None if it returned); the test
+    fails when it is still blocked after 5 s, as a read that waits for a named pipe's writer
+    would be (the pipe ``fifo`` is then opened for writing, to release it)."""
+    import os
+    import threading
+
+    def run(read: Callable[[], Any], fifo: Path) -> BaseException | None:
+        outcome: list[BaseException | None] = []
+
+        def target() -> None:
+            try:
+                read()
+                outcome.append(None)
+            except BaseException as exc:  # handed to the test thread
+                outcome.append(exc)
+
+        reader = threading.Thread(target=target, daemon=True)
+        reader.start()
+        reader.join(timeout=5)
+        if reader.is_alive():  # a regression blocks in open(); release it before failing
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+            pytest.fail(f"reading {fifo} hung")
+        return outcome[0]
+
+    return run

@@ -432,11 +432,12 @@ def test_an_oversized_checkpoint_is_passed_over_unread(tmp_path: Path, monkeypat
 
 
 @pytest.mark.parametrize("kind", ["fifo", "device", "directory"])
-def test_a_bounded_read_refuses_what_is_not_a_regular_file_without_blocking(tmp_path, kind):
+def test_a_bounded_read_refuses_what_is_not_a_regular_file_without_blocking(
+    tmp_path, kind, raised_within
+):
     """A run directory's job record replaced by a named pipe used to block ``report`` and
     ``--resume`` forever in open(); a device or a directory is refused the same way."""
     import os
-    import threading
 
     from robustrl.errors import ArtifactError
     from robustrl.storage import read_json
@@ -448,21 +449,7 @@ def test_a_bounded_read_refuses_what_is_not_a_regular_file_without_blocking(tmp_
         path = Path("/dev/zero")
     else:
         path.mkdir()
-    outcome: list[BaseException | None] = []
-
-    def read() -> None:
-        try:
-            read_json(path, "job record")
-            outcome.append(None)
-        except BaseException as exc:  # handed to the test thread
-            outcome.append(exc)
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    reader.join(timeout=5)
-    if reader.is_alive():  # a regression blocks in open(); release it before failing
-        os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
-        pytest.fail("reading a FIFO job record hung")
-    assert isinstance(outcome[0], ArtifactError)
+    raised = raised_within(lambda: read_json(path, "job record"), path)
+    assert isinstance(raised, ArtifactError)
     expected = {"fifo": "a named pipe (FIFO)", "device": "a character device"}
-    assert expected.get(kind, "a directory") in str(outcome[0]) and str(path) in str(outcome[0])
+    assert expected.get(kind, "a directory") in str(raised) and str(path) in str(raised)

@@ -18,7 +18,6 @@ import copy
 import functools
 import itertools
 import os
-import threading
 import time
 import types
 import typing
@@ -496,27 +495,12 @@ def test_device_is_refused_without_reading_it(cli, tmp_path: Path):
     assert "Traceback" not in result.err
 
 
-def test_fifo_is_refused_without_opening_it(tmp_path: Path):
+def test_fifo_is_refused_without_opening_it(tmp_path: Path, raised_within):
     fifo = tmp_path / "spec.yaml"
     os.mkfifo(fifo)
-    outcome_: list[BaseException | None] = []
-
-    def read() -> None:
-        try:
-            read_yaml(fifo)
-            outcome_.append(None)
-        except BaseException as exc:  # handed to the test thread
-            outcome_.append(exc)
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    reader.join(timeout=5)
-    if reader.is_alive():  # a regression blocks in open(); release it before failing
-        fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
-        os.close(fd)
-        pytest.fail("reading a FIFO spec hung")
-    assert isinstance(outcome_[0], InputFileError)
-    assert "named pipe (FIFO)" in str(outcome_[0])
+    raised = raised_within(lambda: read_yaml(fifo), fifo)
+    assert isinstance(raised, InputFileError)
+    assert "named pipe (FIFO)" in str(raised)
 
 
 def test_file_over_one_mib_is_refused(tmp_path: Path):
