@@ -39,6 +39,7 @@ from robustrl.specs import (
     PolicyRef,
     Profile,
 )
+from robustrl.storage import special_kind
 
 Loc = tuple[int | str, ...]
 
@@ -118,17 +119,9 @@ _StrictLoader.add_implicit_resolver(
     list("-+0123456789"),
 )
 
-_FILE_KINDS = {
-    stat.S_IFIFO: "a named pipe (FIFO)",
-    stat.S_IFCHR: "a character device",
-    stat.S_IFBLK: "a block device",
-    stat.S_IFSOCK: "a socket",
-    stat.S_IFDIR: "a directory",
-}
-
 
 def _not_a_file(path: Path, mode: int) -> InputFileError:
-    kind = _FILE_KINDS.get(stat.S_IFMT(mode), "not a regular file")
+    kind = special_kind(mode)
     if stat.S_ISDIR(mode):
         return InputFileError(f"{path}: is a directory, expected a YAML spec file")
     return InputFileError(f"{path}: is {kind}, not a regular file; expected a YAML spec file")
@@ -502,6 +495,10 @@ def _check_policy_files(spec: AuditSpec, file: str, node: yaml.Node | None) -> N
             problem = f"policy file not found: {path}"
         elif path.is_dir():
             problem = f"policy path is a directory, expected a file: {path}"
+        elif not path.is_file():  # a named pipe would block its reader
+            problem = (
+                f"policy path is {special_kind(path.stat().st_mode)}, not a regular file: {path}"
+            )
         if problem:
             mark = locate(node, loc)
             where = f"{file}:{mark.line + 1}:{mark.column + 1}" if mark else file

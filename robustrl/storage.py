@@ -207,7 +207,7 @@ def open_regular(path: str | Path, what: str = "file") -> BinaryIO:
         raise ArtifactError(f"{path}: cannot read the {what} ({exc})") from exc
     if not stat.S_ISREG(mode):
         os.close(fd)
-        kind = "a directory" if stat.S_ISDIR(mode) else _special_kind(mode)
+        kind = "a directory" if stat.S_ISDIR(mode) else special_kind(mode)
         raise ArtifactError(f"{path}: the {what} is {kind}, not a regular file")
     return os.fdopen(fd, "rb")
 
@@ -232,7 +232,7 @@ def read_bounded(path: str | Path, limit: int, what: str = "file") -> bytes:
     return data
 
 
-def _special_kind(mode: int) -> str:
+def special_kind(mode: int) -> str:
     """What a file that is neither regular nor a directory is, for messages."""
     kinds = {
         stat.S_IFIFO: "a named pipe (FIFO)",

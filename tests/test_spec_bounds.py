@@ -611,3 +611,16 @@ def test_reading_never_accepts_more_than_the_limit(tmp_path: Path):
     assert read_yaml(path)[0] == {"a": 1}
     path.write_text(body + "#" * (MAX_SPEC_BYTES - len(body)) + "\n")
     _refused(path, "more than the 1,048,576 bytes")
+
+
+def test_a_policy_path_that_is_a_named_pipe_is_refused_as_one(tmp_path: Path, cli):
+    fifo = tmp_path / "agent.safetensors"
+    os.mkfifo(fifo)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(
+        f"victim: {{game: pong, seat: 1, policy: '{fifo}'}}\n"
+        "attacks: [{method: baseline, timesteps: 2048, seeds: 1}]\ndefense: null\n"
+    )
+    result = cli("validate", spec)
+    assert result.code == 2 and "victim.policy" in result.err
+    assert "named pipe (FIFO), not a regular file" in result.err
