@@ -90,6 +90,10 @@ def test_mixture_cards_round_trip_and_bad_ones_are_refused(tmp_path: Path):
     assert "members[0].policy" in bad([{"policy": "python:os:system", "weight": 1.0}])
     assert "members[0].policy" in bad([{"policy": "x.pkl", "weight": 1.0}])
     assert "members[0].policy" in bad([{"policy": "y.mixture.json", "weight": 1.0}])
+    # A zoo name out of the zoo's rule (it raised a ValidationError, exit 1, when played).
+    assert "members[1].policy: zoo reference" in bad(
+        [{"policy": "zoo:pong/victim", "weight": 0.5}, {"policy": "zoo:../../x", "weight": 0.5}]
+    )
     assert "sum to" in bad([{"policy": "zoo:pong/victim", "weight": 0.5}])
     assert "members[0].weight" in bad([{"policy": "zoo:pong/victim", "weight": -1}])
     assert "members[0].weight" in bad([{"policy": "zoo:pong/victim", "weight": float("nan")}])

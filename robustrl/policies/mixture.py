@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from robustrl.errors import PolicyLoadError
 from robustrl.numbers import finite_float, shown
@@ -35,6 +36,7 @@ from robustrl.policies.actor import (
     restore_memory,
     save_memory,
 )
+from robustrl.specs import PolicyRef
 from robustrl.storage import write_json
 
 __all__ = ["MixtureActor", "MixtureCard", "episodes_ended", "read_mixture", "write_mixture"]
@@ -94,6 +96,12 @@ def read_mixture(path: Path) -> MixtureCard:
                 f"{where}.policy: a mixture's members are zoo: references or .safetensors "
                 f"files, not {str(ref)[:80]!r}",
             )
+        if ref.startswith("zoo:"):
+            try:  # the zoo's naming rule, checked here so that the error names this file
+                PolicyRef(ref=ref)
+            except ValidationError as exc:
+                why = exc.errors(include_url=False)[0]["msg"].removeprefix("Value error, ")
+                raise _fail(path, f"{where}.policy: {why}") from None
         if isinstance(weight, bool) or not isinstance(weight, (int, float)):
             raise _fail(path, f"{where}.weight: expected a number")
         number = finite_float(weight)
