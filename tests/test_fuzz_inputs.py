@@ -1,7 +1,8 @@
 """Property tests of what robustrl reads from files: a spec with any field changed or removed is
 accepted or refused with exit 2 (never a crash, exit 1), and a policy card or weights file with
-any field changed, or its bytes cut or flipped, loads and plays or is refused with a
-RobustRLError. Derandomized, so CI runs the same examples every time."""
+any field changed, or its bytes cut or flipped, or a mixture card with any field changed, loads
+and plays or is refused with a RobustRLError. Derandomized, so CI runs the same examples every
+time."""
 
 from __future__ import annotations
 
@@ -43,7 +44,9 @@ leaves = (
     | st.sampled_from([10**400, -(10**400), 5, 2, -1])  # beyond a float's range; bad seats
     | st.floats(allow_nan=True, allow_infinity=True)
     | st.text(max_size=12)
-    | st.sampled_from(["zoo:pong/victim", "random", "../../x", "/tmp", "baseline", "psro", "1e9"])
+    | st.sampled_from(
+        ["zoo:pong/victim", "zoo:../../x", "random", "../../x", "/tmp", "baseline", "psro", "1e9"]
+    )
 )
 values = st.recursive(
     leaves,
@@ -130,3 +133,37 @@ def test_a_changed_policy_card_or_weights_file_loads_or_is_refused(data):
                 loaded.actor.act(game.reset(0)[1])
             except RobustRLError:
                 pass  # refused, naming the file
+
+
+@SETTINGS
+@given(data=st.data())
+def test_a_changed_mixture_card_plays_or_is_refused(data):
+    """A mixture card (what PSRO ships) with fields changed or removed plays one member per
+    episode or raises a RobustRLError naming the card."""
+    import shutil
+
+    from robustrl.games import make
+    from robustrl.policies.io import load_policy
+    from robustrl.specs import PolicyRef
+
+    card = {
+        "format": "robustrl-mixture/1",
+        "name": "m",
+        "seat": 1,
+        "members": [
+            {"policy": "agent.safetensors", "weight": 0.5},
+            {"policy": "zoo:pong/regular-2", "weight": 0.5},
+        ],
+    }
+    mutated = _mutate(card, data, data.draw(st.integers(1, 2)))
+    with tempfile.TemporaryDirectory() as folder:
+        for suffix in (".json", ".safetensors"):
+            shutil.copy(CARD.with_suffix(suffix), Path(folder) / f"agent{suffix}")
+        path = Path(folder) / "m.mixture.json"
+        path.write_text(json.dumps(mutated))
+        with make("pong", num_envs=2, seed=0) as game:
+            try:
+                loaded = load_policy(PolicyRef(ref=str(path)), game, 1)
+                loaded.actor.act(game.reset(0)[1])
+            except RobustRLError:
+                pass  # refused, naming the card
