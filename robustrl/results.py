@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -52,6 +53,18 @@ from robustrl.specs import (
     Explainer,
     VictimSpec,
 )
+
+
+def _weights_path(value: str) -> str:
+    """A path a result records for weights robustrl wrote: a ``.safetensors`` file, never
+    another format (a result whose adversary were ``evil.pkl`` does not fit, and is rerun)."""
+    if not value.endswith(".safetensors"):
+        raise ValueError("must be the .safetensors weights robustrl wrote")
+    return value
+
+
+#: A recorded path of weights robustrl wrote (``.safetensors``).
+WeightsPath = Annotated[str, AfterValidator(_weights_path)]
 
 #: The ``format`` of ``results.json``.
 RESULTS_FORMAT = "robustrl-results/1"
@@ -304,7 +317,9 @@ class SeedResult(ResultModel):
     timesteps_to_threshold: int | None = Field(
         description="Timesteps of the first curve point at or above the threshold; null: never."
     )
-    adversary: str = Field(description="The adversary's weights, relative to the run directory.")
+    adversary: WeightsPath = Field(
+        description="The adversary's weights, relative to the run directory."
+    )
     metrics: Metrics = Field(
         default_factory=dict, description="The last training iteration's numeric metrics."
     )

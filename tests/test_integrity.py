@@ -90,6 +90,7 @@ def test_an_edited_result_is_detected_and_recomputed(cli, reference, copy: Path)
     ("stage", "field", "value"),
     [
         ("attacks/baseline/seed-0-*", "final", {"win_rate": 10**400}),
+        ("attacks/baseline/seed-0-*", "adversary", "attacks/evil.pkl"),  # never code
         ("baseline-*", "seat", "one"),
         ("showcase-*", "filmstrip", [1, 2]),
         ("defense/mix-1.00-seed-0-*", "mix", "all of it"),
