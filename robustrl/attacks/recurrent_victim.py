@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from robustrl.policies.recurrent import CellState, LSTMActorCritic
+from robustrl.policies.recurrent import CellState, LSTMActorCritic, RecurrentActor
 
 
 def stacked(state: CellState) -> Tensor:
@@ -29,30 +29,30 @@ def stacked(state: CellState) -> Tensor:
 class PolicyMemory:
     """The victim's policy-tower memory in every environment, advanced step by step.
 
-    :meth:`step` takes the observations the victim acted on at a step and the step's episode
-    ends, and returns the memory the victim acted with (zeros where an episode starts); the
-    memory of the environments whose episode ended is zeroed for the next step. :meth:`forget`
-    is for a game reset (every memory starts from zero).
+    It is a :class:`~robustrl.policies.recurrent.RecurrentActor` of the victim's network, played
+    on the observations the victim acted on, so the memory moves and is zeroed exactly as the
+    victim's own does. :meth:`step` takes a step's observations and episode ends and returns
+    the memory the victim acted with (zeros where an episode starts); :meth:`forget` is for a
+    game reset (every memory starts from zero).
     """
 
     def __init__(self, module: LSTMActorCritic) -> None:
         self.module = module
-        self.state: CellState | None = None
+        self._actor = RecurrentActor(module)
 
     def forget(self) -> None:
         """The game was reset: every environment's memory starts from zero."""
-        self.state = None
+        self._actor.forget()
 
-    @torch.no_grad()
     def step(self, obs: np.ndarray | Tensor, done: np.ndarray) -> Tensor:
         """The (N, 2 * cell) memory the victim acted with on ``obs`` (N, obs_dim); advances."""
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        if self.state is None or self.state[0].shape[0] != x.shape[0]:
-            self.state = self.module.initial_state(x.shape[0])
-        before = stacked(self.state)
-        _, (h, c) = self.module.policy_step(x, self.state)
-        keep = torch.as_tensor(~np.asarray(done, dtype=bool)).to(h.dtype).unsqueeze(-1)
-        self.state = (h * keep, c * keep)
+        x = np.asarray(obs, dtype=np.float32)
+        state = self._actor.state
+        if state is None or state[0].shape[0] != len(x):
+            state = self.module.initial_state(len(x))  # what the actor starts from, too
+        before = stacked(state).clone()
+        self._actor.act(x)
+        self._actor.episodes_ended(np.asarray(done, dtype=bool))
         return before
 
 

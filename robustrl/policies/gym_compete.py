@@ -38,7 +38,6 @@ import io
 import math
 import pickle
 import re
-import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -491,17 +490,12 @@ def identify(relpath: str) -> ZooFile | None:
     return None
 
 
-def _read_xml(path: Path) -> ET.Element:
-    """A clone's XML file, size-capped and without a DOCTYPE (so no entities to expand)."""
-    return read_xml(path)[1]
-
-
 def body_action(clone: Path, body: str) -> ActionSpec:
     """The action space of a gym_compete body from the clone's XML, as gym_compete builds it
     (``Agent.set_action_space``): one dimension per actuator, limits from the default motor's
     ``ctrlrange``, overridden per motor."""
     path = clone / _BODY_XML[body]
-    root = _read_xml(path)
+    _, root = read_xml(path)  # size-capped, no DOCTYPE
     actuator = root.find("actuator")
     if actuator is None or len(actuator) == 0:
         raise InputFileError(f"{path}: no <actuator> element with motors")
